@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../nestedctl.schema.json
 # Fig. 4: the standard tracking system on the linear plant (viscous friction only), 0.5 Hz.
 # y and yr are indistinguishable; the plant input is a sinusoid of about 0.4 V.
 name: fig4

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../nestedctl.schema.json
 # Fig. 5: the same controller as Fig. 4 with nonlinear friction (the Fig. 3 curve), 0.5 Hz.
 # The plant input is no longer sinusoidal, its peak about double; F is about 95 %.
 name: fig5

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../nestedctl.schema.json
 # The Table II comparison with dynamic LuGre friction (Canudas de Wit et al. 1995, the paper's
 # ref. [6]) that the design never saw. Its steady-state curve is the Table II Stribeck curve
 # (Fs, vs, delta, sigma2 as in configs/table2.yaml) with a small Coulomb level Fc = 0.05 N

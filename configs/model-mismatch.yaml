@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../nestedctl.schema.json
 # The design "requires only an approximate linear model of the plant" (Sec. V): the controllers
 # are designed for alpha = beta = 1.3 while the simulated plant's input gain beta ranges 0.8-1.8.
 name: model-mismatch

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../nestedctl.schema.json
 # Monte Carlo robustness: "the design requires only an approximate linear model of the plant"
 # (Sec. V). The controllers are designed for the nominal model alpha = beta = 1.3; each of the
 # 1,000 samples draws a different plant (alpha and beta +-30 %) and friction curve (static

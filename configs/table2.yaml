@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../nestedctl.schema.json
 # The paper's Table II: standard vs the three nested variants with nonlinear friction, 0.2-2 Hz.
 #
 # The friction curve. The paper gives its Fig. 3 curve only as a picture ("spanning about +-1 N

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../nestedctl.schema.json
 # How the usable bandwidth grows as the inner velocity loop gets faster (Sec. IV: "Making Tsv
 # smaller increases the inner-loop bandwidth"; on the hardware Tsv < 0.25 s excited a belt
 # resonance, which this rigid-body plant does not model).

@@ -375,6 +375,22 @@ def fit_friction_cmd(
         typer.echo(f"wrote {folder}/")
 
 
+@app.command()
+@handles_errors
+def schema(
+    markdown: Annotated[bool, typer.Option("--markdown", help="Print the table of spec keys (Markdown) instead, "
+                                                              "as in the README.")] = False,
+) -> None:
+    """Print the JSON Schema of experiment specs (for editors: checking and completion as you type).
+
+    The schema is committed as nestedctl.schema.json; every shipped config names it in its first
+    line (# yaml-language-server: $schema=../nestedctl.schema.json).
+    """
+    from nestedctl.schema import json_schema_text, markdown_table
+
+    typer.echo(markdown_table() if markdown else json_schema_text(), nl=False)
+
+
 @app.callback()
 def _root() -> None:
     """nestedctl: friction compensation without a friction model (Vaccaro, ACC 2012)."""

@@ -150,6 +150,22 @@ class TrackingDesign:
 
         return control.ss(self.Ar, self.br.reshape(-1, 1), self.cr.reshape(1, -1), 0.0)
 
+    @property
+    def plant(self) -> control.StateSpace:
+        """The design's plant (A, b, c) as a python-control ``StateSpace`` from u to y."""
+        import control
+
+        return control.ss(self.A, self.b.reshape(-1, 1), self.c.reshape(1, -1), 0.0)
+
+    def controller(self) -> control.StateSpace:
+        """The standard system's controller as a ``StateSpace`` from (r, y, v) to u (state: xa).
+
+        See :func:`nestedctl.loops.controller`; only for the position plant of eq. (6).
+        """
+        from nestedctl.loops import controller
+
+        return controller("standard", self)
+
 
 def integral_tracking(A: ArrayLike, b: ArrayLike, c: ArrayLike, poles: ArrayLike,
                       name: str = "tracking design") -> TrackingDesign:
@@ -331,6 +347,27 @@ class NestedDesign:
     @property
     def L2v(self) -> float:
         return self.inner.L2
+
+    @property
+    def reference_model(self) -> control.StateSpace:
+        """The nested system's reference model (eq. 11) as a ``StateSpace`` from r to y."""
+        return self.outer.reference_model
+
+    @property
+    def inner_loop(self) -> control.StateSpace:
+        """The closed inner velocity loop as a ``StateSpace`` from the commanded velocity vc to v."""
+        return self.inner.reference_model
+
+    def controller(self, system: str = "nested-reduced") -> control.StateSpace:
+        """One nested architecture's controller as a ``StateSpace`` from (r, y, v) to u.
+
+        ``system`` is nested-measured (state xa, x3), nested-observer (xa, x3 and the full-order
+        observer's two states) or nested-reduced (xa, x3 and the reduced-order observer's w).
+        See :func:`nestedctl.loops.controller`.
+        """
+        from nestedctl.loops import controller
+
+        return controller(system, self)
 
 
 def nested_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: float = PAPER_TS,

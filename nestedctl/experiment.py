@@ -34,7 +34,7 @@ from nestedctl.outputs import (
     write_csv,
 )
 from nestedctl.simulate import Run, RunResult
-from nestedctl.spec import Spec, build_runs
+from nestedctl.spec import Experiment, build_runs
 
 #: The paper's threshold for "well described by its reference model" (Sec. III).
 THRESHOLD = 95.0
@@ -201,7 +201,7 @@ def _git_commit() -> str | None:
     return out.stdout.strip() or None if out.returncode == 0 else None
 
 
-def manifest(spec: Spec, started: float, finished: float, n_runs: int, extra: dict[str, Any]) -> dict[str, Any]:
+def manifest(spec: Experiment, started: float, finished: float, n_runs: int, extra: dict[str, Any]) -> dict[str, Any]:
     resolved = spec.resolved()
     iso = _dt.UTC
     return {
@@ -222,7 +222,8 @@ def manifest(spec: Spec, started: float, finished: float, n_runs: int, extra: di
     }
 
 
-def _run_name(run: Run) -> str:
+def run_name(run: Run) -> str:
+    """The file stem of a run: system, frequency and the varied values."""
     parts = [run.system, f"f{run.freq:g}Hz"] + [f"{k.split('.')[-1]}{v:g}" for k, v in run.label
                                                 if isinstance(v, float)]
     return "_".join(parts)
@@ -232,7 +233,7 @@ def write_series(results: Sequence[RunResult], folder: Path, title_prefix: str) 
     """Each run's time series CSV and three-panel plot; returns the file stems."""
     names = []
     for res in results:
-        name = _run_name(res.run)
+        name = run_name(res.run)
         assert res.series is not None
         write_csv(series_frame(res.series), folder / f"{name}.csv")
         plot_timeseries(res, folder / f"{name}.png", f"{title_prefix}: {res.run.describe()}")
@@ -268,7 +269,7 @@ def robustness_frame(runs: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
     return out.round(4)
 
 
-def run_sweep(spec: Spec, out: Path, timeseries: bool = False,
+def run_sweep(spec: Experiment, out: Path, timeseries: bool = False,
               progress: Callable[[int], None] | None = None, jobs: int | None = None,
               scheduler: str | None = None) -> SweepOutcome:
     """Run every run of ``spec``; write runs.csv, table.csv/.md, plots, comparison, manifest into ``out``.
@@ -358,7 +359,7 @@ def _md(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
     return "\n".join(lines) + "\n"
 
 
-def table_markdown(table: pd.DataFrame, spec: Spec) -> str:
+def table_markdown(table: pd.DataFrame, spec: Experiment) -> str:
     if spec.samples:
         spec_note = f"Medians over {spec.samples} random samples (seed {spec.seed}); see robustness.csv.\n\n"
     else:
@@ -377,7 +378,7 @@ def table_markdown(table: pd.DataFrame, spec: Spec) -> str:
             + spec_note + _md(shown) + note)
 
 
-def comparison_markdown(comp: pd.DataFrame, claims: Sequence[Claim], spec: Spec) -> str:
+def comparison_markdown(comp: pd.DataFrame, claims: Sequence[Claim], spec: Experiment) -> str:
     lines = [f"# {spec.name}: ours vs the paper ({spec.compare})", "", spec.description, ""]
     if claims:
         lines += ["## The paper's claims", ""]

@@ -28,7 +28,7 @@ from scipy import optimize
 from nestedctl.errors import ConfigError
 from nestedctl.friction import PARAMETERS, make_model
 from nestedctl.simulate import Run, simulate
-from nestedctl.spec import Spec, build_runs
+from nestedctl.spec import Experiment, build_runs
 
 #: Parameters never fitted (switches, numerical settings, table points) ...
 NOT_FITTED = ("sign", "v_eps", "dv", "file", "v", "F")
@@ -48,7 +48,7 @@ class FitResult:
     message: str
 
 
-def fit_parameters(spec: Spec, params: Sequence[str] | None = None) -> list[str]:
+def fit_parameters(spec: Experiment, params: Sequence[str] | None = None) -> list[str]:
     """The parameters to fit: those asked for, or every numeric parameter of the model."""
     allowed = [p for p in PARAMETERS[spec.friction_model] if p not in NOT_FITTED]
     if params is None:
@@ -60,7 +60,7 @@ def fit_parameters(spec: Spec, params: Sequence[str] | None = None) -> list[str]
     return list(params)
 
 
-def _targets(spec: Spec, table: pd.DataFrame, min_f: float) -> list[tuple[str, str, float, float]]:
+def _targets(spec: Experiment, table: pd.DataFrame, min_f: float) -> list[tuple[str, str, float, float]]:
     cells = []
     for system in spec.systems:
         col = system.replace("-", "_")
@@ -79,7 +79,7 @@ def _targets(spec: Spec, table: pd.DataFrame, min_f: float) -> list[tuple[str, s
     return cells
 
 
-def fit_friction(spec: Spec, table: pd.DataFrame, params: Sequence[str] | None = None,
+def fit_friction(spec: Experiment, table: pd.DataFrame, params: Sequence[str] | None = None,
                  f_scale: float = 0.01, p_scale: float = 0.2, f_rel: float = 0.2, min_f: float = 50.0,
                  max_evals: int = 60,
                  progress: Callable[[int, float], None] | None = None) -> FitResult:

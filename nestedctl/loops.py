@@ -16,13 +16,16 @@ The observers use the design's *linear* model; the plant input always uses the t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, get_args
+from typing import TYPE_CHECKING, Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.engine import NX
+
+if TYPE_CHECKING:
+    import control
 
 Architecture = Literal["standard", "nested-measured", "nested-observer", "nested-reduced"]
 ARCHITECTURES: tuple[str, ...] = get_args(Architecture)
@@ -103,6 +106,36 @@ def closed_loop(system: str, design: TrackingDesign | NestedDesign, plant_beta: 
         M[IO1] += (b2o - red.l * b1o) * vc
     ref = design.outer
     return ClosedLoop(M, n, urow, _unit(IX3), fb, ref.Ar, ref.br, ref.cr)
+
+
+#: The controller's states in X, per architecture (the plant's are x1, x2; z is the friction's).
+CONTROLLER_STATES: dict[str, tuple[int, ...]] = {
+    "standard": (IXA,),
+    "nested-measured": (IXA, IX3),
+    "nested-observer": (IXA, IX3, IO1, IO2),
+    "nested-reduced": (IXA, IX3, IO1),
+}
+CONTROLLER_STATE_NAMES = {IXA: "xa", IX3: "x3", IO1: "o1", IO2: "o2"}
+
+
+def controller(system: str, design: TrackingDesign | NestedDesign) -> control.StateSpace:
+    """The controller of ``system`` as a python-control ``StateSpace`` from (r, y, v) to u.
+
+    It is read off the closed loop of :func:`closed_loop` (the controller's rows do not depend
+    on the plant): ``xc' = Ac xc + Bc [r, y, v]``, ``u = Cc xc + Dc [r, y, v]``, with ``xc`` the
+    states of :data:`CONTROLLER_STATES`. Closing it around the design model gives the
+    design's poles (``tests/test_design.py``).
+    """
+    import control
+
+    loop = closed_loop(system, design, 1.0)
+    idx = list(CONTROLLER_STATES[system])
+    A = loop.M[np.ix_(idx, idx)]
+    B = np.column_stack([loop.n[idx], loop.M[idx, IX1], loop.M[idx, IX2]])
+    C = loop.urow[idx].reshape(1, -1)
+    D = np.array([[0.0, loop.urow[IX1], loop.urow[IX2]]])
+    return control.ss(A, B, C, D, inputs=["r", "y", "v"], outputs=["u"],
+                      states=[CONTROLLER_STATE_NAMES[i] for i in idx], name=f"{system} controller")
 
 
 def _unit(i: int) -> Array:

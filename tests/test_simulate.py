@@ -165,9 +165,9 @@ def test_an_unstable_loop_is_refused_naming_the_run() -> None:
 def test_divergence_during_the_run_names_the_run(monkeypatch: pytest.MonkeyPatch) -> None:
     # the engine's own detector, for what the linearization cannot foresee: switch the
     # a-priori check off and let an unstable loop explode
-    import nestedctl.simulate
+    import importlib
 
-    monkeypatch.setattr(nestedctl.simulate, "UNSTABLE_TOL", np.inf)
+    monkeypatch.setattr(importlib.import_module("nestedctl.simulate"), "UNSTABLE_TOL", np.inf)
     run = _run("standard", Viscous(), 0.5, beta=-1.3)
     with pytest.raises(SimulationError, match=r"run 0 \(standard, f = 0.5 Hz\): the simulation diverged at t = "):
         simulate([run])

@@ -1,0 +1,965 @@
+"""Typed experiment specs: one pydantic model per section, the JSON Schema and the key table.
+
+A spec document (YAML or Python) is validated by :class:`Spec`; :mod:`nestedctl.spec` then
+resolves it into runs (sweeps, random draws, designs). Every section forbids unknown keys.
+A *sweepable* number is a value, a list of values (the runs are the product of all lists)
+or a distribution (``{distribution: uniform, low: ..., high: ...}``; ``normal`` with
+``mean``/``std``; ``lognormal`` with ``median``/``sigma``), drawn ``samples`` times.
+
+Errors keep nestedctl's form, one line per problem with its dotted path and value
+(``design.tsv: 1.5 must be smaller than design.ts (1)``): :func:`format_errors` turns a
+pydantic ``ValidationError`` into those lines, and the validators raise them directly.
+Cross-field rules (Tsv < Ts, Tso < Tsv, one of ``tsv``/``tsv_ratio``, the run's duration
+against Ts and the frequencies) are checked in the validator of the later field, against the
+earlier fields that are valid, so they run even when other fields are wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import operator
+import types
+from collections.abc import Sequence
+from contextvars import ContextVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, Union, get_args, get_origin
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
+
+from nestedctl.design import PAPER_ALPHA, PAPER_BETA, PAPER_TS, PAPER_TSO_RATIO, PAPER_TSV_RATIO
+from nestedctl.errors import ConfigError
+
+PAPER_FREQS = (0.2, 0.5, 0.8, 1.0, 1.5, 2.0)
+PAPER_AMPLITUDE = 0.05
+POLE_SOURCES = ("table", "generated")
+SYSTEMS = ("standard", "nested-measured", "nested-observer", "nested-reduced")  # = nestedctl.loops.ARCHITECTURES
+#: The default fixed step (s); = nestedctl.simulate.DEFAULT_STEP.
+DEFAULT_STEP = 1e-3
+#: Default duration max(MIN_DURATION, SETTLE_FACTOR Ts + 2 / f); = nestedctl.simulate.
+SETTLE_FACTOR = 3.0
+MIN_DURATION = 8.0
+#: A number is shown in full in a message up to this many characters.
+SHOW_MAX = 40
+SCHEMA_FILE = "nestedctl.schema.json"
+
+
+def _fail(msg: str, sub: str = "") -> PydanticCustomError:
+    """A validation error whose text is ``msg``; the translator prefixes the field path (and ``.sub``)."""
+    return PydanticCustomError("nestedctl", "{msg}", {"msg": msg, "sub": sub})
+
+
+def _fail_lines(lines: Sequence[str]) -> PydanticCustomError:
+    """A validation error made of whole lines that carry their own paths."""
+    return PydanticCustomError("nestedctl_lines", "{msg}", {"msg": "\n".join(lines)})
+
+
+def show(v: Any) -> str:
+    """``repr(v)``, shortened for huge numbers (a 400-digit integer is not a message)."""
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 10**SHOW_MAX:
+        digits = len(str(abs(v)))
+        return f"{str(v)[:12]}... ({digits} digits)"
+    text = repr(v)
+    return text if len(text) <= 2 * SHOW_MAX else text[: 2 * SHOW_MAX] + "..."
+
+
+def finite(v: Any) -> float:
+    """``v`` as a finite float, or the validation error ``<v> must be a finite number``."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise _fail(f"{show(v)} must be a finite number")
+    try:
+        x = float(v)
+    except OverflowError:
+        raise _fail(f"{show(v)} must be a finite number (it is beyond double precision)") from None
+    if not math.isfinite(x):
+        raise _fail(f"{show(v)} must be a finite number")
+    return x
+
+
+Kind = Literal["any", "pos", "ratio"]
+
+
+def scalar(v: Any, kind: Kind, nullable: bool = False) -> float | None:
+    """One number of the given kind: ``pos`` (> 0), ``ratio`` (0 < x < 1) or ``any`` (finite)."""
+    if v is None and nullable:
+        return None
+    x = finite(v)
+    if kind == "pos" and x <= 0:
+        raise _fail(f"{show(v)} must be > 0")
+    if kind == "ratio" and not 0 < x < 1:
+        raise _fail(f"{show(v)} must be between 0 and 1 (exclusive)")
+    return x
+
+
+# ----------------------------------------------------------------------------- distributions
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Uniform(_Strict):
+    """Uniform on [low, high)."""
+
+    distribution: Literal["uniform"] = Field(description="uniform on [low, high)")
+    low: float = Field(description="lower bound")
+    high: float = Field(description="upper bound (> low)")
+
+    @model_validator(mode="after")
+    def _order(self) -> Uniform:
+        if not self.low < self.high:
+            raise _fail(f"uniform low {self.low:g} must be smaller than high {self.high:g}")
+        return self
+
+
+class Normal(_Strict):
+    """Normal (Gaussian) with mean and standard deviation."""
+
+    distribution: Literal["normal"] = Field(description="normal with mean and std")
+    mean: float = Field(description="mean")
+    std: float = Field(ge=0, description="standard deviation (>= 0)")
+
+
+class LogNormal(_Strict):
+    """Log-normal: median times exp(sigma N(0, 1))."""
+
+    distribution: Literal["lognormal"] = Field(description="median exp(sigma N(0, 1))")
+    median: float = Field(gt=0, description="median (> 0)")
+    sigma: float = Field(ge=0, description="standard deviation of the logarithm (>= 0)")
+
+
+Distribution = Uniform | Normal | LogNormal
+DISTRIBUTIONS: dict[str, type[_Strict]] = {"uniform": Uniform, "normal": Normal, "lognormal": LogNormal}
+
+
+def distribution(raw: dict[str, Any]) -> Distribution:
+    """Validate a distribution mapping, with the first problem as one message."""
+    name = raw.get("distribution")
+    if name not in DISTRIBUTIONS:
+        raise _fail(f"{show(name)} must be one of {', '.join(DISTRIBUTIONS)}", "distribution")
+    cls = DISTRIBUTIONS[name]
+    keys = [k for k in cls.model_fields if k != "distribution"]
+    bad = [k for k in raw if k not in cls.model_fields]
+    if bad:
+        raise _fail(f"unknown key for a {name} distribution (allowed: {', '.join(keys)})", str(bad[0]))
+    for k in keys:
+        if k not in raw:
+            raise _fail(f"missing; a {name} distribution needs {' and '.join(keys)}", k)
+        try:
+            finite(raw[k])
+        except PydanticCustomError as exc:
+            raise _fail(str(exc), k) from None
+    lower = {"std": (0.0, ">="), "sigma": (0.0, ">="), "median": (0.0, ">")}
+    for k in keys:
+        if k in lower and (raw[k] < 0 or (lower[k][1] == ">" and raw[k] <= 0)):
+            raise _fail(f"{raw[k]:g} must be {lower[k][1]} 0", k)
+    try:
+        out: Distribution = TypeAdapter(cls).validate_python(raw)  # type: ignore[assignment]
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        raise _fail(first["ctx"]["msg"] if first["type"] == "nestedctl" else _plain_message(first)) from None
+    return out
+
+
+Sweepable = float | list[float] | Distribution
+SweepableOrNone = float | list[float] | Distribution | None
+
+
+def sweepable(v: Any, kind: Kind, nullable: bool = False) -> Any:
+    """A value, a list of distinct values, or a distribution; the message names the bad one."""
+    if isinstance(v, dict):
+        return distribution(v)
+    if isinstance(v, list):
+        if not v:
+            raise _fail("an empty list; give a value or a list of values")
+        out = [scalar(x, kind, nullable) for x in v]
+        if len(set(out)) != len(out):
+            raise _fail(f"{show(v)} lists a value twice; each value gives its own runs")
+        return out
+    return scalar(v, kind, nullable)
+
+
+def values_of(v: Any) -> list[float]:
+    """The listed values of a validated sweepable field ([] for a distribution or None)."""
+    if v is None or isinstance(v, (Uniform, Normal, LogNormal)):
+        return []
+    return [float(x) for x in (v if isinstance(v, list) else [v])]
+
+
+def _name(v: Any, allowed: Sequence[str], what: str) -> str:
+    if not isinstance(v, str) or v not in allowed:
+        raise _fail(f"{show(v)} must be one of {', '.join(allowed)}" if what == "" else
+                    f"{show(v)} is not {what}; choose from {', '.join(allowed)}")
+    return v
+
+
+# ----------------------------------------------------------------------------- sections
+
+class Plant(_Strict):
+    """The simulated plant ``x2' = -F(x2) + beta u`` (the paper's eq. 6 with F(x2) = alpha x2)."""
+
+    alpha: Sweepable = Field(PAPER_ALPHA, description=(
+        "Viscous coefficient alpha of the plant (1/s): the viscous term of friction models that have no "
+        "viscous coefficient of their own (viscous, table); under stribeck, coulomb-viscous and lugre the "
+        "model's sigma (sigma2) is the viscous term, and alpha then acts only where that is left empty. "
+        "Default 1.3 (the paper's)."))
+    beta: Sweepable = Field(PAPER_BETA, description="Input gain beta of the plant (m/s^2 per V). Default 1.3.")
+    friction: Friction | None = Field(None, description=(
+        "The friction curve F(v) (force per unit mass, N, against velocity, m/s). Default: none, the "
+        "linear plant (viscous friction alpha v)."))
+
+    @field_validator("alpha", "beta", mode="before")
+    @classmethod
+    def _positive(cls, v: Any) -> Any:
+        return sweepable(v, "pos")
+
+
+class Model(_Strict):
+    """The linear design model ``x2' = -alpha x2 + beta u`` the controllers are designed from."""
+
+    alpha: SweepableOrNone = Field(None, description=(
+        "Viscous coefficient alpha of the design model (1/s). Default: the plant's alpha."))
+    beta: SweepableOrNone = Field(None, description="Input gain beta of the design model (m/s^2 per V). "
+                                                    "Default: the plant's beta.")
+
+    @field_validator("alpha", "beta", mode="before")
+    @classmethod
+    def _positive(cls, v: Any) -> Any:
+        return sweepable(v, "pos", nullable=True)
+
+
+def resolved_tsv(ts: float, tsv: float | None, tsv_ratio: float | None) -> float:
+    """Tsv given, or tsv_ratio Ts, or Ts / 4."""
+    return tsv if tsv is not None else ts * (tsv_ratio or PAPER_TSV_RATIO)
+
+
+def resolved_tso(tsv: float, tso: float | None, tso_ratio: float | None) -> float:
+    """Tso given, or tso_ratio Tsv, or Tsv / 3."""
+    return tso if tso is not None else tsv * (tso_ratio or PAPER_TSO_RATIO)
+
+
+def tsv_error(ts: float, tsv: float | None, tsv_ratio: float | None) -> tuple[str, str] | None:
+    """(path, message) when the resolved Tsv is not below Ts."""
+    t = resolved_tsv(ts, tsv, tsv_ratio)
+    if t < ts:
+        return None
+    if tsv is not None:
+        return "design.tsv", f"{tsv:g} must be smaller than design.ts ({ts:g})"
+    return "design.tsv_ratio", f"{tsv_ratio:g} makes tsv {t:g} >= design.ts ({ts:g})"
+
+
+def tso_error(tsv: float, tso: float | None) -> tuple[str, str] | None:
+    if tso is not None and tso >= tsv:
+        return "design.tso", f"{tso:g} must be smaller than design.tsv ({tsv:g})"
+    return None
+
+
+def _grid(info: ValidationInfo, *names: str) -> list[list[float | None]] | None:
+    """The listed values of earlier fields (None where a field is invalid or drawn)."""
+    out: list[list[float | None]] = []
+    for n in names:
+        if n not in info.data:
+            return None
+        v = info.data[n]
+        if isinstance(v, (Uniform, Normal, LogNormal)):
+            return None
+        out.append([None] if v is None else list(values_of(v)))
+    return out
+
+
+class Design(_Strict):
+    """The controllers: Bessel poles scaled by settling times (the paper's Table I)."""
+
+    ts: Sweepable = Field(PAPER_TS, description=(
+        "Settling time Ts of the position loop (s): the standard loop's poles are s3/Ts, the outer loop's "
+        "[s2/Tsv, s2/Ts]. Default 1 (the paper's)."))
+    tsv: SweepableOrNone = Field(None, description=(
+        "Settling time Tsv of the inner velocity loop (s), poles s2/Tsv; must be < Ts. Default: "
+        "tsv_ratio Ts, i.e. Ts/4 = 0.25 s (the paper's)."))
+    tsv_ratio: SweepableOrNone = Field(None, description=(
+        "Tsv as a fraction of Ts (0 < x < 1), instead of tsv. Default 1/4."))
+    tso: SweepableOrNone = Field(None, description=(
+        "Settling time Tso of the observers (s): full-order s2/Tso, reduced-order s1/Tso; must be < Tsv. "
+        "Default: tso_ratio Tsv, i.e. Tsv/3."))
+    tso_ratio: SweepableOrNone = Field(None, description=(
+        "Tso as a fraction of Tsv (0 < x < 1), instead of tso. Default 1/3."))
+    poles: Literal["table", "generated"] = Field("table", description=(
+        "Bessel pole sets: table (the paper's Table I, orders 1-3) or generated (computed, 1 % settling "
+        "time exactly 1 s). Default table."))
+
+    @field_validator("ts", mode="before")
+    @classmethod
+    def _ts(cls, v: Any) -> Any:
+        return sweepable(v, "pos")
+
+    @field_validator("tsv", mode="before")
+    @classmethod
+    def _tsv(cls, v: Any, info: ValidationInfo) -> Any:
+        out = sweepable(v, "pos", nullable=True)
+        grid = _grid(info, "ts")
+        if grid is not None and out is not None and not isinstance(out, (Uniform, Normal, LogNormal)):
+            for ts in grid[0]:
+                for tsv in values_of(out):
+                    err = tsv_error(float(ts), tsv, None)  # type: ignore[arg-type]
+                    if err:
+                        raise _fail(err[1])
+        return out
+
+    @field_validator("tsv_ratio", mode="before")
+    @classmethod
+    def _tsv_ratio(cls, v: Any, info: ValidationInfo) -> Any:
+        out = sweepable(v, "ratio", nullable=True)
+        if out is not None and info.data.get("tsv") is not None:
+            raise _fail("give either design.tsv or design.tsv_ratio, not both")
+        return out
+
+    @field_validator("tso", mode="before")
+    @classmethod
+    def _tso(cls, v: Any, info: ValidationInfo) -> Any:
+        out = sweepable(v, "pos", nullable=True)
+        grid = _grid(info, "ts", "tsv", "tsv_ratio")
+        if grid is not None and out is not None and not isinstance(out, (Uniform, Normal, LogNormal)):
+            for ts in grid[0]:
+                for tsv in grid[1]:
+                    for ratio in grid[2]:
+                        t = resolved_tsv(float(ts), tsv, ratio)  # type: ignore[arg-type]
+                        for tso in values_of(out):
+                            err = tso_error(t, tso)
+                            if err:
+                                raise _fail(err[1])
+        return out
+
+    @field_validator("tso_ratio", mode="before")
+    @classmethod
+    def _tso_ratio(cls, v: Any, info: ValidationInfo) -> Any:
+        out = sweepable(v, "ratio", nullable=True)
+        if out is not None and info.data.get("tso") is not None:
+            raise _fail("give either design.tso or design.tso_ratio, not both")
+        return out
+
+    @field_validator("poles", mode="before")
+    @classmethod
+    def _poles(cls, v: Any) -> Any:
+        return _name(v, POLE_SOURCES, "")
+
+
+class Reference(_Strict):
+    """The reference r(t) = amplitude sin(2 pi f t), one run per frequency."""
+
+    amplitude: Sweepable = Field(PAPER_AMPLITUDE, description="Amplitude A of the reference (m). Default 0.05.")
+    freqs: list[float] = Field(list(PAPER_FREQS), description=(
+        "Reference frequencies f (Hz), each a run. Default the paper's 0.2, 0.5, 0.8, 1, 1.5, 2."))
+
+    @field_validator("amplitude", mode="before")
+    @classmethod
+    def _amplitude(cls, v: Any) -> Any:
+        return sweepable(v, "pos")
+
+    @field_validator("freqs", mode="before")
+    @classmethod
+    def _freqs(cls, v: Any) -> Any:
+        raw = v if isinstance(v, list) else [v]
+        if not raw:
+            raise _fail("an empty list; give at least one frequency (Hz)")
+        out = []
+        for f in raw:
+            try:
+                x = finite(f)
+            except PydanticCustomError:
+                x = -1.0
+            if not x > 0:
+                raise _fail(f"{show(f)} must be a frequency > 0 Hz")
+            out.append(x)
+        if len(set(out)) != len(out):
+            raise _fail(f"{show(raw)} lists a frequency twice")
+        return out
+
+
+def timing_errors(ts: float, step: float, duration: float | None, freqs: Sequence[float]) -> list[tuple[str, str]]:
+    """(path, message) for a duration too short, a step that does not divide it, or a step too coarse."""
+    errs: list[tuple[str, str]] = []
+    f = min(freqs)  # the lowest frequency needs the longest run
+    need = SETTLE_FACTOR * ts + 1.0 / f
+    if duration is not None and duration < need - 1e-9:
+        errs.append(("simulation.duration", f"{duration:g} s is shorter than the settling time plus one period "
+                                            f"at {f:g} Hz ({need:g} s)"))
+    if duration is not None and abs(duration / step - round(duration / step)) > 1e-6:
+        errs.append(("simulation.step", f"{step:g} s does not divide simulation.duration ({duration:g} s)"))
+    if step >= min(1.0 / g for g in freqs) / 20:
+        errs.append(("simulation.step", f"{step:g} s is too coarse for {max(freqs):g} Hz (20 steps a period at least)"))
+    return errs
+
+
+class Simulation(_Strict):
+    """The fixed-step RK4 integration of each run."""
+
+    step: Sweepable = Field(DEFAULT_STEP, description=(
+        "Fixed RK4 step h (s). Default 1e-3; halving it changes no Table II F by more than 2e-5 points."))
+    duration: SweepableOrNone = Field(None, description=(
+        "Simulated time per run (s). Default max(8, 3 Ts + 2/f) per frequency; F and P are taken over the "
+        "last period."))
+    record_every: int = Field(10, description=(
+        "Time-series decimation for simulate and sweep --timeseries (steps between samples). Default 10."))
+
+    @field_validator("step", mode="before")
+    @classmethod
+    def _step(cls, v: Any) -> Any:
+        return sweepable(v, "pos")
+
+    @field_validator("duration", mode="before")
+    @classmethod
+    def _duration(cls, v: Any) -> Any:
+        return sweepable(v, "pos", nullable=True)
+
+    @field_validator("record_every", mode="before")
+    @classmethod
+    def _record_every(cls, v: Any) -> Any:
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise _fail(f"{show(v)} must be a whole number >= 1")
+        return v
+
+
+class Outputs(_Strict):
+    """Where results go and what they are compared with."""
+
+    dir: str = Field("results", description="Parent folder of <name>/ (relative to the working folder). "
+                                            "Default results.")
+    compare: str | None = Field(None, description=(
+        "A published table to compare with: table2 (the paper's simulation), table3 (its hardware) or a "
+        "CSV file in the same layout. Default none."))
+    timeseries: bool = Field(False, description="sweep: also write every run's time series and plot. Default false.")
+
+    @field_validator("dir", mode="before")
+    @classmethod
+    def _dir(cls, v: Any) -> Any:
+        if not isinstance(v, str) or not v:
+            raise _fail(f"{show(v)} must be a folder name")
+        if "\0" in v:
+            raise _fail(f"{show(v)} holds a NUL byte")
+        return v
+
+    @field_validator("compare", mode="before")
+    @classmethod
+    def _compare(cls, v: Any) -> Any:
+        if v is not None and (not isinstance(v, str) or not v):
+            raise _fail(f"{show(v)} must be table2, table3 or a CSV file")
+        return v
+
+    @field_validator("timeseries", mode="before")
+    @classmethod
+    def _timeseries(cls, v: Any) -> Any:
+        if not isinstance(v, bool):
+            raise _fail(f"{show(v)} must be true or false")
+        return v
+
+
+class Executor(_Strict):
+    """Where the batches run: local processes or a Dask cluster (give one)."""
+
+    jobs: int | None = Field(None, description="Split the runs over this many local processes.")
+    dask: str | None = Field(None, description="Run the batches on this Dask scheduler, e.g. tcp://host:8786.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one(cls, v: Any) -> Any:
+        if not isinstance(v, dict) or any(k not in ("jobs", "dask") for k in v) or len(v) > 1:
+            raise _fail(f"{show(v)} must be {{jobs: N}} or {{dask: ADDRESS}}")
+        return v
+
+    @field_validator("jobs", mode="before")
+    @classmethod
+    def _jobs(cls, v: Any) -> Any:
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise _fail(f"{show(v)} must be a whole number >= 1")
+        return v
+
+    @field_validator("dask", mode="before")
+    @classmethod
+    def _dask(cls, v: Any) -> Any:
+        if not isinstance(v, str) or not v:
+            raise _fail(f"{show(v)} must be a scheduler address, e.g. tcp://host:8786")
+        return v
+
+
+# ----------------------------------------------------------------------------- friction
+
+#: Descriptions of the friction models' parameters (units; defaults come from nestedctl.friction).
+FRICTION_DOCS: dict[str, str] = {
+    "alpha": "viscous coefficient (N s/m per unit mass); empty: the plant's alpha",
+    "Fc": "Coulomb level Fc (N)",
+    "Fs": "static (breakaway) level Fs (N), >= Fc",
+    "vs": "Stribeck velocity vs (m/s)",
+    "delta": "Stribeck shape exponent delta",
+    "sigma": "viscous coefficient sigma (N s/m); empty: the plant's alpha",
+    "sign": "treatment of sgn(v): tanh (smooth, scale v_eps), karnopp (stick band dv), exact",
+    "v_eps": "velocity scale of the tanh sign (m/s)",
+    "dv": "zero-velocity band of the Karnopp sign (m/s)",
+    "v": "velocities of the table's points (m/s), strictly increasing",
+    "F": "forces of the table's points (N)",
+    "file": "CSV file with columns v,F (relative to the spec's folder), instead of v and F",
+    "sigma0": "LuGre bristle stiffness sigma0 (N/m)",
+    "sigma1": "LuGre bristle damping sigma1 (N s/m)",
+    "sigma2": "LuGre viscous coefficient sigma2 (N s/m); empty: the plant's alpha",
+}
+FRICTION_WHERE = "plant.friction"
+
+
+class _FrictionBase(_Strict):
+    """Shared validation of a friction model section (its class is made from the dataclass)."""
+
+    kind: ClassVar[str] = ""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _table_file(cls, v: Any, info: ValidationInfo) -> Any:
+        if cls.kind != "table" or not isinstance(v, dict) or "file" not in v:
+            return v
+        from nestedctl.friction import Table
+
+        if "v" in v or "F" in v:
+            raise _fail_lines([f"{FRICTION_WHERE}: give the curve either as v and F or as file, not both"])
+        if not isinstance(v["file"], str) or not v["file"] or "\0" in v["file"]:
+            raise _fail_lines([f"{FRICTION_WHERE}.file: {show(v['file'])} must be a file name"])
+        path = Path(v["file"])
+        base = (info.context or {}).get("base")
+        if not path.is_absolute() and base is not None:
+            path = Path(base) / path
+        try:
+            pts, forces = Table.read_csv(path, FRICTION_WHERE)
+        except ConfigError as exc:
+            raise _fail_lines(exc.errors) from None
+        return {**v, "v": list(pts), "F": list(forces)}
+
+    @model_validator(mode="after")
+    def _physical(self) -> _FrictionBase:
+        """Each value, with the others at their first values, through the model's own checks."""
+        from nestedctl.friction import make_model
+
+        listed: dict[str, list[Any]] = {}
+        for k in self.model_fields_set | ({"v", "F"} & set(type(self).model_fields)):
+            val = getattr(self, k)
+            if k in ("model", "file") or (val is None and k in ("v", "F")):
+                continue
+            if k in ("v", "F"):
+                listed[k] = [tuple(val)]
+            elif not isinstance(val, (Uniform, Normal, LogNormal)):
+                listed[k] = list(val) if isinstance(val, list) else [val]
+        first = {k: v[0] for k, v in listed.items()}
+        errors: list[str] = []
+        for key in sorted(listed, key=list(type(self).model_fields).index):
+            for val in dict.fromkeys(listed[key]):
+                try:
+                    make_model(self.kind, first | {key: val}, FRICTION_WHERE)
+                except ConfigError as exc:
+                    errors.extend(e for e in exc.errors if e not in errors)
+                    break
+        if errors:
+            raise _fail_lines(errors)
+        return self
+
+
+def _friction_class(name: str, cls: type) -> type[_FrictionBase]:
+    from nestedctl.friction import SIGN_CODES
+
+    fields: dict[str, Any] = {"model": (Literal[name], Field(description=f"the friction model: {name}"))}
+    numeric: list[str] = []
+    for f in dataclasses.fields(cls):
+        if not f.repr:
+            continue
+        doc = FRICTION_DOCS.get(f.name, f.name)
+        default = f.default
+        if f.name == "sign":
+            signs = tuple(SIGN_CODES)
+            fields[f.name] = (Literal[signs] | list[Literal[signs]],  # type: ignore[valid-type]
+                              Field(default, description=f"{doc}. Default {default}."))
+        elif f.name in ("v", "F"):
+            fields[f.name] = (list[float] | None, Field(None, description=doc))
+        elif f.name == "file":
+            fields[f.name] = (str | None, Field(None, description=doc))
+        else:
+            shown = "empty" if default is None else f"{default:g}"
+            fields[f.name] = (SweepableOrNone if default is None else Sweepable,
+                              Field(default, description=f"{doc}. Default {shown}."))
+            numeric.append(f.name)
+
+    def _numbers(c: type, v: Any, info: ValidationInfo) -> Any:
+        return sweepable(v, "any", nullable=c.model_fields[info.field_name].default is None)  # type: ignore[attr-defined]
+
+    def _sign(c: type, v: Any) -> Any:
+        for s in v if isinstance(v, list) else [v]:
+            _name(s, tuple(SIGN_CODES), "")
+        return v
+
+    def _points(c: type, v: Any, info: ValidationInfo) -> Any:
+        if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            raise _fail("must be a list of numbers")
+        return [finite(x) for x in v]
+
+    validators: dict[str, Any] = {}
+    if numeric:
+        validators["_numbers"] = field_validator(*numeric, mode="before")(classmethod(_numbers))
+    if "sign" in fields:
+        validators["_sign"] = field_validator("sign", mode="before")(classmethod(_sign))
+    if "v" in fields:
+        validators["_points"] = field_validator("v", "F", mode="before")(classmethod(_points))
+    title = "".join(p.capitalize() for p in name.split("-"))
+    model: type[_FrictionBase] = create_model(
+        f"{title}Friction", __base__=_FrictionBase, __doc__=(cls.__doc__ or name).strip().split("\n")[0],
+        __validators__=validators, **fields)
+    model.kind = name
+    return model
+
+
+def _friction_models() -> dict[str, type[_FrictionBase]]:
+    from nestedctl.friction import MODELS
+
+    return {name: _friction_class(name, cls) for name, cls in MODELS.items()}
+
+
+FRICTION_MODELS = _friction_models()
+if TYPE_CHECKING:
+    Friction = _FrictionBase
+else:
+    Friction = Annotated[functools.reduce(operator.or_, FRICTION_MODELS.values()), Field(discriminator="model")]
+Plant.model_rebuild()
+
+
+# ----------------------------------------------------------------------------- the spec
+
+#: Largest number of runs one spec may hold (memory: about 2 kB of records a run).
+MAX_RUNS = 2_000_000
+#: Memory a run's records take while a sweep runs (tracemalloc on the 20,000-run robustness study
+#: measured a 1.4 kB peak per run; 2 kB leaves a margin).
+BYTES_PER_RUN = 2_000
+
+
+#: The folder relative friction files are read from, while a document is validated.
+_BASE: ContextVar[Path | None] = ContextVar("nestedctl_spec_base", default=None)
+
+
+class Spec(_Strict):
+    """An experiment spec: the plant, the design model, the controllers, the reference, the runs.
+
+    Every key is optional; the defaults are the paper's experiment (Table II with the linear
+    plant unless a friction curve is given). Build one from YAML with :meth:`from_yaml`, or in
+    Python with the sections as mappings or models::
+
+        Spec(plant={"friction": {"model": "stribeck"}}, reference={"freqs": [0.5, 1.0]})
+
+    Invalid input raises :class:`nestedctl.errors.ConfigError`, one line per problem.
+    """
+
+    name: str | None = Field(None, description=(
+        "Name of the study: results go to <outputs.dir>/<name>/. Default: the spec file's stem."))
+    description: str = Field("", description="What the study shows (free text, copied into the tables).")
+    plant: Plant = Field(Plant(), description="The simulated plant.")
+    model: Model = Field(Model(), description="The linear design model (default: the plant's).")
+    design: Design = Field(Design(), description="The controllers' settling times and poles.")
+    reference: Reference = Field(Reference(), description="The sine reference and its frequencies.")
+    simulation: Simulation = Field(Simulation(), description="The fixed-step integration.")
+    outputs: Outputs = Field(Outputs(), description="Where results go, and the comparison table.")
+    systems: list[Literal[SYSTEMS]] = Field(list(SYSTEMS), description=(  # type: ignore[valid-type]
+        "The architectures to run: standard (Sec. II), nested-measured (x3 measured), nested-observer "
+        "(full-order observer of x3), nested-reduced (reduced-order observer). Default all four."))
+    samples: int | None = Field(None, description=(
+        "Monte Carlo: the number of random draws of every parameter given as a distribution."))
+    seed: int = Field(0, description="Seed of the random draws (each parameter has its own stream). Default 0.")
+    executor: Executor | None = Field(None, description="Where the batches run: {jobs: N} or {dask: ADDRESS}.")
+    _source: Path | None = PrivateAttr(None)  # the YAML file it was read from (its stem names the study)
+
+    @property
+    def source(self) -> Path | None:
+        """The YAML file this spec was read from, if any."""
+        return self._source
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            self.__pydantic_validator__.validate_python(data, self_instance=self, context={"base": _BASE.get()})
+        except ValidationError as exc:
+            raise ConfigError(format_errors(exc)) from None
+
+    @classmethod
+    def validate_document(cls, data: dict[str, Any], base: Path | None = None) -> Spec:
+        """Validate a spec mapping (a relative friction ``file`` is read from ``base``)."""
+        bad = [k for k in data if not isinstance(k, str)]
+        if bad:
+            raise ConfigError(f"{show(bad[0])}: unknown key (allowed: {', '.join(cls.model_fields)})")
+        token = _BASE.set(base)
+        try:
+            return cls(**data)
+        finally:
+            _BASE.reset(token)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> Spec:
+        """Read and validate a YAML spec file (see :func:`nestedctl.spec.read_yaml`)."""
+        from nestedctl.spec import read_yaml
+
+        p = Path(path)
+        spec = cls.validate_document(read_yaml(p), base=p.parent)
+        spec._source = p
+        return spec
+
+    @field_validator("name", mode="before")
+    @classmethod
+    def _name(cls, v: Any) -> Any:
+        if v is None:
+            return v
+        if not isinstance(v, str) or not v or "/" in v or "\\" in v or v in (".", "..") or "\0" in v:
+            raise _fail(f"{show(v)} must be a plain folder name")
+        if len(v.encode()) > 200:
+            raise _fail(f"{show(v)} is {len(v.encode())} bytes long; a folder name may have at most 200")
+        return v
+
+    @field_validator("description", mode="before")
+    @classmethod
+    def _description(cls, v: Any) -> Any:
+        if not isinstance(v, str):
+            raise _fail("must be text")
+        return v
+
+    @field_validator("plant", "model", "design", "reference", "simulation", "outputs", mode="before")
+    @classmethod
+    def _section(cls, v: Any) -> Any:
+        if v is None:
+            return {}
+        if not isinstance(v, (dict, BaseModel)):
+            raise _fail(f"must be a mapping, got {show(v)}")
+        return v
+
+    @field_validator("simulation", mode="after")
+    @classmethod
+    def _timing(cls, v: Simulation, info: ValidationInfo) -> Simulation:
+        """The run's duration and step against Ts and the frequencies (listed values; draws: later)."""
+        design, ref = info.data.get("design"), info.data.get("reference")
+        if design is None or ref is None:
+            return v
+        lines: list[str] = []
+        for ts in values_of(design.ts):
+            for step in values_of(v.step):
+                durations: list[float | None] = [*values_of(v.duration)] or [None]
+                for dur in durations:
+                    for path, msg in timing_errors(ts, step, dur, ref.freqs):
+                        if f"{path}: {msg}" not in lines:
+                            lines.append(f"{path}: {msg}")
+        if lines:
+            raise _fail_lines(lines)
+        return v
+
+    @field_validator("systems", mode="before")
+    @classmethod
+    def _systems(cls, v: Any) -> Any:
+        raw = v if isinstance(v, list) else [v]
+        if not raw:
+            raise _fail("an empty list; choose from " + ", ".join(SYSTEMS))
+        for s in raw:
+            _name(s, SYSTEMS, "a system")
+        if len(set(raw)) != len(raw):
+            raise _fail(f"{show(raw)} lists a system twice")
+        return raw
+
+    @field_validator("samples", mode="before")
+    @classmethod
+    def _samples(cls, v: Any) -> Any:
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            raise _fail(f"{show(v)} must be a whole number >= 1")
+        return v
+
+    @field_validator("seed", mode="before")
+    @classmethod
+    def _seed(cls, v: Any) -> Any:
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise _fail(f"{show(v)} must be a whole number >= 0")
+        return v
+
+    @model_validator(mode="after")
+    def _draws(self) -> Spec:
+        drawn = self.drawn()
+        if drawn and self.samples is None:
+            raise _fail_lines([f"samples: required when a parameter is drawn from a distribution ({drawn[0]})"])
+        if self.samples is not None and not drawn and "samples" in self.model_fields_set:
+            raise _fail_lines(["samples: given, but no parameter is drawn from a distribution"])
+        n = self.n_runs
+        if n > MAX_RUNS:
+            gb = n * BYTES_PER_RUN / 1e9
+            raise _fail_lines([f"the spec resolves to {n:,} runs (about {gb:,.0f} GB of run records in memory), "
+                               f"more than the {MAX_RUNS:,} one sweep may hold; split the sweep"])
+        return self
+
+    def sweepables(self) -> dict[str, Any]:
+        """Every sweepable field by dotted path (value, list or distribution), in the spec's order."""
+        out: dict[str, Any] = {}
+        for sec in ("plant", "model", "design", "reference", "simulation"):
+            section = getattr(self, sec)
+            for k in type(section).model_fields:
+                if k in ("friction", "poles", "freqs", "record_every"):
+                    continue
+                out[f"{sec}.{k}"] = getattr(section, k)
+        if self.plant.friction is not None:
+            fr = self.plant.friction
+            for k in type(fr).model_fields:
+                if k in fr.model_fields_set and k not in ("model", "file", "v", "F", "sign"):
+                    out[f"plant.friction.{k}"] = getattr(fr, k)
+        return out
+
+    def drawn(self) -> list[str]:
+        """The paths drawn from a distribution."""
+        return [k for k, v in self.sweepables().items() if isinstance(v, (Uniform, Normal, LogNormal))]
+
+    @property
+    def n_runs(self) -> int:
+        """Runs = product of the list lengths x samples x systems x frequencies (counted, nothing built)."""
+        samples = self.samples if self.samples and self.drawn() else 1
+        n = len(self.systems) * len(self.reference.freqs) * samples
+        for v in self.sweepables().values():
+            n *= max(1, len(v)) if isinstance(v, list) else 1
+        fr = self.plant.friction
+        sign = getattr(fr, "sign", None) if fr is not None else None
+        return n * (len(sign) if isinstance(sign, list) else 1)
+
+
+def _plain_message(e: Any) -> str:
+    """A pydantic error in nestedctl's words."""
+    t, v = e["type"], e.get("input")
+    if t in ("nestedctl",):
+        return str(e["ctx"]["msg"])
+    if t in ("model_type", "model_attributes_type", "dict_type"):
+        return f"must be a mapping, got {show(v)}"
+    if t.startswith("bool"):
+        return f"{show(v)} must be true or false"
+    if t.startswith("int"):
+        return f"{show(v)} must be a whole number"
+    if t.startswith("float") or t == "finite_number":
+        return f"{show(v)} must be a finite number"
+    if t.startswith("greater_than"):
+        return f"{show(v)} must be {'>' if t == 'greater_than' else '>='} {e['ctx'].get('gt', e['ctx'].get('ge'))}"
+    if t.startswith("string"):
+        return f"{show(v)} must be text"
+    if t == "missing":
+        return "missing"
+    if t == "literal_error":
+        return f"{show(v)} must be one of {e['ctx']['expected'].replace(' or ', ', ')}".replace("'", "")
+    if t in ("list_type", "tuple_type"):
+        return f"{show(v)} must be a list"
+    return str(e["msg"]).lower()
+
+
+#: Allowed keys of each section, for the 'unknown key' message.
+SECTIONS: dict[str, type[BaseModel]] = {"plant": Plant, "model": Model, "design": Design, "reference": Reference,
+                                        "simulation": Simulation, "outputs": Outputs, "executor": Executor}
+
+
+def format_errors(exc: ValidationError) -> list[str]:
+    """One ``path: message`` line per problem, in nestedctl's words (no pydantic jargon)."""
+    out: list[str] = []
+    found = exc.errors(include_url=False)
+    found.sort(key=lambda e: e["type"] != "extra_forbidden")  # unknown keys first (a typo explains the rest)
+    for e in found:
+        loc = [str(p) for p in e["loc"] if not isinstance(p, int)]
+        t = e["type"]
+        friction = loc[:2] == ["plant", "friction"]
+        tag = None
+        if friction and len(loc) > 2 and loc[2] in FRICTION_MODELS:
+            tag = loc.pop(2)
+        path = ".".join(loc)
+        if t == "nestedctl_lines":
+            lines = str(e["ctx"]["msg"]).split("\n")
+        elif t == "nestedctl":
+            sub = e["ctx"].get("sub")
+            lines = [f"{path}.{sub}: {e['ctx']['msg']}" if sub else f"{path}: {e['ctx']['msg']}"]
+        elif t == "extra_forbidden":
+            parent, key = loc[:-1], loc[-1]
+            if friction and tag is not None:
+                allowed = [k for k in FRICTION_MODELS[tag].model_fields if k != "model"]
+                lines = [f"{path}: unknown parameter for friction model {tag!r} (allowed: {', '.join(allowed)})"]
+            else:
+                model: type[BaseModel] = SECTIONS.get(".".join(parent), Spec) if parent else Spec
+                lines = [f"{path}: unknown key (allowed: {', '.join(model.model_fields)})"]
+                del key
+        elif t == "union_tag_not_found":
+            lines = [f"{path}.model: missing; choose one of {', '.join(FRICTION_MODELS)}"]
+        elif t == "union_tag_invalid":
+            lines = [f"{path}.model: unknown friction model {show(e['ctx']['tag'])}; "
+                     f"choose one of {', '.join(FRICTION_MODELS)}"]
+        elif t == "model_attributes_type" and friction and len(loc) == 2:
+            lines = [f"{path}: must be a mapping with a 'model' key, got {show(e.get('input'))}"]
+        else:
+            lines = [f"{path}: {_plain_message(e)}" if path else _plain_message(e)]
+        out.extend(line for line in lines if line not in out)
+    return out
+
+
+# ----------------------------------------------------------------------------- published forms
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema of a spec (what editors use to check and complete a YAML spec)."""
+    schema = Spec.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "nestedctl experiment spec"
+    return schema
+
+
+def json_schema_text() -> str:
+    return json.dumps(json_schema(), indent=2, sort_keys=True) + "\n"
+
+
+def _type_text(ann: Any) -> str:
+    """A field's type in words (no '|': the text goes into a Markdown table)."""
+    origin, args = get_origin(ann), get_args(ann)
+    if origin is Annotated:
+        return _type_text(args[0])
+    if origin in (Union, types.UnionType):
+        members = [a for a in args if a is not type(None)]
+        optional = " (or empty)" if len(members) < len(args) else ""
+        if Uniform in members and float in members:
+            return "number, list or distribution" + optional
+        if all(isinstance(a, type) and issubclass(a, _FrictionBase) for a in members):
+            return "mapping: model " + ", ".join(f"`{a.kind}`" for a in members) + optional
+        texts = list(dict.fromkeys(_type_text(a) for a in members))
+        return " or ".join(texts) + optional
+    if origin is Literal:
+        return "one of " + ", ".join(f"`{a}`" for a in args)
+    if origin is list:
+        return "list of " + _type_text(args[0])
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return "mapping"
+    return {float: "number", int: "whole number", str: "text", bool: "true or false"}.get(ann, str(ann))
+
+
+def _rows(prefix: str, model: type[BaseModel]) -> list[tuple[str, str, str]]:
+    rows = []
+    for k, f in model.model_fields.items():
+        rows.append((f"{prefix}{k}", _type_text(f.annotation), f.description or ""))
+    return rows
+
+
+def markdown_table() -> str:
+    """The table of spec keys (path, type, description with unit and default), from the models."""
+    rows: list[tuple[str, str, str]] = []
+    for k, f in Spec.model_fields.items():
+        if k in SECTIONS:
+            rows.extend(_rows(f"{k}.", SECTIONS[k]))
+        else:
+            rows.append((k, _type_text(f.annotation), f.description or ""))
+        if k == "plant":
+            for name, model in FRICTION_MODELS.items():
+                for key, ff in model.model_fields.items():
+                    if key != "model":
+                        rows.append((f"plant.friction.{key} ({name})", _type_text(ff.annotation),
+                                     ff.description or ""))
+    lines = ["| key | type | meaning (unit); default |", "|---|---|---|"]
+    lines += [f"| `{p}` | {t} | {d.replace('|', '/')} |" for p, t, d in rows]
+    return "\n".join(lines) + "\n"
