@@ -8,11 +8,11 @@ from collections.abc import Callable
 from enum import StrEnum
 from functools import wraps
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import typer
 
-from nestedctl.errors import ConfigError, NestedCtlError
+from nestedctl.errors import ConfigError, NestedCtlError, OutputError
 
 app = typer.Typer(
     name="nestedctl",
@@ -52,7 +52,8 @@ def handles_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-OutOption = Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>]")]
+OutOption = Annotated[Path | None, typer.Option(help="Output folder: new, empty or one that sweep wrote before. "
+                                                      "[default: <outputs.dir>/<name>]")]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar, no summary.")]
 
 
@@ -118,8 +119,26 @@ def _progress(total: int, quiet: bool, label: str) -> tuple[Callable[[int], None
     return update, lambda: bar.__exit__(None, None, None)
 
 
-def _out_folder(spec: Any, out: Path | None) -> Path:
-    return out if out is not None else spec.out_dir / spec.name
+#: Where each command writes by default, under the spec's outputs.dir (each its own place).
+DEFAULT_TARGETS = {"sweep": "{name}", "simulate": "{name}-simulate", "fit-friction": "{name}-fit",
+                   "friction": "{name}-friction.png"}
+
+
+def _out_folder(spec: Any, out: Path | None, command: str = "sweep") -> Path:
+    return out if out is not None else spec.out_dir / DEFAULT_TARGETS[command].format(name=spec.name)
+
+
+def _target_names(out: Path | None) -> tuple[str, str]:
+    """How messages name the output target and its last component: --out, or the spec's fields."""
+    return ("--out", "--out") if out is not None else ("outputs.dir", "name")
+
+
+def _reserve(ctx: typer.Context, target: Path, command: str, out: Path | None,
+             kind: Literal["dir", "file"] = "dir") -> None:
+    """Check and lock the output target now, before any computation; released when the command ends."""
+    from nestedctl.outputs import reserve
+
+    ctx.with_resource(reserve(target, command, *_target_names(out), kind=kind))
 
 
 @app.command()
@@ -160,16 +179,19 @@ def validate(
 @app.command()
 @handles_errors
 def simulate(
+    ctx: typer.Context,
     config: Annotated[Path, typer.Argument(help="Experiment spec (YAML).")],
     system: Annotated[str | None, typer.Option(help="Simulate only this system (standard, nested-measured, "
                                                     "nested-observer, nested-reduced).")] = None,
     freq: Annotated[float | None, typer.Option(help="Simulate only this reference frequency (Hz) of the spec.")] = None,
-    out: OutOption = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder: new, empty or one that simulate wrote before. "
+                                                  "[default: <outputs.dir>/<name>-simulate]")] = None,
     quiet: QuietOption = False,
 ) -> None:
     """Simulate a spec's runs with time series: a CSV and a three-panel plot (like Figs. 4, 5, 8) per run.
 
-    Prints F (%) and P (mm) of each run; writes <out>/summary.csv, <out>/<run>.csv and <out>/<run>.png.
+    Prints F (%) and P (mm) of each run; writes <out>/summary.csv, <out>/<run>.csv and <out>/<run>.png
+    (default <out>: <outputs.dir>/<name>-simulate).
     """
     from nestedctl.experiment import results_frame, write_series
     from nestedctl.outputs import staged_dir, write_csv
@@ -187,13 +209,14 @@ def simulate(
             raise fail(f"--freq: {freq:g} Hz is not among the spec's frequencies "
                        f"({', '.join(f'{f:g}' for f in spec.freqs)})")
         runs = [r for r in runs if abs(r.freq - freq) < 1e-9]
-    folder = _out_folder(spec, out)
+    folder = _out_folder(spec, out, "simulate")
+    _reserve(ctx, folder, "simulate", out)
     update, close = _progress(len(runs), quiet, "simulating")
     try:
         results = run_batch(runs, record_every=spec.record_every, progress=update)
     finally:
         close()
-    with staged_dir(folder, "--out" if out is not None else "outputs.dir") as tmp:
+    with staged_dir(folder, command="simulate") as tmp:
         write_csv(results_frame(results), tmp / "summary.csv")
         names = write_series(results, tmp, spec.name)
     if not quiet:
@@ -232,7 +255,10 @@ def sweep(
     update, close = _progress(spec.n_runs, quiet, f"{spec.name}: {spec.n_runs} runs")
     try:
         outcome = run_sweep(spec, folder, timeseries or spec.timeseries, progress=update, jobs=jobs,
-                            scheduler=scheduler)
+                            scheduler=scheduler, what=_target_names(out)[0], name_what=_target_names(out)[1])
+    except OutputError as exc:  # the target itself: the message says what was (not) written
+        close()
+        raise fail(str(exc)) from None
     except NestedCtlError as exc:
         close()
         kept = " (earlier results there are untouched)" if folder.exists() else ""
@@ -262,8 +288,10 @@ def sweep(
 @app.command()
 @handles_errors
 def friction(
+    ctx: typer.Context,
     config: Annotated[Path, typer.Argument(help="Experiment spec (YAML) whose plant.friction to plot.")],
-    out: Annotated[Path | None, typer.Option(help="PNG file. [default: <outputs.dir>/<name>/friction.png]")] = None,
+    out: Annotated[Path | None, typer.Option(help="PNG file, replaced if it exists; a missing folder is created. "
+                                                  "[default: <outputs.dir>/<name>-friction.png]")] = None,
     vmax: Annotated[float, typer.Option(help="Plot over -vmax..vmax (m/s).")] = 0.5,
 ) -> None:
     """Plot the friction curve F(v) of a spec (force in N against velocity in m/s, like the paper's Fig. 3).
@@ -289,10 +317,11 @@ def friction(
         curve = (label, v, model.force(v, point["plant.alpha"]))
         if curve[0] not in [c[0] for c in curves]:
             curves.append(curve)
-    target = out if out is not None else _out_folder(spec, None) / "friction.png"
+    target = _out_folder(spec, out, "friction")
     if target.suffix.lower() != ".png":
         raise fail(f"--out: {target} must be a .png file")
-    with staged_file(target, "--out" if out else "outputs.dir") as tmp:
+    _reserve(ctx, target, "friction", out, kind="file")
+    with staged_file(target, command="friction") as tmp:
         plot_friction(curves, tmp, f"{spec.name}: friction force vs velocity ({spec.friction_model})")
     typer.echo(f"wrote {target}")
 
@@ -300,6 +329,7 @@ def friction(
 @app.command("fit-friction")
 @handles_errors
 def fit_friction_cmd(
+    ctx: typer.Context,
     config: Annotated[Path, typer.Argument(help="Experiment spec (YAML): plant, design, systems, frequencies "
                                                 "and the friction model (with starting values) to fit.")],
     against: Annotated[str, typer.Option(help="Table of F (%) and P (mm) per system and frequency, in the "
@@ -341,7 +371,8 @@ def fit_friction_cmd(
         table = load_paper_table(against)
     except ConfigError as exc:
         raise fail([e.replace("outputs.compare", "--against") for e in exc.errors]) from None
-    folder = out if out is not None else spec.out_dir / f"{spec.name}-fit"
+    folder = _out_folder(spec, out, "fit-friction")
+    _reserve(ctx, folder, "fit-friction", out)
 
     def report(i: int, cost: float) -> None:
         if not quiet:
@@ -354,7 +385,7 @@ def fit_friction_cmd(
     v = np.linspace(-0.5, 0.5, 2001)
     start = make_model(spec.friction_model, base | result.initial, "plant.friction")
     fitted = make_model(spec.friction_model, base | result.params, "plant.friction")
-    with staged_dir(folder, "--out" if out is not None else "outputs.dir") as tmp:
+    with staged_dir(folder, command="fit-friction") as tmp:
         write_csv(result.cells, tmp / "residuals.csv")
         (tmp / "fit.json").write_text(json.dumps({
             "model": spec.friction_model, "fitted": result.params, "initial": result.initial,

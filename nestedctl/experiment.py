@@ -29,6 +29,7 @@ from nestedctl.outputs import (
     plot_robustness,
     plot_timeseries,
     plot_versus_frequency,
+    reserve,
     series_frame,
     staged_dir,
     write_csv,
@@ -192,33 +193,50 @@ def _version(package: str) -> str | None:
         return None
 
 
-def _git_commit() -> str | None:
+def _git(*args: str) -> str | None:
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
-                             text=True, timeout=5, check=False)
+        out = subprocess.run(["git", *args], cwd=Path(__file__).parent, capture_output=True, text=True,
+                             timeout=5, check=False)
     except (OSError, subprocess.SubprocessError):
         return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
+    return out.stdout if out.returncode == 0 else None
 
 
-def manifest(spec: Spec, started: float, finished: float, n_runs: int, extra: dict[str, Any]) -> dict[str, Any]:
+def _git_state() -> dict[str, Any]:
+    """The commit of the source tree nestedctl runs from, and whether it has uncommitted changes."""
+    commit = (_git("rev-parse", "HEAD") or "").strip() or None
+    status = _git("status", "--porcelain") if commit else None
+    return {"commit": commit, "dirty": None if status is None else bool(status.strip())}
+
+
+def manifest(spec: Spec, n_runs: int, extra: dict[str, Any]) -> dict[str, Any]:
+    """What the results are: determined by the spec and the code's results only (byte-stable under a rerun).
+
+    When, where and with what they were computed goes to :func:`run_record` (``run.json``).
+    """
     resolved = spec.resolved()
-    iso = _dt.UTC
     return {
         "name": spec.name,
         "spec": resolved,
         "spec_sha256": spec_hash(resolved),
-        "spec_file": str(spec.path) if spec.path else None,
         "runs": n_runs,
-        "versions": {"nestedctl": __version__, **{p: _version(p) for p in ("numpy", "scipy", "control",
-                                                                             "numba", "pandas", "matplotlib")},
-                     "python": platform.python_version()},
-        "git_commit": _git_commit(),
+        "status": "complete",
+        **extra,
+    }
+
+
+def run_record(spec: Spec, started: float, finished: float) -> dict[str, Any]:
+    """How one run of a spec went: the spec file, times, git commit (and dirty flag), package versions."""
+    iso = _dt.UTC
+    return {
+        "spec_file": str(spec.path) if spec.path else None,
         "started": _dt.datetime.fromtimestamp(started, iso).isoformat(timespec="seconds"),
         "finished": _dt.datetime.fromtimestamp(finished, iso).isoformat(timespec="seconds"),
         "wall_time_s": round(finished - started, 3),
-        "status": "complete",
-        **extra,
+        "git": _git_state(),
+        "versions": {"nestedctl": __version__, **{p: _version(p) for p in ("numpy", "scipy", "control",
+                                                                             "numba", "pandas", "matplotlib")},
+                     "python": platform.python_version()},
     }
 
 
@@ -270,11 +288,19 @@ def robustness_frame(runs: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
 
 def run_sweep(spec: Spec, out: Path, timeseries: bool = False,
               progress: Callable[[int], None] | None = None, jobs: int | None = None,
-              scheduler: str | None = None) -> SweepOutcome:
+              scheduler: str | None = None, what: str = "outputs.dir", name_what: str = "name") -> SweepOutcome:
     """Run every run of ``spec``; write runs.csv, table.csv/.md, plots, comparison, manifest into ``out``.
 
-    ``jobs`` / ``scheduler`` (default: the spec's ``executor``) say where the batches run.
+    ``jobs`` / ``scheduler`` (default: the spec's ``executor``) say where the batches run. ``out`` is
+    checked and locked before the first run (:func:`nestedctl.outputs.reserve`); ``what`` /
+    ``name_what`` name it in messages (``--out`` when the user gave it).
     """
+    with reserve(out, "sweep", what, name_what):
+        return _run_sweep(spec, out, timeseries, progress, jobs, scheduler)
+
+
+def _run_sweep(spec: Spec, out: Path, timeseries: bool, progress: Callable[[int], None] | None,
+               jobs: int | None, scheduler: str | None) -> SweepOutcome:
     from nestedctl.parallel import execute
 
     started = time.time()
@@ -301,7 +327,7 @@ def run_sweep(spec: Spec, out: Path, timeseries: bool = False,
         table = paper_layout(df, params)
     comp = comparison(table, paper) if paper is not None and not params else None
     claims = paper_claims(table) if not params else []
-    with staged_dir(out, "outputs.dir") as tmp:
+    with staged_dir(out, command="sweep") as tmp:
         write_csv(df, tmp / "runs.csv")
         write_csv(table, tmp / "table.csv")
         (tmp / "table.md").write_text(table_markdown(table, spec))
@@ -336,8 +362,8 @@ def run_sweep(spec: Spec, out: Path, timeseries: bool = False,
         finished = time.time()
         extra = {"unsteady_runs": int((~df["steady"]).sum()),
                  "claims": [{"claim": c.text, "holds": c.holds, "detail": c.detail} for c in claims]}
-        (tmp / "manifest.json").write_text(json.dumps(manifest(spec, started, finished, len(runs), extra),
-                                                      indent=2) + "\n")
+        (tmp / "manifest.json").write_text(json.dumps(manifest(spec, len(runs), extra), indent=2) + "\n")
+        (tmp / "run.json").write_text(json.dumps(run_record(spec, started, finished), indent=2) + "\n")
     return SweepOutcome(out, df, table, comp, claims, int((~df["steady"]).sum()))
 
 

@@ -1,20 +1,42 @@
-"""Writing results: whole or not at all.
+"""Writing results: whole or not at all, and only where nestedctl may write.
 
-:func:`staged_dir` gives a temporary folder beside the target; the caller writes into it,
-and only when everything is written is it moved into place (an earlier complete result is
-replaced in one rename). A failure or an interrupt removes the temporary folder and leaves
-any earlier result untouched. Matplotlib is imported here only, with the Agg backend.
+Every output folder nestedctl writes holds a marker file, ``.nestedctl``, naming the command that
+wrote it (``{"written_by": "nestedctl", "command": "sweep"}``). Writing takes two steps:
+
+1. :func:`reserve` -- called before any computation -- checks the target and locks it. The name
+   must be valid for the file system (no NUL byte, short enough). The target must not be the
+   current folder, a parent of it, the home folder, the file-system root or a folder holding a
+   ``.git``. An existing folder must be empty or written by the same command (its marker; results
+   written before the marker existed are recognised by their ``manifest.json`` / ``fit.json``).
+   The parent must be writable (missing parents are created, and removed again if nothing is
+   written). The lock is ``fcntl.flock`` (exclusive, non-blocking) on ``.NAME.lock`` beside the
+   target: a second run writing the same target is refused at once. Holding the lock, the
+   reservation removes stale staging folders of earlier interrupted runs (``.NAME.partial-*``,
+   ``.NAME.old-*``; every writer holds the lock, so none of them is in use).
+2. :func:`staged_dir` (:func:`staged_file` for one file) gives a fresh ``.NAME.partial-PID-XXXXXXXX``
+   beside the target, with the user's umask; the caller writes into it, and only when everything
+   is written (and the marker added) is it moved into place: an earlier result is renamed to
+   ``.NAME.old-PID``, the new one renamed into place and the old copy removed. Any failure or
+   interrupt (every BaseException) removes the staging folder and leaves the earlier result
+   untouched; an OSError while writing (a full disk, ...) becomes a one-line :class:`OutputError`.
+
+Matplotlib is imported here only, with the Agg backend.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import json
 import os
+import re
 import shutil
+import sys
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -24,66 +46,393 @@ from nestedctl.errors import OutputError
 if TYPE_CHECKING:
     from nestedctl.simulate import RunResult, Series
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no advisory locks
+    fcntl = None  # type: ignore[assignment]
+
 FLOAT_FORMAT = "%.10g"  # CSV number format (deterministic, full enough for the figures)
+#: The marker file in every output folder nestedctl writes.
+MARKER = ".nestedctl"
+#: Bytes a staging name adds to the target's name: "." + ".partial-" + pid (<= 10) + "-" + 8 random.
+_STAGING_EXTRA = 1 + len(".partial-") + 10 + 1 + 8
+_NAME_MAX, _PATH_MAX = 255, 4096  # where the file system does not say
+_LEGACY = {"manifest.json": ("sweep", {"spec", "spec_sha256", "status"}),
+           "fit.json": ("fit-friction", {"model", "fitted", "initial", "against"})}
 
 
-def _check_writable(folder: Path, what: str) -> None:
+def marker_text(command: str) -> str:
+    """The marker file's content for results written by ``nestedctl COMMAND``."""
+    return json.dumps({"written_by": "nestedctl", "command": command}) + "\n"
+
+
+def _read_json(path: Path) -> Any:
     try:
-        folder.mkdir(parents=True, exist_ok=True)
+        with path.open(encoding="utf-8") as fh:
+            return json.loads(fh.read(1 << 20))
+    except (OSError, ValueError):
+        return None
+
+
+def written_by(folder: Path) -> str | None:
+    """The nestedctl command that wrote ``folder``, or None if nestedctl did not write it."""
+    folder = Path(folder)
+    if os.path.lexists(folder / MARKER):
+        data = _read_json(folder / MARKER)
+        ok = isinstance(data, dict) and data.get("written_by") == "nestedctl" and isinstance(data.get("command"), str)
+        return str(data["command"]) if ok else None
+    for name, (command, keys) in _LEGACY.items():  # results written before the marker existed
+        data = _read_json(folder / name)
+        if isinstance(data, dict) and keys <= data.keys():
+            return command
+    return None
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _remove(path: Path) -> None:
+    """Remove a file or folder of our own, also one left read-only; never raise."""
+
+    def retry(func: Callable[..., Any], name: str, _exc: Any) -> None:
+        with contextlib.suppress(OSError):
+            os.chmod(os.path.dirname(name), 0o700)
+            func(name)
+
+    with contextlib.suppress(OSError):
+        if path.is_dir() and not path.is_symlink():
+            handler = {"onexc" if sys.version_info >= (3, 12) else "onerror": retry}
+            shutil.rmtree(path, **handler)  # type: ignore[arg-type]
+        elif os.path.lexists(path):
+            path.unlink()
+
+
+def _limits(path: Path) -> tuple[int, int]:
+    """NAME_MAX and PATH_MAX of the file system holding ``path`` (its nearest existing ancestor)."""
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    limits = []
+    for key, default in (("PC_NAME_MAX", _NAME_MAX), ("PC_PATH_MAX", _PATH_MAX)):
+        try:
+            limits.append(int(os.pathconf(probe, key)))
+        except (OSError, ValueError, AttributeError):
+            limits.append(default)
+    return limits[0], limits[1]
+
+
+def _check_name(target: Path, what: str, name_what: str, kind: Literal["dir", "file"]) -> None:
+    text = str(target)
+    if "\0" in text:
+        raise OutputError(f"{name_what if chr(0) in target.name else what}: {text!r} holds a NUL byte")
+    absolute = Path(os.path.abspath(target))
+    name_max, path_max = _limits(absolute)
+    for part in absolute.parts[1:-1]:
+        if len(os.fsencode(part)) > name_max:
+            raise OutputError(f"{what}: the folder name {part[:24]!r}... is too long for the file system "
+                              f"({len(os.fsencode(part))} bytes; at most {name_max})")
+    suffix = len(os.fsencode(target.suffix)) if kind == "file" else 0  # a staging file keeps the suffix
+    size, most = len(os.fsencode(target.name)), name_max - _STAGING_EXTRA - suffix
+    if size > most:
+        shown = target.name if len(target.name) <= 24 else target.name[:24] + "..."
+        raise OutputError(f"{name_what}: the name {shown!r} is too long for the file system ({size} bytes; at most "
+                          f"{most} here, leaving room for the staging folder beside it)")
+    if len(os.fsencode(absolute)) + _STAGING_EXTRA > path_max:
+        raise OutputError(f"{what}: {text[:40]!r}... is too long a path for the file system (at most "
+                          f"{path_max - _STAGING_EXTRA} bytes)")
+
+
+def _protected(target: Path) -> str | None:
+    """Why ``target`` may never be replaced by results, or None."""
+    real = Path(os.path.realpath(target))
+    if real == Path(real.anchor):
+        return "is the root of the file system"
+    with contextlib.suppress(RuntimeError, KeyError, OSError):
+        if real == Path(os.path.realpath(Path.home())):
+            return "is the home folder"
+    with contextlib.suppress(OSError):
+        cwd = Path(os.path.realpath(os.getcwd()))
+        if real == cwd:
+            return "is the current folder"
+        if cwd.is_relative_to(real):
+            return "is a parent of the current folder"
+    if os.path.lexists(real / ".git"):
+        return "holds a .git (a repository)"
+    return None
+
+
+def _check_replaceable(target: Path, command: str, what: str, kind: Literal["dir", "file"]) -> None:
+    """Refuse a target that exists and may not be replaced by ``nestedctl COMMAND``'s results."""
+    shown = repr(str(target))
+    if kind == "file":
+        if target.is_dir():
+            raise OutputError(f"{what}: {shown} is a folder; give a file name ending in .png")
+        return
+    if os.path.lexists(target) and not target.is_dir():
+        raise OutputError(f"{what}: {shown} exists and is not a folder; choose a new folder or remove it")
+    if not target.is_dir():
+        return
+    try:
+        empty = next(iter(os.scandir(target)), None) is None
     except OSError as exc:
-        raise OutputError(f"{what}: cannot create {str(folder)!r}: {exc.strerror or exc}") from None
-    if not folder.is_dir():
-        raise OutputError(f"{what}: {str(folder)!r} is not a folder")
+        raise OutputError(f"{what}: cannot read {shown}: {exc.strerror or exc}") from None
+    if not empty:
+        owner = written_by(target)
+        if owner is None:
+            raise OutputError(f"{what}: {shown} exists and was not written by nestedctl; "
+                              "choose a new folder or remove it")
+        if owner != command:
+            raise OutputError(f"{what}: {shown} holds the results of 'nestedctl {owner}', which "
+                              f"'nestedctl {command}' does not replace; choose another folder")
+    if not os.access(target, os.W_OK | os.X_OK):
+        raise OutputError(f"{what}: {shown} is not writable")
+
+
+def _make_parents(folder: Path, what: str) -> list[Path]:
+    """Create ``folder`` and its missing parents; return those created (outermost first)."""
+    missing = []
+    probe = folder
+    while not os.path.lexists(probe):
+        missing.append(probe)
+        probe = probe.parent
+    if not probe.is_dir():
+        why = "a file of that name exists" if probe == folder else f"{str(probe)!r} is not a folder"
+        raise OutputError(f"{what}: cannot create {str(folder)!r}: {why}")
+    created: list[Path] = []
+    for d in reversed(missing):
+        try:
+            d.mkdir()
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            _remove_created(created)
+            raise OutputError(f"{what}: cannot create {str(folder)!r}: {exc.strerror or exc}") from None
+        created.append(d)
     if not os.access(folder, os.W_OK | os.X_OK):
+        _remove_created(created)
         raise OutputError(f"{what}: {str(folder)!r} is not writable")
+    return created
+
+
+def _remove_created(created: list[Path]) -> None:
+    for d in reversed(created):
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
+@dataclass
+class Reservation:
+    """A checked and locked output target (see :func:`reserve`)."""
+
+    target: Path
+    command: str
+    what: str
+    kind: Literal["dir", "file"]
+    lock_path: Path
+    fd: int = -1
+    created: list[Path] = field(default_factory=list)
+
+
+#: Targets this process holds, by absolute path: staged_dir / staged_file write under them.
+_HELD: dict[Path, Reservation] = {}
+
+
+def _key(target: Path) -> Path:
+    return Path(os.path.realpath(Path(target).parent)) / Path(target).name
+
+
+def _lock(res: Reservation) -> None:
+    busy = (f"{res.what}: another nestedctl run is writing {str(res.target)!r}; wait for it to finish "
+            "or choose another folder")
+    if fcntl is None:  # pragma: no cover
+        return
+    for _ in range(10):
+        try:
+            fd = os.open(res.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise OutputError(f"{res.what}: cannot lock {str(res.lock_path)!r}: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise OutputError(busy) from None
+            raise OutputError(f"{res.what}: cannot lock {str(res.lock_path)!r}: {exc.strerror or exc}") from None
+        # the run that held it may have removed the lock file just before: hold the one in place
+        try:
+            here, there = os.fstat(fd), os.stat(res.lock_path)
+            same = (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
+        except OSError:
+            same = False
+        if same:
+            res.fd = fd
+            return
+        os.close(fd)
+    raise OutputError(busy)
+
+
+def _unlock(res: Reservation) -> None:
+    if res.fd < 0:
+        return
+    with contextlib.suppress(OSError):
+        os.unlink(res.lock_path)  # before unlocking, so that a waiting run retries on a fresh file
+    os.close(res.fd)
+    res.fd = -1
+
+
+def _stale_pattern(target: Path, kind: Literal["dir", "file"]) -> re.Pattern[str]:
+    """Names of the staging and old copies of ``target``: ``.NAME.partial-PID-XXXX``, ``.NAME.old-PID``
+    (and ``.NAME.partial-XXXXXXXX`` from versions before the pid was in the name)."""
+    suffix = re.escape(target.suffix) if kind == "file" else ""
+    return re.compile(rf"\.{re.escape(target.name)}\.(partial-(\d+-\w+|[a-z0-9_]{{8}}){suffix}|old-\d+)")
+
+
+def _remove_stale(res: Reservation) -> None:
+    """Remove the staging and old copies interrupted runs left beside the target (we hold its lock,
+    and every run writing the target holds it, so none of them is in use)."""
+    pattern = _stale_pattern(res.target, res.kind)
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(res.lock_path.parent):
+            if pattern.fullmatch(entry.name):
+                _remove(Path(entry.path))
 
 
 @contextlib.contextmanager
-def staged_dir(target: Path, what: str = "output folder") -> Iterator[Path]:
-    """Yield a fresh temporary folder; on success it replaces ``target`` atomically."""
+def reserve(target: Path, command: str, what: str = "output folder", name_what: str | None = None,
+            kind: Literal["dir", "file"] = "dir") -> Iterator[Reservation]:
+    """Check ``target`` can take ``nestedctl COMMAND``'s results and lock it; release on exit.
+
+    Call it before the computation, so that nothing is found wrong only afterwards. ``what`` names
+    the target in messages (``--out``, ``outputs.dir``), ``name_what`` its last component (``name``).
+    Raises :class:`OutputError` with one line saying what is wrong.
+    """
     target = Path(target)
-    if target.exists() and not target.is_dir():
-        raise OutputError(f"{what}: {str(target)!r} exists and is not a folder")
-    _check_writable(target.parent, what)
+    _check_name(target, what, name_what or what, kind)
+    if kind == "dir":
+        reason = _protected(target)
+        if reason is not None:
+            raise OutputError(f"{what}: {str(target)!r} {reason}; choose a new folder for the results")
+    _check_replaceable(target, command, what, kind)
+    created = _make_parents(target.parent, what)
+    res = Reservation(target, command, what, kind, _key(target).with_name(f".{target.name}.lock"), created=created)
+    key = _key(target)
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
-    except OSError as exc:
-        raise OutputError(f"{what}: cannot write in {str(target.parent)!r}: {exc.strerror or exc}") from None
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        if key in _HELD:
+            raise OutputError(f"{what}: another nestedctl run is writing {str(target)!r}; wait for it to "
+                              "finish or choose another folder")
+        _lock(res)
+        _HELD[key] = res
+        _remove_stale(res)
+        yield res
+    finally:
+        if _HELD.get(key) is res:
+            del _HELD[key]
+        _unlock(res)
+        _remove_created(created)
+
+
+def _write_error(exc: OSError, target: Path, what: str) -> OutputError:
+    kept = " (earlier results there are untouched)" if os.path.lexists(target) else ""
+    where = f": {exc.filename!r}" if exc.filename and exc.errno == errno.ENAMETOOLONG else ""
+    return OutputError(f"{what}: cannot write the results into {str(target)!r}: {exc.strerror or exc}{where}; "
+                       f"nothing was written{kept}")
+
+
+def _held(target: Path) -> Reservation | None:
+    return _HELD.get(_key(target))
+
+
+def _move_into_place(tmp: Path, target: Path, what: str) -> None:
+    """Replace ``target`` by ``tmp``: two renames; the old copy is removed afterwards."""
     old = None
     try:
-        if target.exists():
+        if os.path.lexists(target):
             old = target.with_name(f".{target.name}.old-{os.getpid()}")
-            shutil.rmtree(old, ignore_errors=True)
+            _remove(old)
             target.rename(old)
         tmp.rename(target)
-    except OSError as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None and old.exists() and not target.exists():
-            old.rename(target)
-        raise OutputError(f"{what}: cannot move the results into {str(target)!r}: {exc.strerror or exc}") from None
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    except BaseException as exc:
+        if old is not None and os.path.lexists(old) and not os.path.lexists(target):
+            with contextlib.suppress(OSError):
+                old.rename(target)
+        if isinstance(exc, OSError):
+            raise OutputError(f"{what}: cannot move the results into {str(target)!r}: "
+                              f"{exc.strerror or exc}") from None
+        raise
+    finally:
+        if old is not None and os.path.lexists(target):
+            _remove(old)
 
 
 @contextlib.contextmanager
-def staged_file(target: Path, what: str = "output file") -> Iterator[Path]:
-    """Yield a temporary path beside ``target``; on success it replaces ``target`` atomically."""
+def staged_dir(target: Path, what: str = "output folder", command: str = "sweep") -> Iterator[Path]:
+    """Yield a fresh staging folder; when the body completes it replaces ``target`` whole.
+
+    Under the caller's :func:`reserve` of ``target`` if there is one (its ``what`` and command
+    are used), else under one taken here.
+    """
     target = Path(target)
-    _check_writable(target.parent, what)
-    fd, name = tempfile.mkstemp(prefix=f".{target.stem}.partial-", suffix=target.suffix, dir=target.parent)
+    held = _held(target)
+    if held is None:
+        with reserve(target, command, what), staged_dir(target, what, command) as tmp:
+            yield tmp
+        return
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-{os.getpid()}-", dir=target.parent))
+    except OSError as exc:
+        raise OutputError(f"{held.what}: cannot write in {str(target.parent)!r}: {exc.strerror or exc}") from None
+    try:
+        try:
+            os.chmod(tmp, 0o777 & ~_umask())
+            yield tmp
+            (tmp / MARKER).write_text(marker_text(held.command))
+        except OutputError:
+            raise
+        except OSError as exc:
+            raise _write_error(exc, target, held.what) from None
+        _check_replaceable(target, held.command, held.what, "dir")  # still ours, just before replacing it
+        _move_into_place(tmp, target, held.what)
+    finally:
+        _remove(tmp)
+
+
+@contextlib.contextmanager
+def staged_file(target: Path, what: str = "output file", command: str = "friction") -> Iterator[Path]:
+    """Yield a temporary path beside ``target``; when the body completes it replaces ``target``."""
+    target = Path(target)
+    held = _held(target)
+    if held is None:
+        with reserve(target, command, what, kind="file"), staged_file(target, what, command) as tmp:
+            yield tmp
+        return
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{target.name}.partial-{os.getpid()}-", suffix=target.suffix,
+                                    dir=target.parent)
+    except OSError as exc:
+        raise OutputError(f"{held.what}: cannot write in {str(target.parent)!r}: {exc.strerror or exc}") from None
     os.close(fd)
     tmp = Path(name)
     try:
-        yield tmp
-        tmp.replace(target)
-    except BaseException:
+        try:
+            os.chmod(tmp, 0o666 & ~_umask())
+            yield tmp
+        except OutputError:
+            raise
+        except OSError as exc:
+            raise _write_error(exc, target, held.what) from None
+        _check_replaceable(target, held.command, held.what, "file")
+        try:
+            tmp.replace(target)
+        except OSError as exc:
+            raise OutputError(f"{held.what}: cannot move the results into {str(target)!r}: "
+                              f"{exc.strerror or exc}") from None
+    finally:
         tmp.unlink(missing_ok=True)
-        raise
 
 
 def write_csv(df: pd.DataFrame, path: Path) -> None:

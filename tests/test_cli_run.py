@@ -32,8 +32,8 @@ def test_simulate_writes_series_plots_and_prints_metrics(small: Path, tmp_path: 
                               "--out", str(out))
     assert code == 0
     assert "nested-reduced, f = 0.5 Hz: F = " in stdout and "P = " in stdout
-    assert sorted(p.name for p in out.iterdir()) == ["nested-reduced_f0.5Hz.csv", "nested-reduced_f0.5Hz.png",
-                                                    "summary.csv"]
+    assert sorted(p.name for p in out.iterdir()) == [".nestedctl", "nested-reduced_f0.5Hz.csv",
+                                                    "nested-reduced_f0.5Hz.png", "summary.csv"]
     series = pd.read_csv(out / "nested-reduced_f0.5Hz.csv")
     assert list(series.columns) == ["t_s", "r_m", "y_m", "yr_m", "e_m", "u_V", "x3", "x3_fb"]
     assert series["t_s"].iloc[-1] == pytest.approx(8.0)
@@ -56,7 +56,7 @@ def test_sweep_writes_every_output(small: Path, tmp_path: Path) -> None:
     assert {"F_standard", "F_nested_reduced", "P_nested_reduced_mm"} <= set(table.columns)
     m = json.loads((out / "manifest.json").read_text())
     assert m["status"] == "complete" and m["runs"] == 4 and len(m["spec_sha256"]) == 64
-    assert {"nestedctl", "numpy", "scipy", "control"} <= set(m["versions"])
+    assert {"nestedctl", "numpy", "scipy", "control"} <= set(json.loads((out / "run.json").read_text())["versions"])
     assert m["spec"]["reference"]["freqs"] == [0.5, 1.0]
     assert len(list((out / "timeseries").glob("*.png"))) == 4
 
@@ -155,7 +155,7 @@ def test_unwritable_output_folder(small: Path, tmp_path: Path) -> None:
     out = blocker / "results"
     code, _, err = run_cli("sweep", str(small), "--out", str(out))
     assert code == 1
-    assert err.strip().startswith(f"error: outputs.dir: cannot create {str(blocker)!r}")
+    assert err.strip().startswith(f"error: --out: cannot create {str(blocker)!r}")
     code, _, err = run_cli("simulate", str(small), "--out", str(out))
     assert code == 1 and err.strip().startswith(f"error: --out: cannot create {str(blocker)!r}")
 
