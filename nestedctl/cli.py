@@ -305,14 +305,19 @@ def fit_friction_cmd(
     against: Annotated[str, typer.Option(help="Table of F (%) and P (mm) per system and frequency, in the "
                                               "paper's layout (freq_hz, F_<system>, P_<system>_mm): a CSV file, "
                                               "or table2 / table3 for the paper's.")],
-    params: Annotated[str | None, typer.Option(help="Comma-separated parameters to fit, e.g. Fc,Fs,vs. "
-                                                    "[default: every numeric parameter of the model]")] = None,
-    f_scale: Annotated[float, typer.Option(help="F residual scale: a difference of f_scale + f_rel (100 - F) "
-                                                "points counts 1.")] = 0.01,
+    params: Annotated[str | None, typer.Option(help="Comma-separated parameters to fit, e.g. Fc,Fs,vs; also "
+                                                    "delta, the sign's crossing width (v_eps for tanh, dv for "
+                                                    "sat) and, for table friction, F (the forces on the "
+                                                    "table's velocity points). A parameter given as 0 starts "
+                                                    "from 0.001. [default: every numeric parameter of the "
+                                                    "model but those]")] = None,
+    f_scale: Annotated[float, typer.Option(help="F residual scale: a difference of min(f_scale + f_rel (100 - F), "
+                                                "f_max) points counts 1.")] = 0.01,
     f_rel: Annotated[float, typer.Option(help="Relative part of the F scale (of the shortfall 100 - F).")] = 0.2,
+    f_max: Annotated[float, typer.Option(help="Largest F scale (points), for the cells far below 100 %.")] = 1.0,
     p_scale: Annotated[float, typer.Option(help="P residual scale: a difference of this many mm counts 1.")] = 0.2,
     min_f: Annotated[float, typer.Option(help="Leave out the cells (F and P) where the table's F is below this "
-                                              "(%): far from the reference model.")] = 50.0,
+                                              "(%). [default: 0, every cell]")] = 0.0,
     max_evals: Annotated[int, typer.Option(help="Most least-squares iterations (each is one batched "
                                                 "simulation).")] = 60,
     out: Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>-fit]")] = None,
@@ -321,7 +326,9 @@ def fit_friction_cmd(
     """Fit the friction curve's parameters so that simulated F and P match a table (scipy least squares).
 
     Prints and writes the fitted parameters (fit.json, and a spec snippet), the residual cell by
-    cell (residuals.csv) and the fitted against the starting curve (friction.png).
+    cell (residuals.csv), the worst cell per column, and the fitted against the starting curve
+    (friction.png). The cost printed while fitting and written to fit.json is the same soft-L1
+    cost, sum(sqrt(1 + r^2) - 1) over the scaled residuals r.
     """
     import numpy as np
 
@@ -331,9 +338,11 @@ def fit_friction_cmd(
     from nestedctl.outputs import plot_friction, staged_dir, write_csv
     from nestedctl.spec import load_spec
 
-    for name, scale in (("--f-scale", f_scale), ("--p-scale", p_scale), ("--f-rel", f_rel)):
+    for name, scale in (("--f-scale", f_scale), ("--p-scale", p_scale), ("--f-rel", f_rel), ("--f-max", f_max)):
         if not (scale > 0 and np.isfinite(scale)):
             raise fail(f"{name}: {scale:g} must be > 0")
+    if not (np.isfinite(min_f) and 0 <= min_f <= 100):
+        raise fail(f"--min-f: {min_f:g} must be between 0 and 100")
     if max_evals < 1:
         raise fail(f"--max-evals: {max_evals} must be >= 1")
     spec = load_spec(config)
@@ -345,32 +354,43 @@ def fit_friction_cmd(
 
     def report(i: int, cost: float) -> None:
         if not quiet:
-            typer.echo(f"iteration {i}: cost {cost:.6g}", err=True)
+            typer.echo(f"evaluation {i}: cost {cost:.6g} (soft-L1)", err=True)
 
-    names = params.split(",") if params else None
-    result = fit_friction(spec, table, names, f_scale, p_scale, f_rel, min_f, max_evals, progress=report)
+    names = [p.strip() for p in params.split(",") if p.strip()] if params is not None else None
+    result = fit_friction(spec, table, names, f_scale, p_scale, f_rel, min_f, max_evals, f_max, progress=report)
+    for note in result.notes:
+        typer.echo(f"note: {note}", err=True)
     point = next(spec.points())
     base = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
     v = np.linspace(-0.5, 0.5, 2001)
-    start = make_model(spec.friction_model, base | result.initial, "plant.friction")
-    fitted = make_model(spec.friction_model, base | result.params, "plant.friction")
+    start = make_model(spec.friction_model, base | result.start, "plant.friction")
+    fitted = make_model(spec.friction_model, base | result.curve, "plant.friction")
+    worst = result.worst()
     with staged_dir(folder, "--out" if out is not None else "outputs.dir") as tmp:
         write_csv(result.cells, tmp / "residuals.csv")
         (tmp / "fit.json").write_text(json.dumps({
             "model": spec.friction_model, "fitted": result.params, "initial": result.initial,
-            "against": against, "f_scale": f_scale, "f_rel": f_rel, "p_scale": p_scale, "min_f": min_f,
-            "cost": result.cost,
+            "against": against, "f_scale": f_scale, "f_rel": f_rel, "f_max": f_max, "p_scale": p_scale,
+            "min_f": min_f, "cells": len(result.cells),
+            "cost": result.cost, "cost_definition": "soft-L1: sum(sqrt(1 + r^2) - 1) over the scaled residuals r",
+            "worst": [{"quantity": r.quantity, "system": r.system, "freq_hz": r.freq_hz,
+                       "difference": r.difference} for r in worst.itertuples()],
             "iterations": result.evaluations, "success": result.success, "message": result.message,
+            "notes": list(result.notes),
         }, indent=2) + "\n")
         plot_friction([("start", v, start.force(v, point["plant.alpha"])),
                        ("fitted", v, fitted.force(v, point["plant.alpha"]))], tmp / "friction.png",
                       f"{spec.name}: fitted friction curve ({spec.friction_model})")
     typer.echo("fitted: " + ", ".join(f"{k} = {val:.6g}" for k, val in result.params.items()))
     if not quiet:
-        typer.echo(f"as a spec: plant: {{friction: {{model: {spec.friction_model}, "
-                   + ", ".join(f"{k}: {val:.4g}" for k, val in result.params.items()) + "}}")
+        snippet = ", ".join(f"{k}: [{', '.join(f'{x:.4g}' for x in val)}]" if isinstance(val, tuple)
+                            else f"{k}: {val:.4g}" for k, val in result.curve.items())
+        typer.echo(f"as a spec: plant: {{friction: {{model: {spec.friction_model}, {snippet}}}}}")
         cells = result.cells.copy()
         typer.echo(cells.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
+        typer.echo("worst cell per column: " + "; ".join(
+            f"{r.quantity} {r.system} {r.difference:+.3f} at {r.freq_hz:g} Hz" for r in worst.itertuples()))
+        typer.echo(f"cost {result.cost:.6g} (soft-L1, over {len(result.cells)} cells; as in fit.json)")
         typer.echo(f"{result.message} ({result.evaluations} iterations)")
         typer.echo(f"wrote {folder}/")
 

@@ -107,6 +107,16 @@ def _bump(q: float, delta: float, bt: np.ndarray, bm: np.ndarray) -> float:
 
 
 @nb.njit(cache=True, inline="always")
+def _sat(x: float) -> float:
+    """clip(x, -1, 1): the saturated-linear sign."""
+    if x >= 1.0:
+        return 1.0
+    if x <= -1.0:
+        return -1.0
+    return x
+
+
+@nb.njit(cache=True, inline="always")
 def _friction(code: int, p: np.ndarray, tv: np.ndarray, tf: np.ndarray, tn: int, bt: np.ndarray, bm: np.ndarray,
               v: float, applied: float, z: float) -> tuple[float, float]:
     """Friction force and bristle-state derivative. See nestedctl.friction for the models."""
@@ -119,6 +129,8 @@ def _friction(code: int, p: np.ndarray, tv: np.ndarray, tf: np.ndarray, tn: int,
             x = v / p[5]
             sgn = math.tanh(x) if abs(x) < TANH_SATURATES else math.copysign(1.0, x)
             return sgn * level + p[0] * v, 0.0
+        if mode == 3.0:  # saturated-linear sign clip(v / dv, -1, 1)
+            return _sat(v / p[5]) * level + p[0] * v, 0.0
         if mode == 1.0 and abs(v) < p[5]:  # Karnopp stick-slip, band |v| < dv
             if abs(applied) <= p[2]:
                 return applied, 0.0

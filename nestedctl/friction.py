@@ -18,6 +18,14 @@ The sign discontinuity
     applied force up to the breakaway level ``Fs`` (the cart sticks); outside it the curve
     is used with the exact sign. The right-hand side is discontinuous, so the
     integration error is first order in the step inside stick-slip episodes.
+``sat``
+    ``clip(v / dv, -1, 1)``, a saturated-linear sign: the force passes through zero on a
+    straight ramp of half-width ``dv`` (m/s) and is continuous and piecewise smooth (a kink
+    at ``|v| = dv``). Below ``dv`` the cart behaves like a plant with the extra viscous
+    coefficient ``level / dv``, which is how a curve drawn from a vector of points with
+    breakpoints every ``dv`` crosses zero. Unlike ``tanh``, ``dv`` here is part of the curve
+    (a physical width), not a numerical regularization; the slope through zero,
+    ``Fs / dv + sigma``, bounds the step (the engine checks it).
 ``exact``
     ``numpy.sign``: for reference only; chattering at v = 0 is not regularized.
 
@@ -45,8 +53,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from nestedctl.errors import ConfigError
 
-SignMode = Literal["tanh", "karnopp", "exact"]
-SIGN_CODES: dict[str, int] = {"tanh": 0, "karnopp": 1, "exact": 2}
+SignMode = Literal["tanh", "karnopp", "exact", "sat"]
+SIGN_CODES: dict[str, int] = {"tanh": 0, "karnopp": 1, "exact": 2, "sat": 3}
 
 # kernel model codes (see nestedctl.engine)
 CODE_VISCOUS, CODE_STRIBECK, CODE_TABLE, CODE_LUGRE = 0, 1, 2, 3
@@ -111,7 +119,7 @@ class Stribeck:
     vs : Stribeck velocity (m/s); delta : shape exponent;
     sigma : viscous coefficient (N s/m), ``None`` takes the plant's alpha;
     sign, v_eps, dv : treatment of ``sgn`` (module docs): tanh scale ``v_eps`` (m/s),
-    Karnopp band ``dv`` (m/s).
+    Karnopp band or sat ramp half-width ``dv`` (m/s).
 
     The defaults are the Fig. 3 stand-in :data:`FIG3` (with ``sign="tanh"``, ``v_eps = 1e-3``).
     """
@@ -148,12 +156,16 @@ class Stribeck:
         p = np.zeros(N_PARAMS)
         p[P_SIGMA] = self.viscous(plant_alpha)
         p[P_FC], p[P_FS], p[P_VS], p[P_DELTA] = self.Fc, self.Fs, self.vs, self.delta
-        p[P_VEPS] = self.dv if self.sign == "karnopp" else self.v_eps
+        p[P_VEPS] = self.dv if self.sign in ("karnopp", "sat") else self.v_eps
         p[P_SIGN] = SIGN_CODES[self.sign]
         return CODE_STRIBECK, p
 
     def _sgn(self, v: Array) -> Array:
-        return np.tanh(v / self.v_eps) if self.sign == "tanh" else np.sign(v)
+        if self.sign == "tanh":
+            return np.tanh(v / self.v_eps)
+        if self.sign == "sat":
+            return np.clip(v / self.dv, -1.0, 1.0)
+        return np.sign(v)
 
     def force(self, v: ArrayLike, plant_alpha: float) -> Array:
         v = np.asarray(v, dtype=float)
@@ -330,21 +342,23 @@ def stiffness(model: FrictionModel, plant_alpha: float, v_max: float = 1.0) -> f
         lam = np.linalg.eigvals(np.array([[0.0, 1.0], [-model.sigma0, -(model.sigma1 + model.viscous(plant_alpha))]]))
         g_min = model.Fc + (model.Fs - model.Fc) * math.exp(-((v_max / model.vs) ** model.delta))
         return float(max(np.max(np.abs(lam)), model.sigma0 * v_max / g_min))
-    if isinstance(model, Stribeck) and model.sign != "tanh":
+    if isinstance(model, Stribeck) and model.sign not in ("tanh", "sat"):
         return model.viscous(plant_alpha)
     if isinstance(model, Table):
         return float(np.max(np.abs(np.diff(model.F) / np.diff(model.v))))
     if isinstance(model, Stribeck) and model.delta >= 1.0:
-        # an upper bound, no grid: the sign's slope Fs / v_eps, the bump's steepest slope
-        # (Fs - Fc) max|d/dq exp(-q^delta)| / vs, and the viscous slope
+        # an upper bound, no grid: the sign's slope Fs / v_eps (sat: Fs / dv), the bump's
+        # steepest slope (Fs - Fc) max|d/dq exp(-q^delta)| / vs, and the viscous slope
         d = model.delta
         u = (d - 1.0) / d
         bump = d * u ** ((d - 1.0) / d) * math.exp(-u)
-        return float(max(model.Fs, model.Fc) / model.v_eps + abs(model.Fs - model.Fc) * bump / model.vs
+        width = model.dv if model.sign == "sat" else model.v_eps
+        return float(max(model.Fs, model.Fc) / width + abs(model.Fs - model.Fc) * bump / model.vs
                      + model.viscous(plant_alpha))
     widths = [v_max]
     if isinstance(model, Stribeck):
-        widths += [min(v_max, 20.0 * model.v_eps), min(v_max, 4.0 * model.vs)]
+        width = model.dv if model.sign == "sat" else model.v_eps
+        widths += [min(v_max, 20.0 * width), min(v_max, 4.0 * model.vs)]
     slope = 0.0
     for w in widths:
         v = np.linspace(-w, w, 4001)

@@ -86,6 +86,43 @@ def test_smooth_sign_creeps_below_static_level() -> None:
     assert 0 < v < 1e-3 * np.arctanh(0.45 / 0.5) * 1.01
 
 
+def test_sat_sign_is_a_linear_ramp_through_zero() -> None:
+    m = Stribeck(Fc=0.3, Fs=0.5, vs=0.05, delta=2.0, sigma=1.0, sign="sat", dv=0.01)
+    v = np.array([-0.2, -0.01, -0.004, 0.0, 0.002, 0.01, 0.03])
+    level = 0.3 + 0.2 * np.exp(-((v / 0.05) ** 2))
+    np.testing.assert_allclose(m.force(v, 1.3), np.clip(v / 0.01, -1, 1) * level + v, rtol=1e-12)
+    # continuous: no jump at 0 or at the ends of the ramp
+    fine = np.linspace(-0.02, 0.02, 40001)
+    assert np.max(np.abs(np.diff(m.force(fine, 1.3)))) < 1e-3 * 0.6 / 10
+
+
+@pytest.mark.parametrize("sign", ["tanh", "sat", "exact"])
+def test_engine_kernel_is_the_python_curve(sign: str) -> None:
+    from nestedctl.engine import _friction, bump_table
+
+    m = Stribeck(Fc=0.2, Fs=0.55, vs=0.1, delta=3.0, sigma=1.2, sign=sign, v_eps=2e-3, dv=8e-3)  # type: ignore[arg-type]
+    code, p = m.kernel(1.3)
+    tv = np.zeros(2)
+    bt, bm = bump_table(m.delta)
+    v = np.concatenate([np.linspace(-0.5, 0.5, 1001), np.linspace(-0.02, 0.02, 401)])
+    kernel = np.array([_friction(code, p, tv, tv, 0, bt, bm, x, 0.0, 0.0)[0] for x in v])
+    np.testing.assert_allclose(kernel, m.force(v, 1.3), rtol=0, atol=1e-9)
+
+
+def test_sat_sign_holds_a_cart_below_the_static_level_on_its_ramp() -> None:
+    # inside the ramp the friction is the linear force level v / dv + sigma v: a push below the
+    # static level settles at the velocity where that balances it (a heavily damped plant)
+    m = Stribeck(Fc=0.5, Fs=0.5, vs=0.05, sign="sat", dv=1e-2, sigma=0.0)
+    v = _cart_at_rest(m, 0.3, duration=1.0, step=1e-4)
+    assert v == pytest.approx(0.3 / 0.5 * 1e-2, rel=1e-6)
+
+
+def test_sat_sign_refuses_a_step_too_large_for_its_ramp() -> None:
+    runs = [Run("standard", standard_design(), 1.3, 1.3, Stribeck(sign="sat", dv=1e-4), 0.5, 0.05, 1e-3, 8.0, 3.0)]
+    with pytest.raises(SimulationError, match=r"step 0.001 s is too large for this model"):
+        simulate(runs)
+
+
 def _table2_runs(friction: Stribeck, step: float) -> list[Run]:
     std, nd = standard_design(), nested_design()
     return [Run(s, std if s == "standard" else nd, 1.3, 1.3, friction, f, 0.05, step,
@@ -116,8 +153,10 @@ def test_karnopp_runs_close_to_the_smooth_sign() -> None:
 
 @pytest.mark.parametrize("model", [Stribeck(Fc=0.3, Fs=0.5, vs=0.05, delta=2.0, v_eps=1e-3, sigma=1.3),
                                    Stribeck(), Stribeck(Fc=0.0, Fs=0.6, vs=0.01, delta=1.0, v_eps=2e-3),
-                                   Stribeck(Fc=0.1, Fs=0.6, vs=0.1, delta=0.7, v_eps=1e-3)],
-                         ids=["delta2", "default", "delta1", "delta0.7"])
+                                   Stribeck(Fc=0.1, Fs=0.6, vs=0.1, delta=0.7, v_eps=1e-3),
+                                   Stribeck(Fc=0.35, Fs=0.59, vs=0.12, delta=7.9, sigma=0.42, sign="sat", dv=0.011),
+                                   Stribeck(Fc=0.1, Fs=0.6, vs=0.1, delta=0.7, sign="sat", dv=2e-3)],
+                         ids=["delta2", "default", "delta1", "delta0.7", "sat", "sat-delta0.7"])
 def test_stiffness_bounds_the_steepest_slope_closely(model: Stribeck) -> None:
     v = np.linspace(-0.5, 0.5, 2_000_001)
     f = model.force(v, 1.3)
@@ -140,7 +179,7 @@ def test_lugre_refuses_too_large_a_step() -> None:
         ("stribeck", {"Fc": -0.1}, "plant.friction.Fc: -0.1 must be >= 0 (friction coefficients are not negative)"),
         ("stribeck", {"Fc": 0.5, "Fs": 0.3}, "plant.friction.Fs: 0.3 must be >= Fc (0.5)"),
         ("stribeck", {"vs": 0.0}, "plant.friction.vs: 0.0 must be > 0"),
-        ("stribeck", {"sign": "abs"}, "plant.friction.sign: 'abs' must be one of tanh, karnopp, exact"),
+        ("stribeck", {"sign": "abs"}, "plant.friction.sign: 'abs' must be one of tanh, karnopp, exact, sat"),
         ("coulomb-viscous", {"sigma": -1.0}, "plant.friction.sigma: -1.0 must be >= 0"),
         ("viscous", {"alpha": -1.3}, "plant.friction.alpha: -1.3 must be >= 0"),
         ("lugre", {"sigma0": 0.0}, "plant.friction.sigma0: 0.0 must be > 0"),

@@ -2,8 +2,9 @@
 
 The paper's Fig. 3 friction curve is only a picture; configs/table2.yaml carries a curve
 fitted to Table II (see the config and README). These tests check the paper's headline
-claims and the agreement floor on the CSVs the sweep writes, and that the fresh run equals
-the committed results/table2/runs.csv.
+claims and the agreement bounds on the CSVs the sweep writes (every F within 2 points, the
+nested F within 0.15 points up to 1.5 Hz, every P within 0.4 mm), that the fresh run equals
+the committed results/table2/runs.csv, and that halving the step changes nothing that matters.
 """
 
 from __future__ import annotations
@@ -21,9 +22,10 @@ COMMITTED = ROOT / "results" / "table2"
 PAPER = ROOT / "nestedctl" / "data" / "table2.csv"
 NESTED = ("nested_measured", "nested_observer", "nested_reduced")
 THRESHOLD = 95.0
-F_FLOOR = 0.25  # points, nested variants, f <= 1 Hz
-P_FLOOR = 0.4  # mm, nested variants, every frequency
-STEP_HALVING_F = 0.05  # points
+F_BOUND = 2.0  # points, every system, every frequency
+F_NESTED_BOUND = 0.15  # points, nested variants, f <= 1.5 Hz
+P_BOUND = 0.4  # mm, nested variants (the paper gives no P for the standard system), every frequency
+STEP_HALVING = 1e-3  # points of F and mm of P
 PRINTED = 1e-4  # runs.csv prints F and P with 4 decimals: one unit of the last digit
 
 
@@ -75,15 +77,26 @@ def test_claim_5_reduced_observer_cuts_the_peak_error_at_0_2_hz(table: pd.DataFr
     assert row["P_nested_reduced_mm"] <= 0.65 * row["P_nested_measured_mm"]
 
 
-@pytest.mark.parametrize("system", NESTED)
-def test_floor_against_the_paper(table: pd.DataFrame, system: str) -> None:
-    paper = pd.read_csv(PAPER).sort_values("freq_hz").reset_index(drop=True)
+def _paper() -> pd.DataFrame:
+    return pd.read_csv(PAPER).sort_values("freq_hz").reset_index(drop=True)
+
+
+@pytest.mark.parametrize("system", ("standard", *NESTED))
+def test_every_f_cell_is_within_two_points_of_the_paper(table: pd.DataFrame, system: str) -> None:
+    paper = _paper()
     assert list(paper["freq_hz"]) == list(table["freq_hz"])
-    low = paper["freq_hz"] <= 1.0
+    dF = (table[f"F_{system}"] - paper[f"F_{system}"]).abs()
+    assert dF.max() <= F_BOUND
+
+
+@pytest.mark.parametrize("system", NESTED)
+def test_nested_cells_are_close_to_the_paper(table: pd.DataFrame, system: str) -> None:
+    paper = _paper()
+    low = paper["freq_hz"] <= 1.5
     dF = (table[f"F_{system}"] - paper[f"F_{system}"]).abs()
     dP = (table[f"P_{system}_mm"] - paper[f"P_{system}_mm"]).abs()
-    assert dF[low].max() <= F_FLOOR
-    assert dP.max() <= P_FLOOR
+    assert dF[low].max() <= F_NESTED_BOUND
+    assert dP.max() <= P_BOUND
 
 
 def test_comparison_files_say_what_holds(sweep: Path) -> None:
@@ -114,5 +127,18 @@ def test_table_is_converged_in_the_step(table: pd.DataFrame, tmp_path: Path) -> 
     code, _, err = run_cli("sweep", str(cfg), "--out", str(tmp_path / "half"), "-q")
     assert code == 0, err
     half = pd.read_csv(tmp_path / "half" / "table.csv").sort_values("freq_hz").reset_index(drop=True)
-    for col in [c for c in table.columns if c.startswith("F_")]:
-        assert (half[col] - table[col]).abs().max() <= STEP_HALVING_F, col
+    for col in [c for c in table.columns if c.startswith(("F_", "P_"))]:
+        assert (half[col] - table[col]).abs().max() <= STEP_HALVING, col
+
+
+def test_the_sharp_crossing_curve_misses_the_standard_system_above_1_hz(tmp_path: Path) -> None:
+    # the shipped alternative (configs/table2-sharp.yaml): the nested variants still match, the
+    # standard system collapses at 1.5 and 2 Hz -- the reason the default has a soft crossing
+    code, _, err = run_cli("sweep", str(ROOT / "configs" / "table2-sharp.yaml"), "--out", str(tmp_path / "s"), "-q")
+    assert code == 0, err
+    t = pd.read_csv(tmp_path / "s" / "table.csv").sort_values("freq_hz").reset_index(drop=True)
+    paper = _paper()
+    d = t["F_standard"] - paper["F_standard"]
+    assert d.iloc[-2:].max() < -5.0  # 1.5 and 2 Hz: 9 and 29 points short
+    nested = [f"F_{s}" for s in NESTED]
+    assert (t[nested] - paper[nested]).abs()[paper["freq_hz"] <= 1.5].max().max() <= F_NESTED_BOUND
