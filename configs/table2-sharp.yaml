@@ -1,30 +1,29 @@
-# The paper's Table II with the previous, sharp-crossing friction curve (kept for comparison;
-# the default is configs/table2.yaml). With this curve the nested variants match within 0.09
+# The paper's Table II with the previous, sharp-crossing friction curve, kept for comparison
+# (the default is configs/table2.yaml). With this curve the nested variants match within 0.09
 # points up to 1.5 Hz, but the standard system falls to 27.9 % at 1.5 Hz and 5.5 % at 2 Hz
 # (the paper: 37.1 and 34.8): the cart sticks at the sharp crossing. See the README.
 #
-# The friction curve. The paper gives its Fig. 3 curve only as a picture ("spanning about +-1 N
-# over +-0.5 m/s"; "it is not important that the curve is the right model of friction"), so the
-# numbers below were FITTED to the paper's Table II itself:
+# The numbers below were fitted to Table II, leaving out the two cells where the paper's F is
+# below 50 % (the standard system at 1.5 and 2 Hz) and with the F scale uncapped:
 #
-#   nestedctl fit-friction configs/table2-sharp.yaml --against table2 --params Fc,Fs,vs,sigma,delta --min-f 50
+#   nestedctl fit-friction configs/table2-sharp.yaml --against table2 --params Fc,Fs,vs,sigma,delta \
+#       --min-f 50 --f-max 100
 #
-# started from Fc 0.3, Fs 0.5, vs 0.05, sigma 1.3, delta 2 (and, separately, from another
-# fitted curve; as written above, Fc starts from 0.001): the least-squares runs end at Fc ~ 1e-7, Fs 0.5732, vs 0.1466,
-# sigma 1.308, delta 3.140, rounded here to 3 significant figures (Fc to 0). The fit weights
-# each F by its shortfall from 100 % and each P by 0.2 mm, and leaves out the two cells where
-# the paper's F is below 50 % (the standard system at 1.5 and 2 Hz). The sign is the smooth
-# tanh(v / v_eps) with v_eps = 1e-3 m/s (not fitted; results are within about 0.07 points of
-# the sharp-sign limit). These are the Stribeck model's defaults (nestedctl.friction.FIG3).
-# Fitted over all 42 cells instead (no --min-f) the sharp curve does not get the standard
-# system right either: sigma rises to 3.4, F at 2 Hz reaches only 14.6 and F at 0.5 Hz falls
-# below 95 % (the first claim fails).
+# Run as written (Fc starts from 0.001) it ends at Fc 8e-11, Fs 0.5732, vs 0.1466, sigma 1.310,
+# delta 3.139 (cost 1.504); from Fc 0.3, Fs 0.5, vs 0.05, sigma 1.3, delta 2 it ends at the same
+# curve. Rounded to 3 significant figures (Fc to 0). The sign is the smooth tanh(v / v_eps)
+# with v_eps = 1e-3 m/s, a numerical regularization (not fitted; results are within about
+# 0.07 points of the sharp-sign limit). These are the Stribeck model's defaults
+# (nestedctl.friction.FIG3). Fitted over all 42 cells instead (no --min-f, F scale capped at
+# 1 point) a sharp curve does not get the standard system right either: sigma rises to 3.4,
+# F at 2 Hz reaches only 14.6 % and F at 0.5 Hz falls below 95 % (the first claim fails).
 name: table2-sharp
 description: >-
-  The previous, sharp-crossing curve (tanh, v_eps = 1 mm/s), kept for comparison. Reproduction of Table II of Vaccaro (ACC 2012): figure of merit F (%) and peak error P (mm)
+  Table II of Vaccaro (ACC 2012) with the previous, sharp-crossing friction curve (tanh,
+  v_eps = 1 mm/s), kept for comparison: figure of merit F (%) and peak error P (mm)
   of the standard and nested tracking systems, reference 0.05 sin(2 pi f t), with nonlinear
   friction. The paper's Fig. 3 curve is only a picture: the Stribeck curve used here was
-  fitted to this very table (configs/table2.yaml says how), so close agreement shows that one
+  fitted to this very table (this config's comments say how), so close agreement shows that one
   plausible curve reproduces the table, not the paper's curve itself.
 plant:
   alpha: 1.3

@@ -103,11 +103,13 @@ class Viscous:
         return np.asarray(v, dtype=float) * self.viscous(plant_alpha)
 
 
-#: The default curve, standing in for the paper's Fig. 3 (given there only as a picture):
-#: fitted to the paper's Table II with ``nestedctl fit-friction configs/table2.yaml
-#: --against table2 --params Fc,Fs,vs,sigma,delta`` (from Fc 0.3, Fs 0.5, vs 0.05, sigma 1.3,
-#: delta 2, and again from a second start: both reach Fc ~ 1e-7, Fs 0.5732, vs 0.1466,
-#: sigma 1.308, delta 3.140), rounded to 3 significant figures (Fc to 0). See README.
+#: The default curve, the sharp-crossing stand-in for the paper's Fig. 3 (given there only as
+#: a picture), with the default tanh sign at v_eps = 1e-3: fitted to the paper's Table II less
+#: its two cells below 50 % with ``nestedctl fit-friction configs/table2-sharp.yaml --against
+#: table2 --params Fc,Fs,vs,sigma,delta --min-f 50 --f-max 100`` (Fc ~ 1e-10, Fs 0.5732,
+#: vs 0.1466, sigma 1.310, delta 3.139), rounded to 3 significant figures (Fc to 0). It misses
+#: the standard system at 1.5 and 2 Hz; configs/table2.yaml reproduces all of Table II with a
+#: saturated-linear crossing (``sign="sat"``, ``dv`` 1.08 cm/s) instead. See README.
 FIG3 = {"Fc": 0.0, "Fs": 0.573, "vs": 0.147, "sigma": 1.31, "delta": 3.14}
 
 
