@@ -24,7 +24,9 @@ What is fitted, and on which scale:
 * the crossing width of the sign, when asked for: ``v_eps`` with ``sign: tanh``, ``dv`` with
   ``sign: sat``;
 * for ``table`` friction, ``F``: the forces at the table's own velocity points (the grid is
-  the spec's ``v``), on a linear scale in units of the largest starting ``|F|``.
+  the spec's ``v``), on a linear scale in units of the largest starting ``|F|``. A table that
+  starts odd (a grid symmetric about 0, ``F(-v) = -F(v)``) stays odd: only the forces at
+  ``v > 0`` are fitted, each mirrored.
 
 Each Jacobian is one batched simulation of all the perturbed parameter sets together
 (forward differences of :data:`FD_STEP`).
@@ -42,7 +44,7 @@ import pandas as pd
 from scipy import optimize
 
 from nestedctl.errors import ConfigError, SimulationError
-from nestedctl.friction import PARAMETERS, Stribeck, make_model
+from nestedctl.friction import PARAMETERS, Stribeck, Table, make_model
 from nestedctl.simulate import Run, simulate
 from nestedctl.spec import Spec, build_runs
 
@@ -152,6 +154,13 @@ def _simulate_batches(batches: Sequence[list[Run] | None], values: Callable[[Seq
     return out
 
 
+def _is_odd(v: Sequence[float], f: Sequence[float]) -> bool:
+    """Whether a table's grid is symmetric about 0 and its forces odd (to within 1e-12)."""
+    n = len(v)
+    tol = 1e-12 * max(max(abs(x) for x in v), max(abs(x) for x in f), 1e-300)
+    return all(abs(v[i] + v[n - 1 - i]) <= tol and abs(f[i] + f[n - 1 - i]) <= tol for i in range(n))
+
+
 def _targets(spec: Spec, table: pd.DataFrame, min_f: float) -> list[tuple[str, str, float, float]]:
     cells = []
     for system in spec.systems:
@@ -183,17 +192,24 @@ def fit_friction(spec: Spec, table: pd.DataFrame, params: Sequence[str] | None =
     base = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
     default = make_model(spec.friction_model, base, "plant.friction")
     notes: list[str] = []
+    odd = False
     # the fitted coordinates: (label, parameter, index in a table or -1, log scale?, unit)
     coords: list[tuple[str, str, int, bool, float]] = []
     initial: dict[str, float] = {}
     for n in names:
         v = getattr(default, n)
-        if n == "F":
+        if n == "F" and isinstance(default, Table):
             forces = [float(x) for x in v]
             unit = max((abs(x) for x in forces), default=0.0) or 1.0
+            odd = _is_odd(default.v, forces)
+            if odd:
+                notes.append(f"plant.friction.F: the table is odd (F(-v) = -F(v) on a symmetric grid), so only "
+                             f"its {sum(x > 0 for x in default.v)} forces at v > 0 are fitted "
+                             f"and the curve stays odd")
             for i, fi in enumerate(forces):
-                coords.append((f"F[{i}]", "F", i, False, unit))
-                initial[f"F[{i}]"] = fi
+                if not odd or default.v[i] > 0:
+                    coords.append((f"F[{i}]", "F", i, False, unit))
+                    initial[f"F[{i}]"] = fi
             continue
         start = float(point["plant.alpha"] if v is None else v)
         if start <= 0:
@@ -214,6 +230,8 @@ def fit_friction(spec: Spec, table: pd.DataFrame, params: Sequence[str] | None =
         for (_, n, i, log, unit), xi in zip(coords, x, strict=True):
             if i >= 0:
                 forces[i] = float(xi * unit)
+                if odd:
+                    forces[len(forces) - 1 - i] = -forces[i]
             else:
                 kw[n] = float(math.exp(xi)) if log else float(xi * unit)
         if "F" in names:

@@ -92,24 +92,44 @@ def test_a_spec_with_nothing_to_fit_by_default_gets_one_line(tmp_path: Path) -> 
     assert not (tmp_path / "o").exists()
 
 
-def test_a_table_is_fitted_on_its_own_velocity_grid(tmp_path: Path) -> None:
-    # target: our own simulation with a table; the fit starts from the same grid scaled by 0.8
-    truth_f = "-1.0, -0.55, 0.0, 0.55, 1.0"
-    truth = parse_spec(__import__("yaml").safe_load(TABLE_SPEC % truth_f))
+def _table_target(tmp_path: Path, forces: str) -> Path:
+    truth = parse_spec(__import__("yaml").safe_load(TABLE_SPEC % forces))
     paper_layout(results_frame(simulate(build_runs(truth)))).to_csv(tmp_path / "target.csv", index=False)
+    return tmp_path / "target.csv"
+
+
+def test_an_odd_table_is_fitted_on_its_own_velocity_grid_and_stays_odd(tmp_path: Path) -> None:
+    # target: our own simulation with a table; the fit starts from the same grid scaled by 0.8
+    target = _table_target(tmp_path, "-1.0, -0.55, 0.0, 0.55, 1.0")
     (tmp_path / "start.yaml").write_text(TABLE_SPEC % "-0.8, -0.44, 0.0, 0.44, 0.8")
     out = tmp_path / "fit"
-    code, stdout, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--against", str(tmp_path / "target.csv"),
+    code, stdout, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--against", str(target),
                                 "--params", "F", "--out", str(out))
     assert code == 0, err
+    assert ("note: plant.friction.F: the table is odd (F(-v) = -F(v) on a symmetric grid), so only its 2 forces "
+            "at v > 0 are fitted and the curve stays odd") in err
     fit = json.loads((out / "fit.json").read_text())
-    assert list(fit["fitted"]) == [f"F[{i}]" for i in range(5)]
-    assert fit["initial"]["F[1]"] == -0.44
+    assert list(fit["fitted"]) == ["F[3]", "F[4]"]
+    assert fit["initial"] == {"F[3]": 0.44, "F[4]": 0.8}
+    assert fit["fitted"]["F[3]"] == pytest.approx(0.55, rel=1e-2)
     start_cost = float(err.splitlines()[0].split("cost ")[1].split()[0])
     assert fit["cost"] < 1e-3 * start_cost
+    snippet = next(line for line in stdout.splitlines() if line.startswith("as a spec:"))
+    forces = [float(x) for x in snippet.split("F: [")[1].split("]")[0].split(",")]
+    assert forces[2] == 0.0 and forces[0] == -forces[4] and forces[1] == -forces[3]
+
+
+def test_a_table_that_is_not_odd_has_every_force_fitted(tmp_path: Path) -> None:
+    target = _table_target(tmp_path, "-1.0, -0.55, 0.0, 0.55, 1.0")
+    (tmp_path / "start.yaml").write_text(TABLE_SPEC % "-1.0, -0.45, 0.02, 0.55, 1.0")
+    out = tmp_path / "fit"
+    code, _, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--against", str(target),
+                           "--params", "F", "--out", str(out), "-q")
+    assert code == 0, err
+    fit = json.loads((out / "fit.json").read_text())
+    assert list(fit["fitted"]) == [f"F[{i}]" for i in range(5)] and fit["initial"]["F[1]"] == -0.45
     res = pd.read_csv(out / "residuals.csv")
     assert res["difference"].abs().max() < 0.01
-    assert "as a spec: plant: {friction: {model: table, F: [" in stdout
 
 
 def test_a_zero_start_is_fitted_from_a_small_value_and_the_costs_agree(tmp_path: Path) -> None:

@@ -142,3 +142,19 @@ def test_the_sharp_crossing_curve_misses_the_standard_system_above_1_hz(tmp_path
     assert d.iloc[-2:].max() < -5.0  # 1.5 and 2 Hz: 9 and 29 points short
     nested = [f"F_{s}" for s in NESTED]
     assert (t[nested] - paper[nested]).abs()[paper["freq_hz"] <= 1.5].max().max() <= F_NESTED_BOUND
+
+
+def test_the_readme_fit_command_converges_back_to_the_config(tmp_path: Path) -> None:
+    # README "The friction curve": the fit command as written, started from the shipped values
+    import json
+
+    import yaml
+
+    code, _, err = run_cli("fit-friction", str(CONFIG), "--against", "table2", "--params", "Fs,vs,sigma,delta,dv",
+                           "--out", str(tmp_path / "fit"), "-q")
+    assert code == 0, err
+    fit = json.loads((tmp_path / "fit" / "fit.json").read_text())
+    assert fit["cells"] == 42 and fit["success"]
+    shipped = yaml.safe_load(CONFIG.read_text())["plant"]["friction"]
+    for name, value in fit["fitted"].items():
+        assert value == pytest.approx(shipped[name], rel=5e-3), name  # the config rounds to 3 figures
