@@ -275,6 +275,7 @@ def fit_friction(spec: Spec, table: pd.DataFrame, params: Sequence[str] | None =
         return r0, jac
 
     x0 = np.array([math.log(initial[c[0]]) if c[3] else initial[c[0]] / c[4] for c in coords])
+    simulate(runs_for(x0) or [])  # a start that cannot run (too stiff for the step, say) says why, first
     sol = optimize.least_squares(lambda x: both(x)[0], x0, jac=lambda x: both(x)[1], loss="soft_l1",
                                  method="trf", max_nfev=max_evals, x_scale=1.0)
     curve, first = curve_for(sol.x), curve_for(x0)

@@ -161,3 +161,13 @@ def test_min_f_leaves_out_the_cells_far_from_the_reference_model(tmp_path: Path)
     res = pd.read_csv(out / "residuals.csv")
     assert set(res["system"]) == {"nested-measured"}  # the standard system's F is below 99 % at 0.5, 1 Hz
     assert len(res) == 4
+
+
+def test_a_start_that_cannot_run_is_refused_before_fitting(tmp_path: Path) -> None:
+    (tmp_path / "s.yaml").write_text(SPEC.replace("delta: 2.0", "delta: 2.0, sign: sat, dv: 1.0e-4") % 0.5)
+    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--against", "table2", "--params", "dv",
+                           "--out", str(tmp_path / "o"))
+    assert code == 1
+    assert len(err.strip().splitlines()) == 1 and "evaluation" not in err
+    assert err.startswith("error: run 0 (standard, f = 0.5 Hz): step 0.001 s is too large for this model")
+    assert not (tmp_path / "o").exists()
