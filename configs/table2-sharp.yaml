@@ -11,7 +11,7 @@
 #
 # Run as written (Fc starts from 0.001) it ends at Fc 8e-11, Fs 0.5732, vs 0.1466, sigma 1.310,
 # delta 3.139 (cost 1.504); from Fc 0.3, Fs 0.5, vs 0.05, sigma 1.3, delta 2 it ends at the same
-# curve. Rounded to 3 significant figures (Fc to 0). The sign is the smooth tanh(v / v_eps)
+# curve (Fc 2e-7, the rest equal to 4 figures). Rounded to 3 significant figures (Fc to 0). The sign is the smooth tanh(v / v_eps)
 # with v_eps = 1e-3 m/s, a numerical regularization (not fitted; results are within about
 # 0.07 points of the sharp-sign limit). These are the Stribeck model's defaults
 # (nestedctl.friction.FIG3). Fitted over all 42 cells instead (no --min-f, F scale capped at
