@@ -504,9 +504,10 @@ FRICTION_DOCS: dict[str, str] = {
     "vs": "Stribeck velocity vs (m/s)",
     "delta": "Stribeck shape exponent delta",
     "sigma": "viscous coefficient sigma (N s/m); empty: the plant's alpha",
-    "sign": "treatment of sgn(v): tanh (smooth, scale v_eps), karnopp (stick band dv), exact",
+    "sign": "treatment of sgn(v): tanh (smooth, scale v_eps), karnopp (stick band dv), sat (linear ramp "
+            "clip(v/dv, -1, 1)), exact",
     "v_eps": "velocity scale of the tanh sign (m/s)",
-    "dv": "zero-velocity band of the Karnopp sign (m/s)",
+    "dv": "zero-velocity band of the Karnopp sign, or half-width of the sat sign's ramp (m/s)",
     "v": "velocities of the table's points (m/s), strictly increasing",
     "F": "forces of the table's points (N)",
     "file": "CSV file with columns v,F (relative to the spec's folder), instead of v and F",
