@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from collections.abc import Callable
 from enum import StrEnum
@@ -35,19 +36,36 @@ def fail(lines: list[str] | str) -> typer.Exit:
     return typer.Exit(code=1)
 
 
+#: The signals received (see main): SIGTERM raises KeyboardInterrupt like Ctrl-C.
+_received: list[int] = []
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    _received.append(signum)
+    raise KeyboardInterrupt
+
+
+def interrupted(what: str = "nothing was written (earlier results are untouched)") -> typer.Exit:
+    """Print ``error: interrupted (SIGINT); <what>``; return the exit to raise: 128 + the signal."""
+    sig = signal.Signals(_received[-1] if _received else signal.SIGINT)
+    typer.echo(f"error: interrupted ({sig.name}); {what}", err=True)
+    return typer.Exit(code=128 + sig.value)
+
+
 def handles_errors(fn: F) -> F:
-    """Turn every NestedCtlError into one line per problem and exit code 1, no traceback."""
+    """Turn every NestedCtlError into one line per problem and exit code 1, no traceback;
+    an interrupt (Ctrl-C, SIGTERM) into one line and exit code 130 (143), with every clean-up done."""
 
     @wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
-        except ConfigError as exc:
-            raise fail(exc.errors) from None
-        except NestedCtlError as exc:
-            raise fail(str(exc)) from None
         except KeyboardInterrupt:
-            raise fail("interrupted; nothing was written") from None
+            raise interrupted() from None
+        except NestedCtlError as exc:
+            if _received:  # failed because of the interrupt (e.g. its worker processes ended)
+                raise interrupted() from None
+            raise fail(exc.errors if isinstance(exc, ConfigError) else str(exc)) from None
 
     return wrapper  # type: ignore[return-value]
 
@@ -118,6 +136,23 @@ def _progress(total: int, quiet: bool, label: str) -> tuple[Callable[[int], None
     return update, lambda: bar.__exit__(None, None, None)
 
 
+def _say_when_compiling() -> None:
+    """Print a note on stderr before the first simulation compiles the engine (not when it is cached)."""
+    from nestedctl import engine
+
+    engine.on_compile = lambda: typer.echo("compiling the simulation engine (first run only; about 30 s)...",
+                                           err=True)
+
+
+def _note_jobs_cap(jobs: int | None, executor: dict[str, Any]) -> None:
+    """Say so (once, on stderr) when the local processes asked for are more than the cores."""
+    from nestedctl.parallel import cores
+
+    asked, where = (jobs, "--jobs") if jobs is not None else (executor.get("jobs"), "executor.jobs")
+    if isinstance(asked, int) and asked > cores():
+        typer.echo(f"note: {where} {asked} capped at {cores()}, the number of cores", err=True)
+
+
 def _out_folder(spec: Any, out: Path | None) -> Path:
     return out if out is not None else spec.out_dir / spec.name
 
@@ -176,6 +211,7 @@ def simulate(
     from nestedctl.simulate import simulate as run_batch
     from nestedctl.spec import build_runs, load_spec
 
+    _say_when_compiling()
     spec = load_spec(config)
     runs = build_runs(spec)
     if system is not None:
@@ -227,8 +263,14 @@ def sweep(
         raise fail(f"--jobs: {jobs} must be >= 1")
     if jobs is not None and scheduler is not None:
         raise fail("--jobs: give either --jobs or --scheduler, not both")
+    if scheduler is not None:
+        from nestedctl.parallel import check_address
+
+        check_address(scheduler)  # its form, before anything else
+    _say_when_compiling()
     spec = load_spec(config)
     folder = _out_folder(spec, out)
+    _note_jobs_cap(jobs, spec.executor if scheduler is None else {})
     update, close = _progress(spec.n_runs, quiet, f"{spec.name}: {spec.n_runs} runs")
     try:
         outcome = run_sweep(spec, folder, timeseries or spec.timeseries, progress=update, jobs=jobs,
@@ -236,11 +278,13 @@ def sweep(
     except NestedCtlError as exc:
         close()
         kept = " (earlier results there are untouched)" if folder.exists() else ""
+        if _received:  # failed because of the interrupt (e.g. its worker processes ended)
+            raise interrupted(f"nothing was written to {folder}{kept}") from None
         raise fail(f"{exc}\nnothing was written to {folder}{kept}".split("\n")) from None
     except KeyboardInterrupt:
         close()
         kept = " (earlier results there are untouched)" if folder.exists() else ""
-        raise fail(f"interrupted; nothing was written to {folder}{kept}") from None
+        raise interrupted(f"nothing was written to {folder}{kept}") from None
     close()
     if quiet:
         return
@@ -336,6 +380,7 @@ def fit_friction_cmd(
             raise fail(f"{name}: {scale:g} must be > 0")
     if max_evals < 1:
         raise fail(f"--max-evals: {max_evals} must be >= 1")
+    _say_when_compiling()
     spec = load_spec(config)
     try:
         table = load_paper_table(against)
@@ -381,7 +426,15 @@ def _root() -> None:
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point.
+
+    SIGTERM is turned into KeyboardInterrupt, as Ctrl-C is, so that every clean-up runs (a
+    half-written output folder is removed) and the command ends with one line and exit code
+    143 (130 for Ctrl-C). Signals that the caller has set to be ignored stay ignored.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(sig) in (signal.SIG_DFL, signal.default_int_handler):
+            signal.signal(sig, _on_signal)
     app(prog_name="nestedctl")
 
 

@@ -26,11 +26,19 @@ carries no integration error at all.
 The metrics are accumulated on the fly over the last two periods (trapezoidal rule, the
 partial first interval interpolated), so memory does not grow with the number of steps.
 Time series are recorded only when asked, decimated by ``rec_every``.
+
+A call integrates a slice of steps ``[k_start, k_stop)`` of every run and keeps each run's
+state in arrays (:func:`initial_state`), so that the caller can cut a long batch into calls
+of bounded wall time (and see Ctrl-C between them) with results identical to one call.
+:func:`needs_compiling` tells whether the first call will compile the kernel (about 30 s)
+or load it from numba's cache.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -42,6 +50,10 @@ CH_R, CH_Y, CH_YR, CH_U, CH_X3, CH_X3FB = range(N_CH)
 # metric accumulators per run: [int e^2, int yr^2, max|e|, max|u|] for the last and the
 # previous period
 N_ACC = 8
+# state carried between calls besides x and the reference model: the rotated (sin, cos) of the
+# reference, and the error and reference output at the last step
+N_CARRY = 4
+C_SIN, C_COS, C_E, C_YR = range(N_CARRY)
 STATUS_OK, STATUS_NONFINITE, STATUS_EXPLODED = 0, 1, 2
 EXPLODE_LIMIT = 1e6  # |state| beyond this is divergence
 TANH_SATURATES = 20.0
@@ -49,6 +61,57 @@ RESYNC = 1024  # recompute sin/cos exactly every this many steps (the rotation d
 BUMP_N = 4096  # intervals of the Stribeck-bump table
 BUMP_CUTOFF = 41.45  # exp(-41.45) = 1e-18: beyond q_max the bump is 0
 CHECK_EVERY = 16  # look for non-finite or exploding states every this many steps
+
+
+def initial_state(n_runs: int, n_rec: int) -> tuple[np.ndarray, ...]:
+    """The state of ``n_runs`` runs at t = 0, for :func:`integrate`.
+
+    Returns ``(xs, ys, carry, acc, rec, status, fail_step)``: everything at rest, the sine
+    generator at (sin, cos) = (0, 1), no metric accumulated, status OK, no failing step.
+    """
+    xs = np.zeros((n_runs, NX))
+    ys = np.zeros((n_runs, NY))
+    ys[:, NY - 1] = 1.0  # sine generator: s = 0, c = 1 at t = 0
+    carry = np.zeros((n_runs, N_CARRY))
+    carry[:, C_COS] = 1.0
+    acc = np.zeros((n_runs, N_ACC))
+    rec = np.zeros((n_runs, N_CH, n_rec))
+    status = np.full(n_runs, STATUS_OK, dtype=np.int64)
+    fail_step = np.full(n_runs, -1, dtype=np.int64)
+    return xs, ys, carry, acc, rec, status, fail_step
+
+
+def needs_compiling(kernel: Any = None) -> bool:
+    """Whether the next call of the numba ``kernel`` (default: :func:`integrate`) compiles it.
+
+    False when this process has it compiled already or numba's cache holds a fresh entry for
+    it (same source, numba version and CPU); True otherwise. Reads numba's cache index
+    (numba's internals: where they are not as expected, the answer is False, so that a note
+    based on it is never wrong).
+    """
+    kernel = integrate if kernel is None else kernel
+    try:
+        if kernel.signatures:
+            return False
+        cache = kernel._cache
+        index = cache._cache_file._load_index()
+        codegen = kernel.targetctx.codegen()
+        return not any(cache._index_key(key[0], codegen) == key for key in index)
+    except Exception:  # an unknown numba layout: say nothing rather than something wrong
+        return False
+
+
+#: Called (once per process) just before a call that will compile the kernel; the CLI sets it
+#: to print a note, the library itself prints nothing.
+on_compile: Callable[[], None] | None = None
+_announced: list[bool] = []
+
+
+def announce_compiling() -> None:
+    """Call :data:`on_compile` if it is set and the kernel is not compiled nor cached yet (once)."""
+    if on_compile is not None and not _announced and needs_compiling():
+        _announced.append(True)
+        on_compile()
 
 
 @nb.njit(cache=True, inline="always")
@@ -178,144 +241,149 @@ def integrate(M: np.ndarray, nvec: np.ndarray, urow: np.ndarray, x3row: np.ndarr
               fcode: np.ndarray, fpar: np.ndarray, tv: np.ndarray, tf: np.ndarray, tn: np.ndarray,
               phi: np.ndarray, amp: np.ndarray, omega: np.ndarray, h: np.ndarray, nsteps: np.ndarray,
               wprev: np.ndarray, wlast: np.ndarray, rec_every: int, bump: np.ndarray, bump_meta: np.ndarray,
-              bump_idx: np.ndarray, acc: np.ndarray, rec: np.ndarray, status: np.ndarray,
-              fail_step: np.ndarray) -> None:
-    """Integrate a batch of closed loops; see the module docstring for the arguments' meaning.
+              bump_idx: np.ndarray, k_start: int, k_stop: int, xs: np.ndarray, ys: np.ndarray, carry: np.ndarray,
+              acc: np.ndarray, rec: np.ndarray, status: np.ndarray, fail_step: np.ndarray) -> None:
+    """Integrate steps ``[k_start, k_stop)`` of every run of a batch; see the module docstring.
 
     Per run b: ``M[b]`` (NX, NX), ``nvec[b]``, ``urow[b]``, ``x3row[b]``, ``fbrow[b]`` (NX);
     friction ``fcode[b]``, ``fpar[b]``, table ``tv[b, :tn[b]]``, ``tf[b, :tn[b]]``; exact
     reference-model step ``phi[b]`` (NY, NY) (output = its state 0); reference amplitude and
     angular frequency; step ``h[b]`` and ``nsteps[b]``; metric windows start at ``wprev[b]``
     and ``wlast[b]`` (s); Stribeck-bump table ``bump[bump_idx[b]]`` with ``bump_meta[...]``.
-    Outputs: ``acc`` (B, N_ACC), ``rec`` (B, N_CH, n_rec), ``status`` and ``fail_step`` (B,).
+
+    The run's state is kept between calls (from :func:`initial_state`), so that a long batch
+    is integrated as a sequence of calls of bounded wall time, with the very same arithmetic
+    as in one call: ``xs`` (B, NX) the closed-loop state, ``ys`` (B, NY) the reference model
+    with its sine generator, ``carry`` (B, N_CARRY) the rotated (sin, cos) of the reference
+    and the previous error and reference output, ``acc`` (B, N_ACC) the metric accumulators,
+    ``rec`` (B, N_CH, n_rec) the recorded series, ``status`` and ``fail_step`` (B,). A run
+    that has failed, or has done its ``nsteps[b]``, is left as it is.
     """
     nb_runs = M.shape[0]
     n_rec = rec.shape[2]
     for b in nb.prange(nb_runs):
-        Mb = M[b]
-        nv = nvec[b]
-        code = fcode[b]
-        p = fpar[b]
-        tvb = tv[b]
-        tfb = tf[b]
-        tnb = tn[b]
-        ph = phi[b]
-        A = amp[b]
-        w = omega[b]
-        hb = h[b]
-        btb = bump[bump_idx[b]]
-        bmb = bump_meta[bump_idx[b]]
-        x = np.zeros(NX)
-        xt = np.zeros(NX)
-        k1 = np.zeros(NX)
-        k2 = np.zeros(NX)
-        k3 = np.zeros(NX)
-        k4 = np.zeros(NX)
-        rows = np.zeros(NX * NX, dtype=np.int64)
-        cols = np.zeros(NX * NX, dtype=np.int64)
-        vals = np.zeros(NX * NX)
-        nnz = 0
-        nx = 2 if code != 3 else NX  # states in use: up to the last nonzero of M (LuGre: all)
-        for i in range(NX):
-            for j in range(NX):
-                if Mb[i, j] != 0.0:
-                    rows[nnz] = i
-                    cols[nnz] = j
-                    vals[nnz] = Mb[i, j]
-                    nnz += 1
-                    nx = max(nx, i + 1, j + 1)
-            if nv[i] != 0.0:
-                nx = max(nx, i + 1)
-        w_first = wprev[b]
-        yrs = np.zeros(NY)
-        yrn = np.zeros(NY)
-        yrs[NY - 1] = 1.0  # sine generator: s = 0, c = 1 at t = 0
-        # r(t) = A sin(w t) at the stage times by rotation (exact sin/cos every RESYNC steps)
-        sh = math.sin(0.5 * w * hb)
-        chh = math.cos(0.5 * w * hb)
-        s0 = 0.0
-        c0 = 1.0
-        e_prev = 0.0
-        yr_prev = 0.0
-        for i in range(N_ACC):
-            acc[b, i] = 0.0
-        status[b] = STATUS_OK
-        fail_step[b] = -1
-        if n_rec > 0:
-            for c in range(N_CH):
-                rec[b, c, 0] = 0.0
-        for k in range(nsteps[b]):
-            t0 = k * hb
-            t1 = (k + 1) * hb
-            if k % RESYNC == 0:
-                s0 = math.sin(w * t0)
-                c0 = math.cos(w * t0)
-            s_h = s0 * chh + c0 * sh
-            c_h = c0 * chh - s0 * sh
-            s1 = s_h * chh + c_h * sh
-            c1 = c_h * chh - s_h * sh
-            r0 = A * s0
-            rh = A * s_h
-            r1 = A * s1
-            s0 = s1
-            c0 = c1
-            _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, x, r0, k1)
-            for i in range(nx):
-                xt[i] = x[i] + 0.5 * hb * k1[i]
-            _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, rh, k2)
-            for i in range(nx):
-                xt[i] = x[i] + 0.5 * hb * k2[i]
-            _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, rh, k3)
-            for i in range(nx):
-                xt[i] = x[i] + hb * k3[i]
-            _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, r1, k4)
-            for i in range(nx):
-                x[i] += hb / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-            if k % CHECK_EVERY == 0 or k == nsteps[b] - 1:
-                bad = False
+        k_end = min(k_stop, nsteps[b])
+        if status[b] == STATUS_OK and k_start < k_end:
+            Mb = M[b]
+            nv = nvec[b]
+            code = fcode[b]
+            p = fpar[b]
+            tvb = tv[b]
+            tfb = tf[b]
+            tnb = tn[b]
+            ph = phi[b]
+            A = amp[b]
+            w = omega[b]
+            hb = h[b]
+            btb = bump[bump_idx[b]]
+            bmb = bump_meta[bump_idx[b]]
+            x = xs[b]
+            yrs = ys[b]
+            xt = np.zeros(NX)
+            k1 = np.zeros(NX)
+            k2 = np.zeros(NX)
+            k3 = np.zeros(NX)
+            k4 = np.zeros(NX)
+            yrn = np.zeros(NY)
+            rows = np.zeros(NX * NX, dtype=np.int64)
+            cols = np.zeros(NX * NX, dtype=np.int64)
+            vals = np.zeros(NX * NX)
+            nnz = 0
+            nx = 2 if code != 3 else NX  # states in use: up to the last nonzero of M (LuGre: all)
+            for i in range(NX):
+                for j in range(NX):
+                    if Mb[i, j] != 0.0:
+                        rows[nnz] = i
+                        cols[nnz] = j
+                        vals[nnz] = Mb[i, j]
+                        nnz += 1
+                        nx = max(nx, i + 1, j + 1)
+                if nv[i] != 0.0:
+                    nx = max(nx, i + 1)
+            w_first = wprev[b]
+            # r(t) = A sin(w t) at the stage times by rotation (exact sin/cos every RESYNC steps)
+            sh = math.sin(0.5 * w * hb)
+            chh = math.cos(0.5 * w * hb)
+            s0 = carry[b, C_SIN]
+            c0 = carry[b, C_COS]
+            e_prev = carry[b, C_E]
+            yr_prev = carry[b, C_YR]
+            for k in range(k_start, k_end):
+                t0 = k * hb
+                t1 = (k + 1) * hb
+                if k % RESYNC == 0:
+                    s0 = math.sin(w * t0)
+                    c0 = math.cos(w * t0)
+                s_h = s0 * chh + c0 * sh
+                c_h = c0 * chh - s0 * sh
+                s1 = s_h * chh + c_h * sh
+                c1 = c_h * chh - s_h * sh
+                r0 = A * s0
+                rh = A * s_h
+                r1 = A * s1
+                s0 = s1
+                c0 = c1
+                _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, x, r0, k1)
                 for i in range(nx):
-                    if not math.isfinite(x[i]):
-                        status[b] = STATUS_NONFINITE
-                        bad = True
-                    elif abs(x[i]) > EXPLODE_LIMIT:
-                        status[b] = STATUS_EXPLODED
-                        bad = True
-                if bad:
-                    fail_step[b] = k + 1
-                    break
-            # exact reference model step; the sine generator (last two states) is rotated exactly
-            for i in range(NY - 2):
-                acc_y = 0.0
-                for j in range(NY):
-                    acc_y += ph[i, j] * yrs[j]
-                yrn[i] = acc_y
-            for i in range(NY - 2):
-                yrs[i] = yrn[i]
-            yrs[NY - 2] = s1
-            yrs[NY - 1] = c1
-            yr1 = yrs[0]
-            e1 = yr1 - x[0]
-            recording = n_rec > 0 and (k + 1) % rec_every == 0
-            u1 = 0.0
-            if t1 > w_first or recording:
+                    xt[i] = x[i] + 0.5 * hb * k1[i]
+                _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, rh, k2)
                 for i in range(nx):
-                    u1 += urow[b, i] * x[i]
-            if t1 > w_first:
-                _accumulate(acc[b], 0, t0, t1, wlast[b], np.inf, e_prev, e1, yr_prev, yr1, u1)
-                _accumulate(acc[b], 4, t0, t1, w_first, wlast[b], e_prev, e1, yr_prev, yr1, u1)
-            e_prev = e1
-            yr_prev = yr1
-            if recording:
-                j = (k + 1) // rec_every
-                if j < n_rec:
-                    x3 = 0.0
-                    fb = 0.0
+                    xt[i] = x[i] + 0.5 * hb * k2[i]
+                _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, rh, k3)
+                for i in range(nx):
+                    xt[i] = x[i] + hb * k3[i]
+                _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, r1, k4)
+                for i in range(nx):
+                    x[i] += hb / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                if k % CHECK_EVERY == 0 or k == nsteps[b] - 1:
+                    bad = False
                     for i in range(nx):
-                        x3 += x3row[b, i] * x[i]
-                        fb += fbrow[b, i] * x[i]
-                    rec[b, CH_R, j] = r1
-                    rec[b, CH_Y, j] = x[0]
-                    rec[b, CH_YR, j] = yr1
-                    rec[b, CH_U, j] = u1
-                    rec[b, CH_X3, j] = x3
-                    rec[b, CH_X3FB, j] = fb
+                        if not math.isfinite(x[i]):
+                            status[b] = STATUS_NONFINITE
+                            bad = True
+                        elif abs(x[i]) > EXPLODE_LIMIT:
+                            status[b] = STATUS_EXPLODED
+                            bad = True
+                    if bad:
+                        fail_step[b] = k + 1
+                        break
+                # exact reference model step; the sine generator (last two states) is rotated exactly
+                for i in range(NY - 2):
+                    acc_y = 0.0
+                    for j in range(NY):
+                        acc_y += ph[i, j] * yrs[j]
+                    yrn[i] = acc_y
+                for i in range(NY - 2):
+                    yrs[i] = yrn[i]
+                yrs[NY - 2] = s1
+                yrs[NY - 1] = c1
+                yr1 = yrs[0]
+                e1 = yr1 - x[0]
+                recording = n_rec > 0 and (k + 1) % rec_every == 0
+                u1 = 0.0
+                if t1 > w_first or recording:
+                    for i in range(nx):
+                        u1 += urow[b, i] * x[i]
+                if t1 > w_first:
+                    _accumulate(acc[b], 0, t0, t1, wlast[b], np.inf, e_prev, e1, yr_prev, yr1, u1)
+                    _accumulate(acc[b], 4, t0, t1, w_first, wlast[b], e_prev, e1, yr_prev, yr1, u1)
+                e_prev = e1
+                yr_prev = yr1
+                if recording:
+                    j = (k + 1) // rec_every
+                    if j < n_rec:
+                        x3 = 0.0
+                        fb = 0.0
+                        for i in range(nx):
+                            x3 += x3row[b, i] * x[i]
+                            fb += fbrow[b, i] * x[i]
+                        rec[b, CH_R, j] = r1
+                        rec[b, CH_Y, j] = x[0]
+                        rec[b, CH_YR, j] = yr1
+                        rec[b, CH_U, j] = u1
+                        rec[b, CH_X3, j] = x3
+                        rec[b, CH_X3FB, j] = fb
+            carry[b, C_SIN] = s0
+            carry[b, C_COS] = c0
+            carry[b, C_E] = e_prev
+            carry[b, C_YR] = yr_prev

@@ -3,20 +3,37 @@
 Every run is independent of the others (nothing in a run depends on which batch it is in),
 so splitting the work changes no figure: the results are identical however it is split.
 Runs are cut into contiguous batches; results come back in the order of the runs.
+
+Local processes: never more than the cores (:func:`cores`) nor the batches. The workers
+ignore Ctrl-C; the main process, on Ctrl-C or SIGTERM (the CLI turns SIGTERM into
+KeyboardInterrupt), terminates them and returns at once, so that no worker is left behind.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import re
+import signal
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 
+from nestedctl import engine
 from nestedctl.errors import NestedCtlError
 from nestedctl.simulate import CHUNK, Run, RunResult, simulate
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_TIMEOUT = 5.0
+#: Seconds between looks at the workers' results (the main process sees signals at least this often).
+POLL = 0.2
+#: Seconds to wait for a terminated worker to go before killing it.
+STOP_GRACE = 2.0
+#: A Dask scheduler address: tcp://, tls:// or ws(s):// followed by host:port, host:port, or inproc://.
+ADDRESS = re.compile(r"^(?:(?:tcp|tls|wss?)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):[0-9]{1,5}/?$"
+                     r"|^inproc://\S+$")
 
 
 class ExecutorError(NestedCtlError, RuntimeError):
@@ -28,10 +45,35 @@ def _batches(runs: Sequence[Run], n: int) -> list[list[Run]]:
     return [list(runs[i:i + size]) for i in range(0, len(runs), size)]
 
 
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def _init_worker() -> None:
     import numba
 
+    # Ctrl-C (to the whole process group from a terminal) is for the main process, which
+    # stops the workers; SIGTERM, from it, ends a worker at once even inside the compiled loop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     numba.set_num_threads(1)  # one process per core; no threads inside
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Terminate the pool's workers, shut it down without waiting, and reap them."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        p.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.join(STOP_GRACE)
+        if p.is_alive():
+            p.kill()
+            p.join(STOP_GRACE)
 
 
 def _simulate_batch(batch: list[Run], record_every: int | None) -> list[RunResult]:
@@ -44,20 +86,54 @@ def execute(runs: Sequence[Run], jobs: int = 1, scheduler: str | None = None, re
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ExecutorError(f"--jobs: {jobs!r} must be a whole number >= 1")
     if scheduler is not None:
+        check_address(scheduler)
         return _dask(runs, scheduler, record_every, progress)
     if jobs == 1 or len(runs) < 2:
         return simulate(runs, record_every=record_every, progress=progress)
-    batches = _batches(runs, jobs)
+    batches = _batches(runs, min(jobs, cores()))
+    if len(batches) < 2:
+        return simulate(runs, record_every=record_every, progress=progress)
+    engine.announce_compiling()  # the workers compile (or load) the kernel; the note is the main process's
     results: list[list[RunResult] | None] = [None] * len(batches)
     done = 0
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
-        futures = {pool.submit(_simulate_batch, b, record_every): i for i, b in enumerate(batches)}
-        for fut in as_completed(futures):
-            results[futures[fut]] = fut.result()
-            done += len(batches[futures[fut]])
-            if progress is not None:
-                progress(done)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, cores(), len(batches)), mp_context=get_context("spawn"),
+                               initializer=_init_worker)
+    try:
+        futures: dict[Future[list[RunResult]], int] = {pool.submit(_simulate_batch, b, record_every): i
+                                                       for i, b in enumerate(batches)}
+        pending = set(futures)
+        while pending:  # a timed wait: the main thread sees Ctrl-C and SIGTERM at least every POLL s
+            finished, pending = wait(pending, timeout=POLL, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                results[futures[fut]] = fut.result()
+                done += len(batches[futures[fut]])
+                if progress is not None:
+                    progress(done)
+    except BrokenProcessPool:
+        _stop(pool)
+        raise ExecutorError("--jobs: a worker process ended abruptly (killed, or out of memory?); "
+                            "nothing was computed") from None
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown()
     return [r for batch in results if batch is not None for r in batch]
+
+def check_address(address: str) -> None:
+    """Refuse what cannot be a Dask scheduler address, before any attempt to connect."""
+    m = ADDRESS.match(address.strip())
+    port = address.strip().rstrip("/").rsplit(":", 1)[-1]
+    if m is None or (port.isdigit() and not 0 < int(port) < 65536):
+        raise ExecutorError(f"--scheduler: {address!r} is not a scheduler address; give tcp://HOST:PORT, "
+                            "tls://HOST:PORT or HOST:PORT (e.g. tcp://10.0.0.5:8786)")
+
+
+def _abandon(client: object) -> None:
+    """Mark a client that never connected as closed (its __del__ then does nothing) and stop its loop."""
+    with contextlib.suppress(Exception):
+        client.status = "closed"  # type: ignore[attr-defined]
+    with contextlib.suppress(Exception):
+        client._loop_runner.stop()  # type: ignore[attr-defined]
 
 
 def _dask(runs: Sequence[Run], address: str, record_every: int | None,
@@ -68,11 +144,19 @@ def _dask(runs: Sequence[Run], address: str, record_every: int | None,
     except ImportError:
         raise ExecutorError("--scheduler: running on a Dask cluster needs dask.distributed: "
                             "pip install 'nestedctl[dask]'") from None
+    # a client whose connection fails would try to close itself again when collected, for
+    # twice the timeout, and print a traceback ("Exception ignored in Client.__del__"): keep
+    # hold of it and mark it closed
+    client = Client.__new__(Client)
     try:
-        client = Client(address, timeout=DASK_TIMEOUT, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
+        Client.__init__(client, address, timeout=DASK_TIMEOUT, set_as_default=False)
+    except Exception as exc:  # OSError, TimeoutError, ValueError (a bad address), TypeError (ucx:// ...)
+        _abandon(client)
         raise ExecutorError(f"--scheduler: no Dask scheduler answers at {address!r} "
                             f"within {DASK_TIMEOUT:g} s ({type(exc).__name__})") from None
+    except BaseException:
+        _abandon(client)
+        raise
     try:
         n_workers = max(1, sum(client.nthreads().values()))
         batches = _batches(runs, 4 * n_workers)

@@ -7,7 +7,9 @@ step). :func:`simulate` integrates a batch of them with the compiled fixed-step 
 
 Memory: the engine keeps per run only its state and eight metric accumulators; series
 cost ``6 * 8 bytes`` per recorded sample and are recorded only with ``record_every``.
-Batches are cut into chunks of :data:`CHUNK` runs.
+Batches are cut into chunks of :data:`CHUNK` runs, and each chunk's steps into slices of
+about :data:`SLICE_RUN_STEPS` run-steps (one call of the compiled engine each), so that an
+interrupt is seen within a fraction of a second however long the runs.
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ MIN_DURATION = 8.0
 SETTLE_FACTOR = 3.0
 CHUNK = 4096
 PROGRESS_CHUNK_MIN = 64
+#: Run-steps per call of the compiled engine (about 0.1-0.3 s of one core): a long batch is
+#: integrated in slices of this size, so that Ctrl-C and SIGTERM are seen within a fraction
+#: of a second. The results do not depend on it.
+SLICE_RUN_STEPS = 1_000_000
 #: A linearized closed-loop pole with real part above this (1/s) is unstable.
 UNSTABLE_TOL = 1e-9
 
@@ -187,7 +193,8 @@ def simulate(runs: Sequence[Run], record_every: int | None = None,
     record_every : int, optional
         Record the time series every ``record_every`` steps (``None``: metrics only).
     progress : callable, optional
-        Called with the number of runs finished after each chunk.
+        Called with the number of runs finished after each chunk, and with an estimate of it
+        (never decreasing) during a long chunk.
 
     Raises
     ------
@@ -198,16 +205,35 @@ def simulate(runs: Sequence[Run], record_every: int | None = None,
     if record_every is not None and record_every < 1:
         raise SimulationError(f"record_every: {record_every} must be >= 1")
     out: list[RunResult] = []
+    if runs:
+        engine.announce_compiling()
     # with a progress display, about 20 updates (chunks of 64 runs at least, both cores busy)
     size = CHUNK if progress is None else max(PROGRESS_CHUNK_MIN, min(CHUNK, math.ceil(len(runs) / 20)))
+    shown = [0]
+
+    def within(start: int, n: int) -> Callable[[float], None] | None:
+        """Progress inside a chunk of ``n`` runs from ``start``: the share of its steps done, as runs."""
+        if progress is None:
+            return None
+
+        def update(share: float) -> None:
+            done = start + int(share * n)
+            if done > shown[0]:
+                shown[0] = done
+                progress(done)
+
+        return update
+
     for start in range(0, len(runs), size):
-        out.extend(_simulate_chunk(runs[start:start + size], start, record_every))
+        chunk = runs[start:start + size]
+        out.extend(_simulate_chunk(chunk, start, record_every, within(start, len(chunk))))
         if progress is not None:
+            shown[0] = len(out)
             progress(len(out))
     return out
 
-
-def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None) -> list[RunResult]:
+def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
+                    progress: Callable[[float], None] | None = None) -> list[RunResult]:
     B = len(runs)
     NX, NY = engine.NX, engine.NY
     M = np.zeros((B, NX, NX))
@@ -267,12 +293,24 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None) 
                         dtype=np.int64)
     rec_every = record_every or 1
     n_rec = int(np.max(nsteps)) // rec_every + 1 if record_every else 0
-    acc = np.zeros((B, engine.N_ACC))
-    rec = np.zeros((B, engine.N_CH, n_rec))
-    status = np.zeros(B, dtype=np.int64)
-    fail = np.zeros(B, dtype=np.int64)
-    engine.integrate(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps,
-                     wprev, wlast, rec_every, bump, bump_meta, bump_idx, acc, rec, status, fail)
+    xs, ys, carry, acc, rec, status, fail = engine.initial_state(B, n_rec)
+    # the batch in slices of about SLICE_RUN_STEPS run-steps (a fraction of a second): Python
+    # sees Ctrl-C and SIGTERM between them; the state carried over makes the slicing invisible
+    total = int(nsteps.sum())
+    k0, last = 0, int(np.max(nsteps))
+    while k0 < last:
+        active = nsteps > k0
+        active &= status == engine.STATUS_OK
+        n_active = int(np.count_nonzero(active))
+        if n_active == 0:
+            break
+        k1 = min(last, k0 + max(1, SLICE_RUN_STEPS // n_active))
+        engine.integrate(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps,
+                         wprev, wlast, rec_every, bump, bump_meta, bump_idx, k0, k1, xs, ys, carry, acc, rec,
+                         status, fail)
+        k0 = k1
+        if progress is not None and k0 < last:
+            progress(int(np.minimum(nsteps, k0).sum()) / total)
     results = []
     for i, run in enumerate(runs):
         if status[i] != engine.STATUS_OK:

@@ -107,8 +107,9 @@ def test_a_failed_sweep_leaves_earlier_results_untouched(small: Path, tmp_path: 
 
     monkeypatch.setattr(experiment, "plot_versus_frequency", broken)
     code, _, err = run_cli("sweep", str(small), "--out", str(out))
-    assert code == 1
-    assert err.strip() == f"error: interrupted; nothing was written to {out} (earlier results there are untouched)"
+    assert code == 130
+    assert err.strip() == (f"error: interrupted (SIGINT); nothing was written to {out} "
+                           "(earlier results there are untouched)")
     assert (out / "runs.csv").read_bytes() == before
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
