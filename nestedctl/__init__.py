@@ -4,7 +4,8 @@ The public Python API (imported lazily, so that ``import nestedctl`` stays cheap
 
 - :class:`Spec` -- an experiment spec, built in Python or read with ``Spec.from_yaml(path)``;
 - :func:`sweep` -- run a spec, get the runs as a pandas DataFrame (files only when asked);
-- :func:`simulate` -- run a spec's runs and get their time series;
+- :func:`simulate` -- run a spec's runs and get their time series (``nestedctl.simulate`` is also
+  the batched simulator's module; calling it calls :func:`nestedctl.api.simulate`);
 - :func:`standard_design`, :func:`nested_design` -- the designs, records that carry
   python-control ``StateSpace`` objects (``reference_model``, ``plant``, ``inner_loop``,
   ``controller()``);
@@ -13,8 +14,6 @@ The public Python API (imported lazily, so that ``import nestedctl`` stays cheap
 
 from __future__ import annotations
 
-import sys
-import types
 from importlib import import_module
 from typing import TYPE_CHECKING, Any
 
@@ -45,6 +44,8 @@ __all__ = ["ConfigError", "DesignError", "NestedCtlError", "NestedDesign", "Simu
 
 
 def __getattr__(name: str) -> Any:
+    if name == "simulate":  # the module nestedctl.simulate, callable as nestedctl.api.simulate
+        return import_module("nestedctl.simulate")
     if name in _LAZY:
         return getattr(import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'nestedctl' has no attribute {name!r}")
@@ -53,19 +54,3 @@ def __getattr__(name: str) -> Any:
 def __dir__() -> list[str]:
     return sorted(__all__)
 
-
-class _Package(types.ModuleType):
-    """The package keeps ``nestedctl.simulate`` the API function.
-
-    Importing the submodule ``nestedctl.simulate`` (the batched simulator) would otherwise
-    bind the module to that name; the module stays reachable as usual, by ``from
-    nestedctl.simulate import ...`` or ``importlib.import_module("nestedctl.simulate")``.
-    """
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if name in _LAZY and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

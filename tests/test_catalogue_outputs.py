@@ -364,9 +364,9 @@ def test_a_failure_while_writing_leaves_nothing_behind(work: Path, tmp_path: Pat
     monkeypatch.setattr("nestedctl.experiment.table_markdown", broken)
     if error is KeyboardInterrupt:
         code, _, err = run_cli("sweep", "small.yaml", "--out", "res")
-        assert code == 1
-        assert err.splitlines() == ["error: interrupted; nothing was written to res (earlier results there are "
-                                    "untouched)"]
+        assert code == 130
+        assert err.splitlines() == ["error: interrupted (SIGINT); nothing was written to res (earlier results "
+                                    "there are untouched)"]
     else:
         with pytest.raises(RuntimeError, match="while writing"):
             run_cli("sweep", "small.yaml", "--out", "res")
@@ -385,7 +385,7 @@ def test_an_interrupt_while_moving_restores_the_earlier_results(work: Path, tmp_
 
     monkeypatch.setattr(Path, "rename", interrupted)
     code, _, err = run_cli("sweep", "small.yaml", "--out", "res")
-    assert code == 1 and err.startswith("error: interrupted")
+    assert code == 130 and err.startswith("error: interrupted")
     assert snapshot(tmp_path) == before
 
 
