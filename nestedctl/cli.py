@@ -54,6 +54,8 @@ def handles_errors(fn: F) -> F:
 
 OutOption = Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>]")]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar, no summary.")]
+ForceOption = Annotated[bool, typer.Option("--force", help="Run a spec beyond the work budget (2e10 run-steps, "
+                                                          "about 30 min); 'validate' prints the estimate.")]
 
 
 class OutputFormat(StrEnum):
@@ -92,7 +94,8 @@ def design(
     given = {"model.alpha": alpha, "model.beta": beta, "design.ts": ts, "design.tsv": tsv,
              "design.tso": tso, "design.tso_ratio": tso_ratio}
     overrides = {k: v for k, v in given.items() if v is not None}
-    spec = load_spec(config, overrides) if config is not None else parse_spec({}, overrides=overrides)
+    spec = load_spec(config, overrides, force=True) if config is not None else \
+        parse_spec({}, overrides=overrides, force=True)  # no simulation: the work budget does not apply
     p = design_point(spec)
     std = standard_design(p["alpha"], p["beta"], p["ts"], spec.poles)  # type: ignore[arg-type]
     nested = nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], spec.poles)  # type: ignore[arg-type]
@@ -126,14 +129,17 @@ def _out_folder(spec: Any, out: Path | None) -> Path:
 @handles_errors
 def validate(
     config: Annotated[Path, typer.Argument(help="Experiment spec (YAML).")],
+    force: ForceOption = False,
 ) -> None:
-    """Check a spec and print the resolved run list (how many runs, what varies) without running it."""
+    """Check a spec and print the resolved run list (how many runs, what varies, the estimated
+    simulation time) without running it."""
     from nestedctl.spec import build_runs, load_spec
 
-    spec = load_spec(config)
+    spec = load_spec(config, force=force)
     runs = build_runs(spec)
     typer.echo(f"{config}: valid. {len(runs)} runs = {spec.n_points} parameter point(s) x "
                f"{len(spec.systems)} system(s) x {len(spec.freqs)} frequency(ies)")
+    typer.echo(f"estimate: {spec.estimate()}")
     typer.echo(f"systems: {', '.join(spec.systems)}")
     typer.echo(f"frequencies (Hz): {', '.join(f'{f:g}' for f in spec.freqs)}")
     fr = spec.resolved()["plant"]["friction"]
@@ -166,27 +172,38 @@ def simulate(
     freq: Annotated[float | None, typer.Option(help="Simulate only this reference frequency (Hz) of the spec.")] = None,
     out: OutOption = None,
     quiet: QuietOption = False,
+    force: ForceOption = False,
 ) -> None:
     """Simulate a spec's runs with time series: a CSV and a three-panel plot (like Figs. 4, 5, 8) per run.
 
     Prints F (%) and P (mm) of each run; writes <out>/summary.csv, <out>/<run>.csv and <out>/<run>.png.
+    At most 500 runs (choose them with --system and --freq).
     """
-    from nestedctl.experiment import results_frame, write_series
+    from nestedctl.experiment import MAX_TIMESERIES_RUNS, results_frame, write_series
     from nestedctl.outputs import staged_dir, write_csv
     from nestedctl.simulate import simulate as run_batch
-    from nestedctl.spec import build_runs, load_spec
+    from nestedctl.spec import budget_errors, build_runs, count_text, load_spec, series_errors
 
-    spec = load_spec(config)
-    runs = build_runs(spec)
+    spec = load_spec(config, force=True)  # the budget is checked below, on the selected runs
+    systems, freqs = spec.systems, spec.freqs
     if system is not None:
         if system not in spec.systems:
             raise fail(f"--system: {system!r} is not among the spec's systems ({', '.join(spec.systems)})")
-        runs = [r for r in runs if r.system == system]
+        systems = (system,)
     if freq is not None:
         if not any(abs(f - freq) < 1e-9 for f in spec.freqs):
             raise fail(f"--freq: {freq:g} Hz is not among the spec's frequencies "
                        f"({', '.join(f'{f:g}' for f in spec.freqs)})")
-        runs = [r for r in runs if abs(r.freq - freq) < 1e-9]
+        freqs = tuple(f for f in spec.freqs if abs(f - freq) < 1e-9)
+    n = spec.n_points * len(systems) * len(freqs)
+    if n > MAX_TIMESERIES_RUNS:  # counted before any run is built
+        raise fail(f"simulate: the spec selects {count_text(n)} runs, which would write {count_text(2 * n + 1)} "
+                   f"files (a CSV and a plot per run; at most {MAX_TIMESERIES_RUNS} runs); choose runs with "
+                   "--system and --freq, or use 'nestedctl sweep' for F and P alone")
+    problems = series_errors(spec, freqs, systems) + ([] if force else budget_errors(spec, freqs, systems))
+    if problems:
+        raise fail(problems[:1])
+    runs = [r for r in build_runs(spec) if r.system in systems and any(abs(r.freq - f) < 1e-9 for f in freqs)]
     folder = _out_folder(spec, out)
     update, close = _progress(len(runs), quiet, "simulating")
     try:
@@ -216,18 +233,19 @@ def sweep(
                                                   "[default: the spec's executor, else 1]")] = None,
     scheduler: Annotated[str | None, typer.Option(help="Run the batches on this Dask scheduler, e.g. "
                                                        "tcp://10.0.0.5:8786 (pip install 'nestedctl[dask]').")] = None,
+    force: ForceOption = False,
 ) -> None:
     """Run every run of a spec; write runs.csv, table.csv/.md (Table II layout), merit.png, peak_error.png,
     manifest.json and, when the spec names a published table, comparison.csv/.md with the paper's claims.
     """
-    from nestedctl.experiment import run_sweep
+    from nestedctl.experiment import claims_skipped, run_sweep
     from nestedctl.spec import load_spec
 
     if jobs is not None and jobs < 1:
         raise fail(f"--jobs: {jobs} must be >= 1")
     if jobs is not None and scheduler is not None:
         raise fail("--jobs: give either --jobs or --scheduler, not both")
-    spec = load_spec(config)
+    spec = load_spec(config, force=force)
     folder = _out_folder(spec, out)
     update, close = _progress(spec.n_runs, quiet, f"{spec.name}: {spec.n_runs} runs")
     try:
@@ -254,8 +272,13 @@ def sweep(
     if outcome.unsteady:
         typer.echo(f"warning: {outcome.unsteady} run(s) are not periodic over the last two periods "
                    "(F differs by more than 0.1 point); see the steady column of runs.csv")
-    for c in outcome.claims:
-        typer.echo(f"[{'checked' if c.holds else 'FAILED'}] {c.text} ({c.detail})")
+    if outcome.claims:
+        typer.echo("the paper's claims about its Table II (the spec compares with table2 at the paper's "
+                   "frequencies):")
+        for c in outcome.claims:
+            typer.echo(f"[{c.status}] {c.text} ({c.detail})")
+    elif spec.compare is not None:
+        typer.echo(f"the paper's claims about its Table II are not checked: {claims_skipped(spec)}")
     typer.echo(f"wrote {folder}/")
 
 
@@ -278,7 +301,7 @@ def friction(
 
     if not (vmax > 0 and np.isfinite(vmax)):
         raise fail(f"--vmax: {vmax:g} must be a positive number of m/s")
-    spec = load_spec(config)
+    spec = load_spec(config, force=True)  # no simulation: the work budget does not apply
     v = np.linspace(-vmax, vmax, 2001)
     curves: list[tuple[str, np.ndarray, np.ndarray]] = []
     for point in spec.points():
@@ -317,6 +340,7 @@ def fit_friction_cmd(
                                                 "simulation).")] = 60,
     out: Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>-fit]")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the fitted parameters.")] = False,
+    force: ForceOption = False,
 ) -> None:
     """Fit the friction curve's parameters so that simulated F and P match a table (scipy least squares).
 
@@ -336,7 +360,7 @@ def fit_friction_cmd(
             raise fail(f"{name}: {scale:g} must be > 0")
     if max_evals < 1:
         raise fail(f"--max-evals: {max_evals} must be >= 1")
-    spec = load_spec(config)
+    spec = load_spec(config, force=force)
     try:
         table = load_paper_table(against)
     except ConfigError as exc:
@@ -375,8 +399,19 @@ def fit_friction_cmd(
         typer.echo(f"wrote {folder}/")
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from nestedctl import __version__
+
+        typer.echo(f"nestedctl {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
     """nestedctl: friction compensation without a friction model (Vaccaro, ACC 2012)."""
 
 

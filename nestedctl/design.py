@@ -21,8 +21,20 @@ if TYPE_CHECKING:
 
 #: Relative tolerance on achieved vs requested closed-loop poles.
 POLE_RTOL = 1e-6
-#: A controllability/observability matrix with reciprocal condition below this is singular.
+#: A controllability/observability matrix with reciprocal condition below this is singular
+#: (after scaling its columns to unit length, so that fast loops are not mistaken for singular ones).
 RANK_RCOND = 1e-10
+#: The design's numerical range, where pole placement in double precision places every pole
+#: to within POLE_RTOL (tests/test_cli_design.py::test_the_design_range_is_placed_accurately;
+#: an inner loop at twice the limit already fails): the controller loops' fastest pole (standard s3/Ts,
+#: inner s2/Tsv) at most MAX_LOOP_POLE 1/s, the observers' (s2/Tso, s1/Tso) at most
+#: MAX_OBSERVER_POLE 1/s; Ts at most MAX_SETTLING_TIME s; the model's alpha (a pole at -alpha)
+#: at most MAX_LOOP_POLE and at most MAX_ALPHA_TS / Ts (the plant's time constant 1/alpha no more
+#: than that many times shorter than the settling time).
+MAX_LOOP_POLE = 2e4
+MAX_OBSERVER_POLE = 1e6
+MAX_SETTLING_TIME = 1e5
+MAX_ALPHA_TS = 1e3
 
 #: The paper's values.
 PAPER_ALPHA = 1.3
@@ -62,8 +74,55 @@ def _check_poles_achieved(name: str, requested: ArrayLike, achieved: ArrayLike) 
 
 
 def _is_full_rank(m: Array) -> bool:
-    s = np.linalg.svd(m, compute_uv=False)
+    norms = np.linalg.norm(m, axis=0)
+    if not np.all(np.isfinite(norms)) or np.any(norms == 0.0):
+        return False
+    s = np.linalg.svd(m / norms, compute_uv=False)
     return bool(s[-1] > RANK_RCOND * s[0])
+
+
+def _fastest(order: int, settling_time: float, source: PoleSource) -> float:
+    return float(np.max(np.abs(bessel_poles(order, 1.0, source)))) / settling_time
+
+
+def design_range_problems(alpha: float, ts: float, tsv: float | None = None, tso: float | None = None,
+                          source: PoleSource = "table") -> list[tuple[str, str]]:
+    """Where a design leaves the range that pole placement handles in double precision:
+    ``(quantity, what is wrong)`` pairs, quantity one of alpha, ts, tsv, tso (empty if fine).
+    The settling times must be positive and finite (see :func:`check_settling_time`)."""
+    out: list[tuple[str, str]] = []
+    loops = [("ts", ts, 3, MAX_LOOP_POLE, "poles")] + ([("tsv", tsv, 2, MAX_LOOP_POLE, "inner-loop poles")]
+                                                         if tsv is not None else [])
+    if tso is not None:
+        loops.append(("tso", tso, 2, MAX_OBSERVER_POLE, "observer poles"))
+    for name, t, order, limit, what in loops:
+        fastest = _fastest(order, t, source)
+        if fastest > limit:
+            need = _fastest(order, 1.0, source) / limit
+            out.append((name, f"{t:g} s is too short: its {what} (up to {fastest:.3g} 1/s) are beyond the "
+                              f"{limit:g} 1/s that pole placement handles accurately in double precision "
+                              f"({name} >= {need:.2g} s)"))
+    if ts > MAX_SETTLING_TIME:
+        out.append(("ts", f"{ts:g} s is beyond the {MAX_SETTLING_TIME:g} s (about a day) the design handles in "
+                          "double precision"))
+    if alpha > MAX_LOOP_POLE:
+        out.append(("alpha", f"{alpha:g} 1/s is beyond the design's range: the model's pole at -alpha is faster "
+                             f"than the {MAX_LOOP_POLE:g} 1/s that pole placement handles accurately in double "
+                             "precision"))
+    elif alpha * ts > MAX_ALPHA_TS:
+        out.append(("alpha", f"{alpha:g} 1/s is beyond the design's range: alpha * ts = {alpha * ts:.3g}, more "
+                             f"than {MAX_ALPHA_TS:g} (the model's velocity time constant 1/alpha would be over "
+                             f"{MAX_ALPHA_TS:g} times shorter than the settling time ts, a spread pole placement "
+                             "cannot handle in double precision)"))
+    return out
+
+
+def _check_range(alpha: float, ts: float, tsv: float | None = None, tso: float | None = None,
+                 source: PoleSource = "table") -> None:
+    problems = design_range_problems(alpha, ts, tsv, tso, source)
+    if problems:
+        name, what = problems[0]
+        raise DesignError(f"{name}: {what}")
 
 
 def ctrb(a: Array, b: Array) -> Array:
@@ -98,6 +157,9 @@ def place_siso(a: Array, b: Array, poles: CArray, name: str) -> Array:
     b = np.asarray(b, dtype=float).reshape(-1, 1)
     n = a.shape[0]
     poles = np.asarray(poles, dtype=complex)
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(poles))):
+        raise DesignError(f"{name}: the design's numbers overflow double precision (the settling time or "
+                          "the model is out of range)")
     if poles.size != n:
         raise DesignError(f"{name}: {poles.size} poles requested for a system of order {n}")
     if not _is_full_rank(ctrb(a, b)):
@@ -224,6 +286,7 @@ def standard_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: fl
     """The standard tracking system of Sec. II: plant (6), poles ``s3 / Ts``."""
     ts = check_settling_time("ts", ts)
     A, b, c = plant_matrices(alpha, beta)
+    _check_range(float(alpha), ts, source=pole_source)
     return integral_tracking(A, b, c, bessel_poles(3, ts, pole_source), name="standard loop")
 
 
@@ -364,6 +427,7 @@ def nested_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: floa
     tso = tsv * PAPER_TSO_RATIO if tso is None else check_settling_time("tso", tso)
     if tso >= tsv:
         raise DesignError(f"tso: {tso:g} must be smaller than tsv ({tsv:g})")
+    _check_range(alpha, ts, tsv, tso, pole_source)
 
     s2v = bessel_poles(2, tsv, pole_source)
     inner = integral_tracking([[-alpha]], [beta], [1.0], s2v, name="inner velocity loop")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import io
 import json
 import math
 import platform
@@ -34,7 +35,7 @@ from nestedctl.outputs import (
     write_csv,
 )
 from nestedctl.simulate import Run, RunResult
-from nestedctl.spec import Spec, build_runs
+from nestedctl.spec import PAPER_FREQS, Spec, build_runs, read_text, show
 
 #: The paper's threshold for "well described by its reference model" (Sec. III).
 THRESHOLD = 95.0
@@ -83,21 +84,36 @@ def paper_layout(runs: pd.DataFrame, params: Sequence[str] = ()) -> pd.DataFrame
 
 
 def load_paper_table(name: str, base: Path | None = None) -> pd.DataFrame:
-    """A published table: ``table2`` / ``table3`` (shipped with the package) or a CSV file path."""
+    """A published table: ``table2`` / ``table3`` (shipped with the package) or a CSV file path.
+
+    A file must be a regular UTF-8 CSV file with a ``freq_hz`` column of frequencies > 0 and
+    numbers (or empty cells) elsewhere; anything else is a :class:`ConfigError` naming the cell.
+    """
     if name in PAPER_TABLES:
         with resources.files("nestedctl.data").joinpath(PAPER_TABLES[name]).open() as fh:
             return pd.read_csv(fh)
     path = Path(name)
     if not path.is_absolute() and base is not None:
         path = base / path
+    if "\0" not in name and not path.exists() and not path.is_symlink():
+        raise ConfigError(f"outputs.compare: {name!r} is neither table2, table3 nor an existing CSV file")
+    text = read_text(path, f"outputs.compare: {name!r}")
     try:
-        df = pd.read_csv(path)
-    except FileNotFoundError:
-        raise ConfigError(f"outputs.compare: {name!r} is neither table2, table3 nor an existing CSV file") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, IsADirectoryError) as exc:
+        df = pd.read_csv(io.StringIO(text))
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         raise ConfigError(f"outputs.compare: {name!r} is not a readable CSV table ({exc})") from None
     if "freq_hz" not in df.columns:
         raise ConfigError(f"outputs.compare: {name!r} needs a freq_hz column (and F_<system>, P_<system>_mm)")
+    for col in df.columns:
+        num = pd.to_numeric(df[col], errors="coerce")
+        bad = (num.isna() & df[col].notna()) | np.isinf(num.astype(float))
+        if col == "freq_hz":
+            bad |= num.isna() | (num <= 0)
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            raise ConfigError(f"outputs.compare: {name!r} line {i + 2}, column {col}: {show(df[col].iloc[i])} "
+                              + ("must be a frequency > 0 Hz" if col == "freq_hz" else "is not a number"))
+        df[col] = num.astype(float)
     return df
 
 
@@ -114,6 +130,8 @@ def comparison(ours: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
             if match.empty:
                 continue
             mine = float(match[col].iloc[0])
+            if not (math.isfinite(mine) and math.isfinite(float(prow[col]))):
+                continue  # an empty cell of the table (or a cell we do not have): nothing to compare
             rows.append({"quantity": qty, "system": system, "freq_hz": float(prow["freq_hz"]),
                          "ours": round(mine, 2), "paper": float(prow[col]),
                          "difference": round(mine - float(prow[col]), 2)})
@@ -143,18 +161,46 @@ def bandwidth_frame(runs: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
 
 @dataclass(frozen=True)
 class Claim:
+    """One of the paper's claims: ``holds`` is None when it cannot be evaluated (``detail`` says why)."""
+
     text: str
-    holds: bool
+    holds: bool | None
     detail: str
+
+    @property
+    def status(self) -> str:
+        return "cannot be evaluated" if self.holds is None else "checked" if self.holds else "FAILED"
+
+
+def claims_skipped(spec: Spec) -> str | None:
+    """Why the paper's claims about Table II do not apply to ``spec`` (None when they do): they are
+    checked only for a spec that compares with table2, at the paper's frequencies, with all four
+    systems and no swept or drawn parameter."""
+    if spec.compare != "table2":
+        return (f"the spec compares with {spec.compare}, and the claims are about Table II" if spec.compare
+                else "the spec does not compare with the paper's Table II (outputs.compare: table2)")
+    if spec.varied:
+        return f"the spec varies {', '.join(spec.varied)}, and the claims are about one plant"
+    if sorted(spec.freqs) != sorted(PAPER_FREQS):
+        return "the spec's frequencies are not the paper's (" + ", ".join(f"{f:g}" for f in PAPER_FREQS) + " Hz)"
+    if set(spec.systems) != set(ARCHITECTURES):
+        return "the spec does not simulate all four systems"
+    return None
 
 
 def paper_claims(table: pd.DataFrame) -> list[Claim]:
-    """The paper's five headline claims about Table II, checked on a table in its layout."""
+    """The paper's five headline claims about Table II, checked on a table in its layout at the
+    paper's frequencies (an empty list for any other table). A claim that cannot be evaluated
+    (a zero peak error to divide by, say) has ``holds = None``."""
     need = ["F_standard"] + [f"F_{_col(s)}" for s in NESTED] + [f"P_{_col(s)}_mm" for s in NESTED]
-    if any(c not in table.columns for c in need) or len(table) < 2:
+    if any(c not in table.columns for c in need) or len(table) != len(PAPER_FREQS):
         return []
     t = table.sort_values("freq_hz")
     f = list(t["freq_hz"])
+    if not all(math.isclose(a, b) for a, b in zip(f, PAPER_FREQS, strict=True)):
+        return []
+    if not np.all(np.isfinite(t[need].to_numpy(dtype=float))):
+        return [Claim("the paper's claims about Table II", None, "cannot be evaluated: the table has missing cells")]
     claims = []
     bw = usable_bandwidth(f, list(t["F_standard"]))
     claims.append(Claim("with a 95% threshold, the standard system's usable bandwidth is 0.5 Hz",
@@ -175,9 +221,15 @@ def paper_claims(table: pd.DataFrame) -> list[Claim]:
     claims.append(Claim("P(reduced) < P(observer) at every frequency", not pbad,
                         "fails at " + ", ".join(pbad) if pbad else "at every frequency"))
     first = t.iloc[0]
-    cut = 1.0 - first["P_nested_reduced_mm"] / first["P_nested_measured_mm"]
-    claims.append(Claim(f"at {first['freq_hz']:g} Hz the reduced-order observer cuts the peak error of "
-                        "x3-measured by at least 35%", bool(cut >= 0.35), f"cut by {100 * cut:.1f}%"))
+    text = (f"at {first['freq_hz']:g} Hz the reduced-order observer cuts the peak error of x3-measured by at "
+            "least 35%")
+    measured = float(first["P_nested_measured_mm"])
+    if measured > 0:
+        cut = 1.0 - float(first["P_nested_reduced_mm"]) / measured
+        claims.append(Claim(text, bool(cut >= 0.35), f"cut by {100 * cut:.1f}%"))
+    else:
+        claims.append(Claim(text, None, f"cannot be evaluated: x3-measured's peak error is {measured:g} mm, "
+                                        "nothing to cut (a plant without friction?)"))
     return claims
 
 
@@ -300,7 +352,7 @@ def run_sweep(spec: Spec, out: Path, timeseries: bool = False,
     else:
         table = paper_layout(df, params)
     comp = comparison(table, paper) if paper is not None and not params else None
-    claims = paper_claims(table) if not params else []
+    claims = paper_claims(table) if claims_skipped(spec) is None else []
     with staged_dir(out, "outputs.dir") as tmp:
         write_csv(df, tmp / "runs.csv")
         write_csv(table, tmp / "table.csv")
@@ -381,7 +433,8 @@ def comparison_markdown(comp: pd.DataFrame, claims: Sequence[Claim], spec: Spec)
     lines = [f"# {spec.name}: ours vs the paper ({spec.compare})", "", spec.description, ""]
     if claims:
         lines += ["## The paper's claims", ""]
-        lines += [f"- [{'x' if c.holds else ' '}] {c.text} — {'holds' if c.holds else 'FAILS'} ({c.detail})"
+        lines += [f"- [{'x' if c.holds else ' '}] {c.text} — "
+                  f"{'holds' if c.holds else 'FAILS' if c.holds is False else 'cannot be evaluated'} ({c.detail})"
                   for c in claims]
         lines.append("")
     lines += ["## Cell by cell (difference = ours − paper)", ""]
