@@ -227,7 +227,7 @@ class Spec:
     def estimate(self) -> str:
         """Runs, run-steps and the time they take at the engine's rate, in words."""
         work = self.run_steps()
-        return (f"{count_text(self.n_runs)} runs, {count_text(work)} run-steps: about "
+        return (f"{count_text(self.n_runs)} run{'' if self.n_runs == 1 else 's'}, {count_text(work)} run-steps: about "
                 f"{duration_text(work / ENGINE_RATE)} of simulation at {ENGINE_RATE / 1e6:g} M run-steps/s "
                 f"(the budget without --force: {RUN_STEP_BUDGET:.0e} run-steps)")
 
@@ -873,7 +873,7 @@ def budget_errors(spec: Spec, freqs: tuple[float, ...] | None = None,
         return []
     n = spec.n_points * len(spec.systems if systems is None else systems) * len(spec.freqs if freqs is None
                                                                                   else freqs)
-    return [f"the spec asks for {count_text(work)} run-steps ({count_text(n)} runs), about "
+    return [f"the spec asks for {count_text(work)} run-steps ({count_text(n)} run{'' if n == 1 else 's'}), about "
             f"{duration_text(work / ENGINE_RATE)} at the engine's {ENGINE_RATE / 1e6:g} M run-steps/s: beyond "
             f"the budget of {RUN_STEP_BUDGET:.0e} run-steps (about {duration_text(RUN_STEP_BUDGET / ENGINE_RATE)});"
             " use fewer runs or a larger simulation.step, or pass --force to run it anyway"]

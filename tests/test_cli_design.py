@@ -109,3 +109,31 @@ def test_help_shows_bracketed_text_literally() -> None:
     assert "[default: <outputs.dir>/<name>]" in out and "nestedctl[dask]" in out
     code, out, _ = run_cli("design", "--help")
     assert "[s2/Tsv, s2/Ts]" in out
+
+
+@pytest.mark.parametrize("source", ["table", "generated"])
+def test_the_design_range_is_placed_accurately(source: str) -> None:
+    """At the edges of the range design_range_problems allows, every pole is placed (the designs
+    check their achieved poles against the requested ones); just beyond them, a clear refusal."""
+    from nestedctl.design import MAX_ALPHA_TS, MAX_LOOP_POLE, MAX_OBSERVER_POLE, MAX_SETTLING_TIME
+    from nestedctl.errors import DesignError
+    from nestedctl.poles import bessel_poles
+
+    def fastest(order: int) -> float:
+        return float(np.max(np.abs(bessel_poles(order, 1.0, source))))  # type: ignore[arg-type]
+
+    ts_min = fastest(3) / MAX_LOOP_POLE * 1.001
+    tsv_min = fastest(2) / MAX_LOOP_POLE * 1.001
+    tso_min = fastest(2) / MAX_OBSERVER_POLE * 1.001
+    for ts, tsv, tso in [(4 * tsv_min, tsv_min, tso_min), (1.0, tsv_min, tso_min), (MAX_SETTLING_TIME, None, None),
+                         (ts_min * 4, None, None)]:
+        top = min(MAX_LOOP_POLE, MAX_ALPHA_TS / ts) * 0.999
+        for alpha in (1e-300, min(1.3, top), top):
+            for beta in (1e-12, 1.3, 1e12):
+                nested_design(alpha, beta, ts, tsv, tso, source)  # type: ignore[arg-type]
+                standard_design(alpha, beta, ts, source)  # type: ignore[arg-type]
+    for kwargs, field in [({"ts": ts_min / 1.01}, "ts"), ({"tsv": tsv_min / 1.01}, "tsv"),
+                          ({"tso": tso_min / 1.01}, "tso"), ({"ts": MAX_SETTLING_TIME * 1.01}, "ts"),
+                          ({"alpha": MAX_LOOP_POLE * 1.01, "ts": 0.01}, "alpha"), ({"alpha": 1.01e3}, "alpha")]:
+        with pytest.raises(DesignError, match=rf"^{field}: "):
+            nested_design(pole_source=source, **kwargs)  # type: ignore[arg-type]

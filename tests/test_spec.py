@@ -138,3 +138,45 @@ def test_exponent_numbers_are_numbers(tmp_path: Path) -> None:
     p.write_text("simulation: {step: 1e-4}\nplant: {friction: {model: lugre, sigma0: 1.0e4}}\n")
     spec = load_spec(p)
     assert spec.values["simulation.step"] == (1e-4,) and spec.values["plant.friction.sigma0"] == (1e4,)
+
+
+def test_robustness_study_varies_the_viscous_coefficient_it_claims_to() -> None:
+    from dataclasses import replace
+
+    from nestedctl.simulate import simulate
+
+    shipped = load_spec(CONFIGS / "robustness.yaml")
+    assert "plant.friction.sigma" in shipped.random and "plant.alpha" not in shipped.varied
+    data = {**shipped.raw, "samples": 2, "systems": ["nested-observer"], "reference": {"freqs": [1.0]}}
+    spec = parse_spec(data)
+    first, second = build_runs(spec)
+    sigma = second.friction.sigma  # type: ignore[union-attr]
+    assert sigma != first.friction.sigma  # type: ignore[union-attr]
+    only_sigma = replace(first, friction=replace(first.friction, sigma=sigma))  # type: ignore[type-var]
+    only_alpha = replace(first, plant_alpha=first.plant_alpha * 1.3)
+    a, b, c = simulate([first, only_sigma, only_alpha])
+    assert abs(a.F - b.F) > 1e-3  # sigma changes the plant
+    assert a.F == c.F  # under the Stribeck model plant.alpha does not: that is why the study draws sigma
+
+
+@pytest.mark.parametrize(
+    ("friction", "allowed"),
+    [
+        ({"model": "viscous"}, True),
+        ({"model": "stribeck", "sigma": None}, True),
+        ({"model": "lugre"}, True),
+        ({"model": "viscous", "alpha": 1.3}, False),
+        ({"model": "coulomb-viscous"}, False),
+        ({"model": "lugre", "sigma2": 1.3}, False),
+    ],
+    ids=lambda x: str(x),
+)
+def test_plant_alpha_may_vary_only_where_it_is_the_viscous_term(friction: dict[str, object], allowed: bool) -> None:
+    data = {"plant": {"alpha": [1.0, 1.3], "friction": friction}, "simulation": {"step": 1e-5},
+            "reference": {"freqs": [1.0]}, "systems": ["standard"]}
+    if allowed:
+        runs = build_runs(parse_spec(data))
+        assert {r.plant_alpha for r in runs} == {1.0, 1.3}
+    else:
+        with pytest.raises(ConfigError, match=r"^plant\.alpha: varied, but under friction model"):
+            parse_spec(data)
