@@ -35,6 +35,8 @@ MAX_LOOP_POLE = 2e4
 MAX_OBSERVER_POLE = 1e6
 MAX_SETTLING_TIME = 1e5
 MAX_ALPHA_TS = 1e3
+#: The model's input gain beta within this range (the gains scale as 1/beta; tested to the ends).
+BETA_RANGE = (1e-12, 1e12)
 
 #: The paper's values.
 PAPER_ALPHA = 1.3
@@ -86,11 +88,14 @@ def _fastest(order: int, settling_time: float, source: PoleSource) -> float:
 
 
 def design_range_problems(alpha: float, ts: float, tsv: float | None = None, tso: float | None = None,
-                          source: PoleSource = "table") -> list[tuple[str, str]]:
+                          source: PoleSource = "table", beta: float | None = None) -> list[tuple[str, str]]:
     """Where a design leaves the range that pole placement handles in double precision:
-    ``(quantity, what is wrong)`` pairs, quantity one of alpha, ts, tsv, tso (empty if fine).
+    ``(quantity, what is wrong)`` pairs, quantity one of alpha, beta, ts, tsv, tso (empty if fine).
     The settling times must be positive and finite (see :func:`check_settling_time`)."""
     out: list[tuple[str, str]] = []
+    if beta is not None and not BETA_RANGE[0] <= beta <= BETA_RANGE[1]:
+        out.append(("beta", f"{beta:g} is beyond the design's range of input gains ({BETA_RANGE[0]:g} to "
+                            f"{BETA_RANGE[1]:g} m/s^2 per V): the gains scale as 1/beta"))
     loops = [("ts", ts, 3, MAX_LOOP_POLE, "poles")] + ([("tsv", tsv, 2, MAX_LOOP_POLE, "inner-loop poles")]
                                                          if tsv is not None else [])
     if tso is not None:
@@ -118,8 +123,8 @@ def design_range_problems(alpha: float, ts: float, tsv: float | None = None, tso
 
 
 def _check_range(alpha: float, ts: float, tsv: float | None = None, tso: float | None = None,
-                 source: PoleSource = "table") -> None:
-    problems = design_range_problems(alpha, ts, tsv, tso, source)
+                 source: PoleSource = "table", beta: float | None = None) -> None:
+    problems = design_range_problems(alpha, ts, tsv, tso, source, beta)
     if problems:
         name, what = problems[0]
         raise DesignError(f"{name}: {what}")
@@ -286,7 +291,7 @@ def standard_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: fl
     """The standard tracking system of Sec. II: plant (6), poles ``s3 / Ts``."""
     ts = check_settling_time("ts", ts)
     A, b, c = plant_matrices(alpha, beta)
-    _check_range(float(alpha), ts, source=pole_source)
+    _check_range(float(alpha), ts, source=pole_source, beta=float(beta))
     return integral_tracking(A, b, c, bessel_poles(3, ts, pole_source), name="standard loop")
 
 
@@ -427,7 +432,7 @@ def nested_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: floa
     tso = tsv * PAPER_TSO_RATIO if tso is None else check_settling_time("tso", tso)
     if tso >= tsv:
         raise DesignError(f"tso: {tso:g} must be smaller than tsv ({tsv:g})")
-    _check_range(alpha, ts, tsv, tso, pole_source)
+    _check_range(alpha, ts, tsv, tso, pole_source, beta)
 
     s2v = bessel_poles(2, tsv, pole_source)
     inner = integral_tracking([[-alpha]], [beta], [1.0], s2v, name="inner velocity loop")

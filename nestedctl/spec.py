@@ -993,16 +993,25 @@ def _resolved_times(point: dict[str, Any]) -> tuple[float, float, float]:
 def _design_checks(spec: Spec) -> list[str]:
     """Each point's design within the range pole placement handles (the first problem of each)."""
     errors: list[str] = []
-    seen: set[tuple[float, float, float, float]] = set()
-    for point, _ in spec.sub_points(("plant.alpha", "model.alpha", *_TIMES)):
+    seen: set[tuple[Any, ...]] = set()
+    for point, _ in spec.sub_points(("plant.alpha", "model.alpha", "plant.beta", "model.beta", *_TIMES)):
         ts, tsv, tso = _resolved_times(point)
         alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
-        if not tso < tsv < ts or (alpha, ts, tsv, tso) in seen:
+        if not tso < tsv < ts or (alpha, ts, tsv, tso, point["model.beta"], point["plant.beta"]) in seen:
             continue  # the order of the settling times is checked in _cross_checks
-        seen.add((alpha, ts, tsv, tso))
+        seen.add((alpha, ts, tsv, tso, point["model.beta"], point["plant.beta"]))
+        beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
         names = {"ts": "design.ts", "tsv": "design.tsv", "tso": "design.tso",
-                 "alpha": "model.alpha" if point["model.alpha"] is not None else "plant.alpha"}
-        for quantity, what in design_range_problems(alpha, ts, tsv, tso, spec.poles)[:1]:  # type: ignore[arg-type]
+                 "alpha": "model.alpha" if point["model.alpha"] is not None else "plant.alpha",
+                 "beta": "model.beta" if point["model.beta"] is not None else "plant.beta"}
+        for t in ("tsv", "tso"):  # name the ratio the user gave
+            if point[f"design.{t}"] is None and point[f"design.{t}_ratio"] is not None:
+                names[t] = f"design.{t}_ratio"
+        problems = design_range_problems(alpha, ts, tsv, tso, spec.poles, beta)  # type: ignore[arg-type]
+        for quantity, what in problems[:1]:
+            if names[quantity].endswith("_ratio"):  # "0.001 makes tsv 0.00025 s, too short: ..."
+                head, _, reason = what.partition(": ")
+                what = f"{point[names[quantity]]:g} makes {quantity} {head.replace(' is ', ', ', 1)}: {reason}"
             msg = f"{names[quantity]}: {what}"
             if msg not in errors:
                 errors.append(msg)

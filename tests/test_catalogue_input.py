@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import subprocess
+import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -180,6 +182,12 @@ CASES = [
     Case("design-tso-tiny", ["design", "--tso", "1e-9"],
          ["design.tso: 1e-09 s is too short: its observer poles (up to 4.68e+09 1/s) are beyond the 1e+06 1/s "
           f"{TOO_SHORT} (tso >= 4.7e-06 s)"]),
+    Case("design-beta-1e300", ["design", "--beta", "1e300"],
+         ["model.beta: 1e+300 is beyond the design's range of input gains (1e-12 to 1e+12 m/s^2 per V): the gains "
+          "scale as 1/beta"]),
+    Case("design-tso-ratio-in-spec", ["validate", "s.yaml"],
+         ["design.tso_ratio: 1e-05 makes tso 2.5e-06 s, too short: its observer poles (up to 1.87e+06 1/s) are beyond "
+          f"the 1e+06 1/s {TOO_SHORT} (tso >= 4.7e-06 s)"], {"s.yaml": "design: {tso_ratio: 1.0e-5}\n"}),
     Case("amplitude-1e12", ["sweep", "s.yaml"],
          ["reference.amplitude: 1e+12 m is beyond a physical range (at most 1000 m; the paper's is 0.05 m)"],
          {"s.yaml": "reference: {amplitude: 1.0e12}\n"}),
@@ -297,6 +305,14 @@ def test_claims_are_not_checked_for_a_study_that_is_not_the_papers(tmp_path: Pat
     assert "[FAILED]" not in out and "[checked]" not in out
     assert ("the paper's claims about its Table II are not checked: the spec's frequencies are not the paper's "
             "(0.2, 0.5, 0.8, 1, 1.5, 2 Hz)") in out
+
+
+def test_lapack_prints_nothing_for_an_absurd_alpha() -> None:
+    # LAPACK writes "** On entry to DLASCL ..." to the process's stdout, which CliRunner cannot see
+    proc = subprocess.run([sys.executable, "-m", "nestedctl.cli", "design", "--alpha", "1e300"],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 1 and proc.stdout == ""
+    assert proc.stderr.startswith("error: model.alpha: 1e+300 1/s is beyond the design's range")
 
 
 def test_bad_option_types_keep_clicks_exit_2_with_usage() -> None:

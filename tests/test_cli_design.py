@@ -134,6 +134,7 @@ def test_the_design_range_is_placed_accurately(source: str) -> None:
                 standard_design(alpha, beta, ts, source)  # type: ignore[arg-type]
     for kwargs, field in [({"ts": ts_min / 1.01}, "ts"), ({"tsv": tsv_min / 1.01}, "tsv"),
                           ({"tso": tso_min / 1.01}, "tso"), ({"ts": MAX_SETTLING_TIME * 1.01}, "ts"),
-                          ({"alpha": MAX_LOOP_POLE * 1.01, "ts": 0.01}, "alpha"), ({"alpha": 1.01e3}, "alpha")]:
+                          ({"alpha": MAX_LOOP_POLE * 1.01, "ts": 0.01}, "alpha"), ({"alpha": 1.01e3}, "alpha"),
+                          ({"beta": 1.01e12}, "beta"), ({"beta": 0.99e-12}, "beta")]:
         with pytest.raises(DesignError, match=rf"^{field}: "):
             nested_design(pole_source=source, **kwargs)  # type: ignore[arg-type]
