@@ -918,13 +918,10 @@ def _friction_section(errors: list[str], raw: Any, base: Path | None, samples: i
             if not fpath.is_absolute() and base is not None:
                 fpath = base / fpath
             try:
-                check_file(fpath, f"{where}.file: {str(fpath)!r}")
+                read_text(fpath, f"{where}.file: {str(fpath)!r}")  # a regular UTF-8 file of at most 10 MB
                 v, f = Table.read_csv(fpath, where)
             except ConfigError as exc:
                 errors.extend(exc.errors)
-                return model, {}
-            except UnicodeDecodeError as exc:
-                errors.append(f"{where}.file: {str(fpath)!r}: is not UTF-8 text (at position {exc.start})")
                 return model, {}
             params = {"v": list(v), "F": list(f)}
         for k in ("v", "F"):

@@ -50,7 +50,7 @@ CASES = [
     Case("non-utf8-spec", ["validate", "s.yaml"], ["s.yaml: is not UTF-8 text (byte 0xff at position 6)"],
          {"s.yaml": b"name: \xff\xfe\n"}),
     Case("non-utf8-friction-table", ["sweep", "s.yaml"],
-         ["plant.friction.file: 'curve.csv': is not UTF-8 text (at position 13)"],
+         ["plant.friction.file: 'curve.csv': is not UTF-8 text (byte 0xff at position 13)"],
          {"s.yaml": "plant: {friction: {model: table, file: curve.csv}}\n",
           "curve.csv": b"v,F\n-1,-1\n0,0\xff\n1,1\n"}),
     Case("non-utf8-compare-table", ["sweep", "s.yaml"],
