@@ -21,6 +21,8 @@ import functools
 import json
 import math
 import operator
+import os
+import reprlib
 import types
 from collections.abc import Sequence
 from contextvars import ContextVar
@@ -53,8 +55,15 @@ DEFAULT_STEP = 1e-3
 #: Default duration max(MIN_DURATION, SETTLE_FACTOR Ts + 2 / f); = nestedctl.simulate.
 SETTLE_FACTOR = 3.0
 MIN_DURATION = 8.0
-#: A number is shown in full in a message up to this many characters.
-SHOW_MAX = 40
+#: The longest ``name`` (bytes): a file name may have 255, and the staging folders
+#: (``.NAME.partial-PID-XXXXXXXX``) and fit-friction's ``NAME-fit`` add to it.
+MAX_NAME_BYTES = 200
+#: Longest path component and path (bytes) of the usual file systems (NAME_MAX, PATH_MAX).
+MAX_COMPONENT_BYTES = 255
+MAX_PATH_BYTES = 4096
+#: Largest reference amplitude (m): the cart of the paper moves 0.05 m; beyond a kilometre the
+#: states leave the engine's divergence bound (1e6) for reasons that have nothing to do with the loop.
+MAX_AMPLITUDE = 1e3
 SCHEMA_FILE = "nestedctl.schema.json"
 
 
@@ -68,13 +77,46 @@ def _fail_lines(lines: Sequence[str]) -> PydanticCustomError:
     return PydanticCustomError("nestedctl_lines", "{msg}", {"msg": "\n".join(lines)})
 
 
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxtuple, _REPR.maxdict = 3, 6, 6, 4
+_REPR.maxstring, _REPR.maxlong, _REPR.maxother = 60, 40, 60
+
+
 def show(v: Any) -> str:
-    """``repr(v)``, shortened for huge numbers (a 400-digit integer is not a message)."""
-    if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 10**SHOW_MAX:
-        digits = len(str(abs(v)))
-        return f"{str(v)[:12]}... ({digits} digits)"
-    text = repr(v)
-    return text if len(text) <= 2 * SHOW_MAX else text[: 2 * SHOW_MAX] + "..."
+    """A value for a message: its repr, shortened (no 400-digit numbers, no expanded aliases)."""
+    return _REPR.repr(v)
+
+
+def path_problem(value: str) -> str | None:
+    """What keeps ``value`` from being a path the file system takes (NUL byte, encoding, lengths)."""
+    if "\0" in value:
+        return f"{show(value)} holds a NUL byte, which no file name may hold"
+    try:
+        raw = os.fsencode(value)
+    except UnicodeError:
+        return f"{show(value)} cannot be written as a file name (it is not valid Unicode)"
+    if len(raw) > MAX_PATH_BYTES:
+        return f"the path is {len(raw):,} bytes long, more than the {MAX_PATH_BYTES:,} a path may have"
+    for part in raw.split(b"/"):
+        if len(part) > MAX_COMPONENT_BYTES:
+            return (f"{show(value)} has a component of {len(part)} bytes, more than the {MAX_COMPONENT_BYTES} "
+                    "a file name may have")
+    return None
+
+
+def name_problem(value: Any) -> str | None:
+    """What keeps ``value`` from being a plain results-folder name (checked when the spec is read)."""
+    if not isinstance(value, str) or not value or value in (".", ".."):
+        return f"{show(value)} must be a plain folder name"
+    if "/" in value or "\\" in value:
+        return f"{show(value)} must be a plain folder name, without / or \\"
+    problem = path_problem(value)
+    if problem:
+        return problem
+    size = len(os.fsencode(value))
+    if size > MAX_NAME_BYTES:
+        return f"{show(value)} is {size} bytes long, more than the {MAX_NAME_BYTES} a results folder name may have"
+    return None
 
 
 def finite(v: Any) -> float:
@@ -148,13 +190,14 @@ DISTRIBUTIONS: dict[str, type[_Strict]] = {"uniform": Uniform, "normal": Normal,
 def distribution(raw: dict[str, Any]) -> Distribution:
     """Validate a distribution mapping, with the first problem as one message."""
     name = raw.get("distribution")
-    if name not in DISTRIBUTIONS:
+    if not isinstance(name, str) or name not in DISTRIBUTIONS:
         raise _fail(f"{show(name)} must be one of {', '.join(DISTRIBUTIONS)}", "distribution")
     cls = DISTRIBUTIONS[name]
     keys = [k for k in cls.model_fields if k != "distribution"]
-    bad = [k for k in raw if k not in cls.model_fields]
+    bad = [k for k in raw if not isinstance(k, str) or k not in cls.model_fields]
     if bad:
-        raise _fail(f"unknown key for a {name} distribution (allowed: {', '.join(keys)})", str(bad[0]))
+        key = bad[0] if isinstance(bad[0], str) and len(bad[0]) <= 60 else show(bad[0])
+        raise _fail(f"unknown key for a {name} distribution (allowed: {', '.join(keys)})", key)
     for k in keys:
         if k not in raw:
             raise _fail(f"missing; a {name} distribution needs {' and '.join(keys)}", k)
@@ -186,10 +229,19 @@ def sweepable(v: Any, kind: Kind, nullable: bool = False) -> Any:
         if not v:
             raise _fail("an empty list; give a value or a list of values")
         out = [scalar(x, kind, nullable) for x in v]
-        if len(set(out)) != len(out):
-            raise _fail(f"{show(v)} lists a value twice; each value gives its own runs")
+        _distinct(out)
         return out
     return scalar(v, kind, nullable)
+
+
+def _distinct(values: Sequence[Any]) -> None:
+    """A swept list must not list a value twice (it would give duplicate rows)."""
+    seen: list[Any] = []
+    for v in values:
+        if v in seen:
+            raise _fail(f"lists {v:g} twice; each swept value must differ" if isinstance(v, float) else
+                        f"lists {show(v)} twice; each swept value must differ")
+        seen.append(v)
 
 
 def values_of(v: Any) -> list[float]:
@@ -200,7 +252,7 @@ def values_of(v: Any) -> list[float]:
 
 
 def _name(v: Any, allowed: Sequence[str], what: str) -> str:
-    if not isinstance(v, str) or v not in allowed:
+    if not isinstance(v, str) or v not in allowed:  # (a list or mapping is no name)
         raise _fail(f"{show(v)} must be one of {', '.join(allowed)}" if what == "" else
                     f"{show(v)} is not {what}; choose from {', '.join(allowed)}")
     return v
@@ -366,7 +418,12 @@ class Reference(_Strict):
     @field_validator("amplitude", mode="before")
     @classmethod
     def _amplitude(cls, v: Any) -> Any:
-        return sweepable(v, "pos")
+        out = sweepable(v, "pos")
+        for a in values_of(out):
+            if a > MAX_AMPLITUDE:
+                raise _fail(f"{a:g} m is beyond a physical range (at most {MAX_AMPLITUDE:g} m; the paper's is "
+                            f"{PAPER_AMPLITUDE:g} m)")
+        return out
 
     @field_validator("freqs", mode="before")
     @classmethod
@@ -447,15 +504,27 @@ class Outputs(_Strict):
     def _dir(cls, v: Any) -> Any:
         if not isinstance(v, str) or not v:
             raise _fail(f"{show(v)} must be a folder name")
-        if "\0" in v:
-            raise _fail(f"{show(v)} holds a NUL byte")
+        problem = path_problem(v)
+        if problem:
+            raise _fail(problem)
         return v
 
     @field_validator("compare", mode="before")
     @classmethod
-    def _compare(cls, v: Any) -> Any:
+    def _compare(cls, v: Any, info: ValidationInfo) -> Any:
         if v is not None and (not isinstance(v, str) or not v):
             raise _fail(f"{show(v)} must be table2, table3 or a CSV file")
+        if v is not None:  # read the table now, so that a bad one is found before any run
+            from nestedctl.experiment import PAPER_TABLES, load_paper_table
+
+            problem = None if v in PAPER_TABLES else path_problem(v)
+            if problem:
+                raise _fail(problem)
+            if v not in PAPER_TABLES:
+                try:
+                    load_paper_table(v, (info.context or {}).get("base"))
+                except ConfigError as exc:
+                    raise _fail_lines(exc.errors) from None
         return v
 
     @field_validator("timeseries", mode="before")
@@ -532,13 +601,20 @@ class _FrictionBase(_Strict):
 
         if "v" in v or "F" in v:
             raise _fail_lines([f"{FRICTION_WHERE}: give the curve either as v and F or as file, not both"])
-        if not isinstance(v["file"], str) or not v["file"] or "\0" in v["file"]:
-            raise _fail_lines([f"{FRICTION_WHERE}.file: {show(v['file'])} must be a file name"])
-        path = Path(v["file"])
+        file = v["file"]
+        if not isinstance(file, str) or not file:
+            raise _fail_lines([f"{FRICTION_WHERE}.file: {show(file)} must be the path of a CSV file"])
+        problem = path_problem(file)
+        if problem:
+            raise _fail_lines([f"{FRICTION_WHERE}.file: {problem}"])
+        path = Path(file)
         base = (info.context or {}).get("base")
         if not path.is_absolute() and base is not None:
             path = Path(base) / path
+        from nestedctl.spec import read_text
+
         try:
+            read_text(path, f"{FRICTION_WHERE}.file: {str(path)!r}")  # a regular UTF-8 file of at most 10 MB
             pts, forces = Table.read_csv(path, FRICTION_WHERE)
         except ConfigError as exc:
             raise _fail_lines(exc.errors) from None
@@ -577,6 +653,7 @@ def _friction_class(name: str, cls: type) -> type[_FrictionBase]:
 
     fields: dict[str, Any] = {"model": (Literal[name], Field(description=f"the friction model: {name}"))}
     numeric: list[str] = []
+    nullables: set[str] = set()
     for f in dataclasses.fields(cls):
         if not f.repr:
             continue
@@ -592,22 +669,32 @@ def _friction_class(name: str, cls: type) -> type[_FrictionBase]:
             fields[f.name] = (str | None, Field(None, description=doc))
         else:
             shown = "empty" if default is None else f"{default:g}"
-            fields[f.name] = (SweepableOrNone if default is None else Sweepable,
+            nullable = default is None or "None" in str(f.type)  # e.g. sigma: null takes the plant's alpha
+            fields[f.name] = (SweepableOrNone if nullable else Sweepable,
                               Field(default, description=f"{doc}. Default {shown}."))
             numeric.append(f.name)
+            if nullable:
+                nullables.add(f.name)
 
     def _numbers(c: type, v: Any, info: ValidationInfo) -> Any:
-        return sweepable(v, "any", nullable=c.model_fields[info.field_name].default is None)  # type: ignore[attr-defined]
+        return sweepable(v, "any", nullable=info.field_name in nullables)
 
     def _sign(c: type, v: Any) -> Any:
-        for s in v if isinstance(v, list) else [v]:
-            _name(s, tuple(SIGN_CODES), "")
+        signs = v if isinstance(v, list) else [v]
+        if not signs:
+            raise _fail(f"{show(v)} must be one of {', '.join(SIGN_CODES)}")
+        for one in signs:
+            _name(one, tuple(SIGN_CODES), "")
+        _distinct(signs)
         return v
 
     def _points(c: type, v: Any, info: ValidationInfo) -> Any:
-        if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-            raise _fail("must be a list of numbers")
-        return [finite(x) for x in v]
+        try:
+            if not isinstance(v, list):
+                raise _fail("")
+            return [finite(x) for x in v]
+        except PydanticCustomError:
+            raise _fail("must be a list of finite numbers") from None
 
     validators: dict[str, Any] = {}
     if numeric:
@@ -719,10 +806,9 @@ class Spec(_Strict):
     def _name(cls, v: Any) -> Any:
         if v is None:
             return v
-        if not isinstance(v, str) or not v or "/" in v or "\\" in v or v in (".", "..") or "\0" in v:
-            raise _fail(f"{show(v)} must be a plain folder name")
-        if len(v.encode()) > 200:
-            raise _fail(f"{show(v)} is {len(v.encode())} bytes long; a folder name may have at most 200")
+        problem = name_problem(v)
+        if problem:
+            raise _fail(problem)
         return v
 
     @field_validator("description", mode="before")
@@ -782,8 +868,8 @@ class Spec(_Strict):
     @field_validator("seed", mode="before")
     @classmethod
     def _seed(cls, v: Any) -> Any:
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise _fail(f"{show(v)} must be a whole number >= 0")
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
+            raise _fail(f"{show(v)} must be a whole number >= 0 (and below 2**63)")
         return v
 
     @model_validator(mode="after")
@@ -794,10 +880,8 @@ class Spec(_Strict):
         if self.samples is not None and not drawn and "samples" in self.model_fields_set:
             raise _fail_lines(["samples: given, but no parameter is drawn from a distribution"])
         n = self.n_runs
-        if n > MAX_RUNS:
-            gb = n * BYTES_PER_RUN / 1e9
-            raise _fail_lines([f"the spec resolves to {n:,} runs (about {gb:,.0f} GB of run records in memory), "
-                               f"more than the {MAX_RUNS:,} one sweep may hold; split the sweep"])
+        if n > MAX_RUNS:  # counted from the lists and samples: nothing has been drawn or built
+            raise _fail_lines([too_many_runs(n)])
         return self
 
     def sweepables(self) -> dict[str, Any]:
@@ -830,6 +914,23 @@ class Spec(_Strict):
         fr = self.plant.friction
         sign = getattr(fr, "sign", None) if fr is not None else None
         return n * (len(sign) if isinstance(sign, list) else 1)
+
+
+def count_text(n: float) -> str:
+    """A count for a message: 24,000 or, when huge, 9.6e+08."""
+    try:
+        return f"{int(n):,}" if n < 1e9 else f"{float(n):.3g}"
+    except OverflowError:
+        return "more than 1e308"
+
+
+def too_many_runs(n: int) -> str:
+    try:
+        gb = f"about {n * BYTES_PER_RUN / 1e9:,.0f} GB"
+    except OverflowError:
+        gb = "more memory than exists"
+    return (f"the spec resolves to {count_text(n)} runs ({gb} of run records in memory), more than the "
+            f"{MAX_RUNS:,} one sweep may hold; split the sweep")
 
 
 def _plain_message(e: Any) -> str:
@@ -893,7 +994,8 @@ def format_errors(exc: ValidationError) -> list[str]:
         elif t == "union_tag_not_found":
             lines = [f"{path}.model: missing; choose one of {', '.join(FRICTION_MODELS)}"]
         elif t == "union_tag_invalid":
-            lines = [f"{path}.model: unknown friction model {show(e['ctx']['tag'])}; "
+            given = e["input"].get("model") if isinstance(e.get("input"), dict) else e["ctx"]["tag"]
+            lines = [f"{path}.model: unknown friction model {show(given)}; "
                      f"choose one of {', '.join(FRICTION_MODELS)}"]
         elif t == "model_attributes_type" and friction and len(loc) == 2:
             lines = [f"{path}: must be a mapping with a 'model' key, got {show(e.get('input'))}"]

@@ -27,11 +27,12 @@ import yaml
 from nestedctl.design import (
     NestedDesign,
     TrackingDesign,
+    design_range_problems,
     nested_design,
     standard_design,
 )
 from nestedctl.errors import ConfigError, DesignError
-from nestedctl.friction import FrictionModel, make_model
+from nestedctl.friction import MODELS, FrictionModel, make_model
 from nestedctl.schema import (
     BYTES_PER_RUN,
     MAX_RUNS,
@@ -42,16 +43,20 @@ from nestedctl.schema import (
     Normal,
     Spec,
     Uniform,
+    count_text,
+    name_problem,
     resolved_tso,
     resolved_tsv,
+    show,
     timing_errors,
     tso_error,
     tsv_error,
 )
-from nestedctl.simulate import SETTLE_FACTOR, Run, default_duration
+from nestedctl.simulate import DEFAULT_STEP, MIN_DURATION, SETTLE_FACTOR, Run, default_duration
 
-__all__ = ["BYTES_PER_RUN", "MAX_RUNS", "PAPER_AMPLITUDE", "PAPER_FREQS", "POLE_SOURCES", "Experiment", "Spec",
-           "build_runs", "design_point", "load_spec", "parse_spec", "read_yaml"]
+__all__ = ["BYTES_PER_RUN", "MAX_RUNS", "PAPER_AMPLITUDE", "PAPER_FREQS", "POLE_SOURCES", "RUN_STEP_BUDGET",
+           "Experiment", "Spec", "budget_errors", "build_runs", "count_text", "design_point", "load_spec",
+           "parse_spec", "read_text", "read_yaml", "series_errors", "show"]
 
 #: Kind of each sweepable scalar, for the check of drawn values: "pos" (> 0), "ratio" (0 < x < 1).
 KINDS: dict[str, str] = {
@@ -60,8 +65,26 @@ KINDS: dict[str, str] = {
     "design.tso_ratio": "ratio", "reference.amplitude": "pos", "simulation.step": "pos",
     "simulation.duration": "pos",
 }
-#: A spec file larger than this is not a spec.
+#: Total work a spec may ask for without ``--force``: runs x steps ("run-steps"). At the engine's
+#: measured rate (:data:`ENGINE_RATE`, the README's Monte Carlo benchmark on 2 cores) this is
+#: about half an hour.
+RUN_STEP_BUDGET = 2e10
+#: Engine throughput used for time estimates (run-steps per second).
+ENGINE_RATE = 11e6
+#: One run may take at most this many steps, --force or not (a step count must stay exact in
+#: double precision and an int64 kernel counter; 1e12 steps is a day of one core).
+MAX_STEPS_PER_RUN = 1e12
+#: A spec file (YAML) or a table file (CSV) larger than this is refused.
 MAX_FILE_BYTES = 10_000_000
+#: A YAML document may expand (through aliases) to at most this many nodes ("billion laughs").
+MAX_YAML_NODES = 1_000_000
+#: Time series a command may hold in memory (bytes; 6 channels of 8 bytes per recorded sample).
+MAX_SERIES_BYTES = 5e8
+SERIES_BYTES_PER_SAMPLE = 6 * 8
+#: The friction parameter that gives each model's viscous term (None: the model has none of its own).
+VISCOUS_PARAMETER = {"viscous": "alpha", "coulomb-viscous": "sigma", "stribeck": "sigma", "lugre": "sigma2",
+                     "table": None}
+_TIMES = ("design.ts", "design.tsv", "design.tsv_ratio", "design.tso", "design.tso_ratio")
 
 
 @dataclass(frozen=True)
@@ -116,6 +139,41 @@ class Experiment:
     @property
     def n_runs(self) -> int:
         return self.n_points * len(self.systems) * len(self.freqs)
+
+    def sub_points(self, keys: tuple[str, ...]) -> Iterator[tuple[dict[str, Any], int]]:
+        """The combinations of the values of ``keys`` only, each with the number of parameter points
+        that share it: what a check that depends on those keys needs, without listing every point."""
+        listed = [k for k in keys if k not in self.random]
+        drawn = [k for k in keys if k in self.random]
+        other = math.prod(len(v) for k, v in self.values.items() if k not in self.random and k not in keys)
+        weight = other if drawn else other * (self.samples or 1)
+        for combo in itertools.product(*(self.values[k] for k in listed)):
+            base = dict(zip(listed, combo, strict=True))
+            if not drawn:
+                yield base, weight
+                continue
+            for i in range(self.samples or 0):
+                yield base | {k: self.values[k][i] for k in drawn}, weight
+
+    def step_points(self) -> Iterator[tuple[dict[str, Any], int]]:
+        """The (step, duration, ts) combinations -- what a run's length depends on -- with their weights."""
+        return self.sub_points(("simulation.step", "simulation.duration", "design.ts"))
+
+    def run_steps(self, freqs: tuple[float, ...] | None = None, systems: tuple[str, ...] | None = None) -> float:
+        """Total work: the sum over the runs of their steps ("run-steps"), optionally for a
+        selection of the frequencies and systems."""
+        freqs = self.freqs if freqs is None else freqs
+        total = 0.0
+        for point, weight in self.step_points():
+            total += weight * sum(_run_length(point, f)[1] for f in freqs)
+        return total * len(self.systems if systems is None else systems)
+
+    def estimate(self) -> str:
+        """Runs, run-steps and the time they take at the engine's rate, in words."""
+        work = self.run_steps()
+        return (f"{count_text(self.n_runs)} run{'' if self.n_runs == 1 else 's'}, {count_text(work)} run-steps: about "
+                f"{duration_text(work / ENGINE_RATE)} of simulation at {ENGINE_RATE / 1e6:g} M run-steps/s "
+                f"(the budget without --force: {RUN_STEP_BUDGET:.0e} run-steps)")
 
     def resolved(self) -> dict[str, Any]:
         """The spec with every default filled in (for manifests and ``validate``)."""
@@ -187,35 +245,143 @@ _Loader.add_implicit_resolver(
 )
 
 
-def read_yaml(path: str | Path) -> dict[str, Any]:
-    """A spec file's mapping; :class:`ConfigError` for a missing, unreadable or malformed file."""
-    p = Path(path)
-    where = str(p)
+def duration_text(seconds: float) -> str:
+    """A wall-time estimate in words: 0.02 s, 40 s, 12 min, 3.1 h, 9 days, 2e+290 years."""
+    if seconds < 100:
+        return f"{seconds:.2g} s" if seconds < 10 else f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 172800:
+        return f"{seconds / 3600:.1f} h"
+    if seconds < 3.2e7 * 3:
+        return f"{seconds / 86400:.0f} days"
+    return f"{seconds / 3.156e7:.2g} years"
+
+
+DISTRIBUTIONS: dict[str, tuple[str, str]] = {
+    "uniform": ("low", "high"),
+    "normal": ("mean", "std"),
+    "lognormal": ("median", "sigma"),
+}
+
+
+
+
+def check_file(path: Path, label: str) -> int:
+    """Check that ``path`` names a regular file of at most :data:`MAX_FILE_BYTES` before opening it
+    (a FIFO would block forever, ``/dev/zero`` would fill the memory); return its size.
+    Raise :class:`ConfigError` as ``<label>: <what is wrong>``."""
     try:
-        info = os.stat(p)
+        info = os.stat(path)
     except FileNotFoundError:
-        raise ConfigError(f"{where}: no such file") from None
+        raise ConfigError(f"{label}: no such file") from None
+    except ValueError:  # embedded NUL byte
+        raise ConfigError(f"{label}: not a usable file name (it holds a NUL byte)") from None
     except OSError as exc:
-        raise ConfigError(f"{where}: cannot read: {exc.strerror}") from None
+        raise ConfigError(f"{label}: cannot read: {exc.strerror}") from None
     if stat.S_ISDIR(info.st_mode):
-        raise ConfigError(f"{where}: is a folder, not a spec file")
+        raise ConfigError(f"{label}: is a folder, not a file")
     if not stat.S_ISREG(info.st_mode):
-        raise ConfigError(f"{where}: is not a regular file (a spec is a YAML file)")
+        kind = "a FIFO" if stat.S_ISFIFO(info.st_mode) else \
+            "a device" if stat.S_ISCHR(info.st_mode) or stat.S_ISBLK(info.st_mode) else "not a regular file"
+        raise ConfigError(f"{label}: is {kind}, not a regular file; give a file")
     if info.st_size > MAX_FILE_BYTES:
-        raise ConfigError(f"{where}: {info.st_size:,} bytes is too large for a spec (at most {MAX_FILE_BYTES:,})")
+        raise ConfigError(f"{label}: is {info.st_size / 1e6:.1f} MB, more than the {MAX_FILE_BYTES / 1e6:g} MB "
+                          "a spec or table file may be")
+    return int(info.st_size)
+
+
+
+
+def read_text(path: Path, label: str) -> str:
+    """The text of a regular UTF-8 file of at most :data:`MAX_FILE_BYTES` (see :func:`check_file`)."""
+    check_file(path, label)
     try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{where}: not UTF-8 text (byte {exc.start})") from None
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
-        raise ConfigError(f"{where}: cannot read: {exc.strerror}") from None
+        raise ConfigError(f"{label}: cannot read: {exc.strerror}") from None
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):  # replaced since the check
+            raise ConfigError(f"{label}: is not a regular file; give a file")
+        data = fh.read(MAX_FILE_BYTES + 1)
+    if len(data) > MAX_FILE_BYTES:
+        raise ConfigError(f"{label}: is more than the {MAX_FILE_BYTES / 1e6:g} MB a spec or table file may be")
     try:
-        data = yaml.load(text, Loader=_Loader)
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        bad = f"byte 0x{data[exc.start]:02x} at position {exc.start}"
+        raise ConfigError(f"{label}: is not UTF-8 text ({bad})") from None
+
+
+
+
+def _expanded_nodes(root: yaml.Node) -> int | None:
+    """How many nodes the document has once every alias is expanded, without expanding it
+    (each node's count is memoized); ``None`` if an alias refers to a node that contains it."""
+    size: dict[int, int] = {}
+    visiting: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+
+    def children(node: yaml.Node) -> list[yaml.Node]:
+        if isinstance(node, yaml.SequenceNode):
+            return list(node.value)
+        if isinstance(node, yaml.MappingNode):
+            return [n for pair in node.value for n in pair]
+        return []
+
+    while stack:
+        node, finished = stack.pop()
+        nid = id(node)
+        if finished:
+            size[nid] = min(1 + sum(size[id(c)] for c in children(node)), MAX_YAML_NODES + 1)
+            visiting.discard(nid)
+            continue
+        if nid in size:
+            continue
+        if nid in visiting:
+            return None
+        visiting.add(nid)
+        stack.append((node, True))
+        stack.extend((c, False) for c in children(node) if id(c) not in size)
+    return size[id(root)]
+
+
+
+
+def load_yaml(text: str, where: str) -> Any:
+    """Parse YAML with :class:`_Loader`, refusing documents that expand (through aliases) beyond
+    :data:`MAX_YAML_NODES` nodes or refer to themselves."""
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        n = _expanded_nodes(node)
+        if n is None:
+            raise ConfigError(f"{where}: a YAML alias refers to a node that contains it (a recursive document)")
+        if n > MAX_YAML_NODES:
+            raise ConfigError(f"{where}: the document expands (through YAML aliases) to more than "
+                              f"{MAX_YAML_NODES:,} values, more than a spec may hold")
+        return loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
         problem = getattr(exc, "problem", None) or "invalid YAML"
         raise ConfigError(f"{where}: not valid YAML{at}: {problem}") from None
+    except RecursionError:
+        raise ConfigError(f"{where}: the YAML is nested too deeply") from None
+    finally:
+        loader.dispose()
+
+
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """A spec file's mapping: a regular UTF-8 file of at most 10 MB whose YAML expands (through
+    aliases) to at most :data:`MAX_YAML_NODES` nodes; :class:`ConfigError` otherwise."""
+    p = Path(path)
+    where = str(p)
+    data = load_yaml(read_text(p, where), where)
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -223,10 +389,13 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> Experiment:
-    """Read and validate a YAML spec file; raise :class:`ConfigError` listing every problem."""
+def load_spec(path: str | Path, overrides: dict[str, Any] | None = None, force: bool = False) -> Experiment:
+    """Read and validate a YAML spec file; raise :class:`ConfigError` listing every problem.
+
+    ``force`` lifts the work budget (:data:`RUN_STEP_BUDGET`), not the other limits.
+    """
     p = Path(path)
-    return parse_spec(read_yaml(p), name=p.stem, base=p.parent, path=p, overrides=overrides)
+    return parse_spec(read_yaml(p), name=p.stem, base=p.parent, path=p, overrides=overrides, force=force)
 
 
 def _apply_overrides(data: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
@@ -243,8 +412,12 @@ def _apply_overrides(data: dict[str, Any], overrides: dict[str, Any] | None) -> 
 
 
 def parse_spec(data: dict[str, Any] | Spec, name: str = "experiment", base: Path | None = None,
-               path: Path | None = None, overrides: dict[str, Any] | None = None) -> Experiment:
-    """Validate a spec (a mapping or a :class:`Spec`) and resolve it; :class:`ConfigError` lists every problem."""
+               path: Path | None = None, overrides: dict[str, Any] | None = None, force: bool = False) -> Experiment:
+    """Validate a spec (a mapping or a :class:`Spec`) and resolve it; :class:`ConfigError` lists every problem.
+
+    The size of the spec (runs) is counted from the list lengths and ``samples`` before any
+    value is drawn or checked; ``force`` lifts the work budget :data:`RUN_STEP_BUDGET` only.
+    """
     if isinstance(data, Spec):
         doc = data if not overrides else Spec.validate_document(
             _apply_overrides(data.model_dump(exclude_unset=True), overrides), base)
@@ -252,12 +425,20 @@ def parse_spec(data: dict[str, Any] | Spec, name: str = "experiment", base: Path
     else:
         raw = _apply_overrides(data, overrides)
         doc = Spec.validate_document(raw, base)
-    return resolve(doc, raw, name, path)
+    return resolve(doc, raw, name, path, force)
 
 
-def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path | None = None) -> Experiment:
-    """Lists and draws of a validated document, checked point by point where draws are involved."""
+def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path | None = None,
+            force: bool = False) -> Experiment:
+    """Lists and draws of a validated document, checked point by point where draws are involved.
+
+    Each check looks at the combinations of the values it depends on, not at every point.
+    """
     errors: list[str] = []
+    if doc.name is None:  # the spec file's stem names the study: it must be a folder name too
+        problem = name_problem(name)
+        if problem:
+            raise ConfigError(f"name: {problem} (the spec file's name)")
     samples = doc.samples if doc.drawn() else None
     values: dict[str, tuple[Any, ...]] = {}
     random: list[str] = []
@@ -294,7 +475,13 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
                      tuple(doc.reference.freqs), tuple(doc.systems), doc.simulation.record_every,
                      Path(doc.outputs.dir), doc.outputs.compare, doc.outputs.timeseries, raw, samples, doc.seed,
                      tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {})
-    if random:
+    errors.extend(_alpha_checks(exp))
+    errors.extend(_design_checks(exp))
+    if not errors:
+        errors.extend(_length_checks(exp))
+    if not errors and not force:
+        errors.extend(budget_errors(exp))
+    if not errors and random:
         errors.extend(_cross_checks(exp))
     if errors:
         raise ConfigError(errors)
@@ -308,9 +495,9 @@ def _resolved_times(point: dict[str, Any]) -> tuple[float, float, float]:
 
 
 def _cross_checks(spec: Experiment) -> list[str]:
-    """The cross-field rules at every point (needed where values are drawn)."""
+    """The cross-field rules at every combination of the values they depend on (needed where values are drawn)."""
     errors: list[str] = []
-    for point in spec.points():
+    for point, _ in spec.sub_points((*_TIMES, "simulation.step", "simulation.duration")):
         ts, tsv, _ = _resolved_times(point)
         found = [tsv_error(ts, point["design.tsv"], point["design.tsv_ratio"]), tso_error(tsv, point["design.tso"]),
                  *timing_errors(ts, point["simulation.step"], point["simulation.duration"], spec.freqs)]
@@ -318,6 +505,139 @@ def _cross_checks(spec: Experiment) -> list[str]:
             if err is not None and f"{err[0]}: {err[1]}" not in errors:
                 errors.append(f"{err[0]}: {err[1]}")
     return errors
+
+
+def _alpha_checks(spec: Experiment) -> list[str]:
+    """``plant.alpha`` is the viscous coefficient only of friction models that take none of their own
+    (and the default of ``model.alpha``); varying it under a model with its own viscous term would
+    change nothing in the plant, so that is refused, naming the parameter to vary."""
+    if "plant.alpha" not in spec.varied:
+        return []
+    model = spec.friction_model
+    own = VISCOUS_PARAMETER.get(model)
+    hint = " (model.alpha varies the design model)"
+    if own is None:
+        return [f"plant.alpha: varied, but the friction table gives the whole curve F(v), so plant.alpha does "
+                f"not change the plant; vary the table{hint}"]
+    key = f"plant.friction.{own}"
+    vals = spec.values.get(key)
+    if model in ("stribeck", "coulomb-viscous") and vals is None:
+        vals = (MODELS[model].sigma,)  # type: ignore[attr-defined]  # the model's default, 1.31
+    if not vals or all(v is None for v in vals):
+        return []
+    shown = f"{vals[0]:g}" if len(vals) == 1 and isinstance(vals[0], float) else "its own value"
+    return [f"plant.alpha: varied, but under friction model {model!r} the plant's viscous term is {key} "
+            f"({shown}), so plant.alpha does not change the plant; vary {key} instead, or set it to null "
+            f"to take plant.alpha{hint}"]
+
+
+
+
+def _run_length(point: dict[str, Any], freq: float) -> tuple[float, float]:
+    """(duration s, steps) of one run, in floats (a tiny step or frequency must not overflow)."""
+    step = point["simulation.step"]
+    dur = point["simulation.duration"]
+    if dur is None:
+        dur = max(MIN_DURATION, SETTLE_FACTOR * point["design.ts"] + 2.0 / freq)
+    return dur, dur / step
+
+
+
+
+def _length_checks(spec: Experiment) -> list[str]:
+    """No run may take more than :data:`MAX_STEPS_PER_RUN` steps; ``record_every`` must fit in a run."""
+    errors: list[str] = []
+    longest: tuple[float, dict[str, Any], float, float] | None = None
+    shortest = math.inf
+    for point, _ in spec.step_points():
+        for f in spec.freqs:
+            dur, n = _run_length(point, f)
+            if longest is None or n > longest[0]:
+                longest = (n, point, f, dur)
+            shortest = min(shortest, n)
+    assert longest is not None
+    n, point, f, dur = longest
+    if not n <= MAX_STEPS_PER_RUN:
+        step, ts = point["simulation.step"], point["design.ts"]
+        tail = f"more than the {MAX_STEPS_PER_RUN:.0e} steps one run may take"
+        if dur <= MAX_STEPS_PER_RUN * DEFAULT_STEP:  # an ordinary length: the step is too small
+            errors.append(f"simulation.step: {step:g} s makes a run of {dur:g} s take {n:.3g} steps, {tail}")
+        elif point["simulation.duration"] is not None:
+            errors.append(f"simulation.duration: a run of {dur:g} s at step {step:g} s takes {n:.3g} steps, {tail}")
+        elif 2.0 / f > max(MIN_DURATION, SETTLE_FACTOR * ts):
+            errors.append(f"reference.freqs: {f:g} Hz makes a run last {dur:.3g} s (the settling time plus two "
+                          f"periods), {n:.3g} steps of {step:g} s, {tail}")
+        else:
+            errors.append(f"design.ts: {ts:g} s makes a run last {dur:.3g} s ({SETTLE_FACTOR:g} Ts plus two "
+                          f"periods), {n:.3g} steps of {step:g} s, {tail}")
+    elif spec.record_every > shortest:
+        errors.append(f"simulation.record_every: {show(spec.record_every)} is more than the "
+                      f"{count_text(shortest)} steps of the shortest run, so the series would hold only "
+                      "its first sample")
+    return errors
+
+
+
+
+def series_errors(spec: Experiment, freqs: tuple[float, ...] | None = None,
+                  systems: tuple[str, ...] | None = None) -> list[str]:
+    """Refuse time series beyond :data:`MAX_SERIES_BYTES` in memory (``simulate``, ``--timeseries``)."""
+    samples = spec.run_steps(freqs, systems) / spec.record_every
+    size = samples * SERIES_BYTES_PER_SAMPLE
+    if size <= MAX_SERIES_BYTES:
+        return []
+    return [f"simulation.record_every: {spec.record_every} records {count_text(samples)} samples in all, about "
+            f"{size / 1e9:.3g} GB of time series (at most {MAX_SERIES_BYTES / 1e9:g} GB); record less often "
+            "(a larger simulation.record_every) or select fewer runs"]
+
+
+
+
+def budget_errors(spec: Experiment, freqs: tuple[float, ...] | None = None,
+                  systems: tuple[str, ...] | None = None) -> list[str]:
+    """The work budget: refuse (unless ``--force``) a spec of more than :data:`RUN_STEP_BUDGET`
+    run-steps, with the estimate. ``freqs`` / ``systems`` restrict it to a selection of the runs."""
+    work = spec.run_steps(freqs, systems)
+    if work <= RUN_STEP_BUDGET:
+        return []
+    n = spec.n_points * len(spec.systems if systems is None else systems) * len(spec.freqs if freqs is None
+                                                                                  else freqs)
+    return [f"the spec asks for {count_text(work)} run-steps ({count_text(n)} run{'' if n == 1 else 's'}), about "
+            f"{duration_text(work / ENGINE_RATE)} at the engine's {ENGINE_RATE / 1e6:g} M run-steps/s: beyond "
+            f"the budget of {RUN_STEP_BUDGET:.0e} run-steps (about {duration_text(RUN_STEP_BUDGET / ENGINE_RATE)});"
+            " use fewer runs or a larger simulation.step, or pass --force to run it anyway"]
+
+
+
+
+def _design_checks(spec: Experiment) -> list[str]:
+    """Each point's design within the range pole placement handles (the first problem of each)."""
+    errors: list[str] = []
+    seen: set[tuple[Any, ...]] = set()
+    for point, _ in spec.sub_points(("plant.alpha", "model.alpha", "plant.beta", "model.beta", *_TIMES)):
+        ts, tsv, tso = _resolved_times(point)
+        alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
+        if not tso < tsv < ts or (alpha, ts, tsv, tso, point["model.beta"], point["plant.beta"]) in seen:
+            continue  # the order of the settling times is checked in _cross_checks
+        seen.add((alpha, ts, tsv, tso, point["model.beta"], point["plant.beta"]))
+        beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
+        names = {"ts": "design.ts", "tsv": "design.tsv", "tso": "design.tso",
+                 "alpha": "model.alpha" if point["model.alpha"] is not None else "plant.alpha",
+                 "beta": "model.beta" if point["model.beta"] is not None else "plant.beta"}
+        for t in ("tsv", "tso"):  # name the ratio the user gave
+            if point[f"design.{t}"] is None and point[f"design.{t}_ratio"] is not None:
+                names[t] = f"design.{t}_ratio"
+        problems = design_range_problems(alpha, ts, tsv, tso, spec.poles, beta)  # type: ignore[arg-type]
+        for quantity, what in problems[:1]:
+            if names[quantity].endswith("_ratio"):  # "0.001 makes tsv 0.00025 s, too short: ..."
+                head, _, reason = what.partition(": ")
+                what = f"{point[names[quantity]]:g} makes {quantity} {head.replace(' is ', ', ', 1)}: {reason}"
+            msg = f"{names[quantity]}: {what}"
+            if msg not in errors:
+                errors.append(msg)
+    return errors
+
+
 
 
 @dataclass(frozen=True)

@@ -135,10 +135,11 @@ CATALOGUE = [
          "most {limit} here, leaving room for the staging folder beside it)"),
     # a spec's name is checked when the spec is read (so validate finds it too)
     Case("name-too-long-spec", ("simulate", "other.yaml"),
-         "error: name: '" + "b" * 79 + "... is 250 bytes long; a folder name may have at most 200",
+         "error: name: '" + "b" * 27 + "..." + "b" * 28 + "' is 250 bytes long, more than the 200 a results folder "
+         "name may have",
          _spec("name: " + "b" * 250 + "\n")),
     Case("nul-byte-spec", ("sweep", "other.yaml"),
-         "error: name: 'a\\x00b' must be a plain folder name", _spec('name: "a\\0b"\n')),
+         "error: name: 'a\\x00b' holds a NUL byte, which no file name may hold", _spec('name: "a\\0b"\n')),
 ]
 
 
