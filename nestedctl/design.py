@@ -8,6 +8,7 @@ eqs. (10), (12) and (13) are those of SPEC.md (``beta L1v``, ``beta L2v``, ``K c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -84,7 +85,13 @@ def _is_full_rank(m: Array) -> bool:
 
 
 def _fastest(order: int, settling_time: float, source: PoleSource) -> float:
-    return float(np.max(np.abs(bessel_poles(order, 1.0, source)))) / settling_time
+    return _fastest_unit(order, source) / settling_time
+
+
+@lru_cache(maxsize=64)
+def _fastest_unit(order: int, source: PoleSource) -> float:
+    """The largest |pole| of the Bessel set of ``order`` for a 1 s settling time."""
+    return float(np.max(np.abs(bessel_poles(order, 1.0, source))))
 
 
 def design_range_problems(alpha: float, ts: float, tsv: float | None = None, tso: float | None = None,

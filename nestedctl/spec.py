@@ -614,13 +614,18 @@ def _design_checks(spec: Experiment) -> list[str]:
     """Each point's design within the range pole placement handles (the first problem of each)."""
     errors: list[str] = []
     seen: set[tuple[Any, ...]] = set()
-    for point, _ in spec.sub_points(("plant.alpha", "model.alpha", "plant.beta", "model.beta", *_TIMES)):
+    # the design depends on the plant's alpha and beta only where the model does not give its own
+    keys = [k for k in ("model.alpha", "model.beta") if spec.values[k] != (None,)]
+    keys += [f"plant.{k[6:]}" for k in ("model.alpha", "model.beta") if spec.values[k] == (None,)]
+    fixed = {k: None for k in ("model.alpha", "model.beta") if k not in keys}
+    for sub, _ in spec.sub_points((*keys, *_TIMES)):
+        point = fixed | sub
         ts, tsv, tso = _resolved_times(point)
         alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
-        if not tso < tsv < ts or (alpha, ts, tsv, tso, point["model.beta"], point["plant.beta"]) in seen:
-            continue  # the order of the settling times is checked in _cross_checks
-        seen.add((alpha, ts, tsv, tso, point["model.beta"], point["plant.beta"]))
         beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
+        if not tso < tsv < ts or (alpha, beta, ts, tsv, tso) in seen:
+            continue  # the order of the settling times is checked in _cross_checks
+        seen.add((alpha, beta, ts, tsv, tso))
         names = {"ts": "design.ts", "tsv": "design.tsv", "tso": "design.tso",
                  "alpha": "model.alpha" if point["model.alpha"] is not None else "plant.alpha",
                  "beta": "model.beta" if point["model.beta"] is not None else "plant.beta"}
