@@ -370,12 +370,14 @@ class Design(_Strict):
                         raise _fail(err[1])
         return out
 
-    @field_validator("tsv_ratio", mode="before")
+    @field_validator("tsv_ratio", "tso_ratio", mode="before")
     @classmethod
-    def _tsv_ratio(cls, v: Any, info: ValidationInfo) -> Any:
+    def _ratio(cls, v: Any, info: ValidationInfo) -> Any:
+        """A ratio instead of its settling time (tsv_ratio for tsv, tso_ratio for tso), not both."""
         out = sweepable(v, "ratio", nullable=True)
-        if out is not None and info.data.get("tsv") is not None:
-            raise _fail("give either design.tsv or design.tsv_ratio, not both")
+        time = str(info.field_name).removesuffix("_ratio")
+        if out is not None and info.data.get(time) is not None:
+            raise _fail(f"give either design.{time} or design.{info.field_name}, not both")
         return out
 
     @field_validator("tso", mode="before")
@@ -394,13 +396,6 @@ class Design(_Strict):
                                 raise _fail(err[1])
         return out
 
-    @field_validator("tso_ratio", mode="before")
-    @classmethod
-    def _tso_ratio(cls, v: Any, info: ValidationInfo) -> Any:
-        out = sweepable(v, "ratio", nullable=True)
-        if out is not None and info.data.get("tso") is not None:
-            raise _fail("give either design.tso or design.tso_ratio, not both")
-        return out
 
     @field_validator("poles", mode="before")
     @classmethod
