@@ -137,14 +137,6 @@ def _progress(total: int, quiet: bool, label: str) -> tuple[Callable[[int], None
     return update, lambda: bar.__exit__(None, None, None)
 
 
-def _say_when_compiling() -> None:
-    """Print a note on stderr before the first simulation compiles the engine (not when it is cached)."""
-    from nestedctl import engine
-
-    engine.on_compile = lambda: typer.echo("compiling the simulation engine (first run only; about 30 s)...",
-                                           err=True)
-
-
 def _note_jobs_cap(jobs: int | None, executor: dict[str, Any]) -> None:
     """Say so (once, on stderr) when the local processes asked for are more than the cores."""
     from nestedctl.parallel import cores
@@ -233,7 +225,6 @@ def simulate(
     from nestedctl.simulate import simulate as run_batch
     from nestedctl.spec import build_runs, load_spec
 
-    _say_when_compiling()
     spec = load_spec(config)
     runs = build_runs(spec)
     if system is not None:
@@ -290,7 +281,6 @@ def sweep(
         from nestedctl.parallel import check_address
 
         check_address(scheduler)  # its form, before anything else
-    _say_when_compiling()
     spec = load_spec(config)
     folder = _out_folder(spec, out)
     _note_jobs_cap(jobs, spec.executor if scheduler is None else {})
@@ -419,7 +409,6 @@ def fit_friction_cmd(
         raise fail(f"--min-f: {min_f:g} must be between 0 and 100")
     if max_evals < 1:
         raise fail(f"--max-evals: {max_evals} must be >= 1")
-    _say_when_compiling()
     spec = load_spec(config)
     try:
         table = load_paper_table(against)

@@ -1,6 +1,4 @@
-# numba kernels index arrays of float64; mypy sees those as Any
-# mypy: disable-error-code="no-any-return"
-"""The fixed-step closed-loop integrator (compiled with numba).
+"""The fixed-step closed-loop integrator: a C kernel (``nestedctl/_engine.c``) and its Python side.
 
 Every architecture is the same closed loop once written in state-space form
 
@@ -27,21 +25,32 @@ The metrics are accumulated on the fly over the last two periods (trapezoidal ru
 partial first interval interpolated), so memory does not grow with the number of steps.
 Time series are recorded only when asked, decimated by ``rec_every``.
 
+The kernel is compiled ahead of time, at ``pip install``, by the machine's C compiler (see
+``setup.py``), and loaded with ctypes, which releases the GIL during a call: a batch is
+split across :data:`threads` Python threads (one per core), each integrating its own blocks.
+Runs are integrated in lockstep blocks of :data:`LANES` runs with the same step count,
+friction model and pattern of ``M`` (:func:`make_blocks`), so that the compiler vectorizes
+across the runs of a block; each run's arithmetic is the one of the run alone.
+
 A call integrates a slice of steps ``[k_start, k_stop)`` of every run and keeps each run's
 state in arrays (:func:`initial_state`), so that the caller can cut a long batch into calls
 of bounded wall time (and see Ctrl-C between them) with results identical to one call.
-:func:`needs_compiling` tells whether the first call will compile the kernel (about 30 s)
-or load it from numba's cache.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
+import ctypes
+import importlib.util
+import os
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
 from typing import Any
 
-import numba as nb
 import numpy as np
+from numpy.typing import NDArray
+
+from nestedctl.errors import NestedCtlError
 
 NX = 7  # closed-loop state length
 NY = 6  # augmented reference-model state length (4 + sine generator)
@@ -63,7 +72,7 @@ BUMP_CUTOFF = 41.45  # exp(-41.45) = 1e-18: beyond q_max the bump is 0
 CHECK_EVERY = 16  # look for non-finite or exploding states every this many steps
 
 
-def initial_state(n_runs: int, n_rec: int) -> tuple[np.ndarray, ...]:
+def initial_state(n_runs: int, n_rec: int) -> tuple[NDArray[Any], ...]:
     """The state of ``n_runs`` runs at t = 0, for :func:`integrate`.
 
     Returns ``(xs, ys, carry, acc, rec, status, fail_step)``: everything at rest, the sine
@@ -81,56 +90,7 @@ def initial_state(n_runs: int, n_rec: int) -> tuple[np.ndarray, ...]:
     return xs, ys, carry, acc, rec, status, fail_step
 
 
-def needs_compiling(kernel: Any = None) -> bool:
-    """Whether the next call of the numba ``kernel`` (default: :func:`integrate`) compiles it.
-
-    False when this process has it compiled already or numba's cache holds a fresh entry for
-    it (same source, numba version and CPU); True otherwise. Reads numba's cache index
-    (numba's internals: where they are not as expected, the answer is False, so that a note
-    based on it is never wrong).
-    """
-    kernel = integrate if kernel is None else kernel
-    try:
-        if kernel.signatures:
-            return False
-        cache = kernel._cache
-        index = cache._cache_file._load_index()
-        codegen = kernel.targetctx.codegen()
-        return not any(cache._index_key(key[0], codegen) == key for key in index)
-    except Exception:  # an unknown numba layout: say nothing rather than something wrong
-        return False
-
-
-#: Called (once per process) just before a call that will compile the kernel; the CLI sets it
-#: to print a note, the library itself prints nothing.
-on_compile: Callable[[], None] | None = None
-_announced: list[bool] = []
-
-
-def announce_compiling() -> None:
-    """Call :data:`on_compile` if it is set and the kernel is not compiled nor cached yet (once)."""
-    if on_compile is not None and not _announced and needs_compiling():
-        _announced.append(True)
-        on_compile()
-
-
-@nb.njit(cache=True, inline="always")
-def _table_force(tv: np.ndarray, tf: np.ndarray, tn: int, v: float) -> float:
-    if v <= tv[0]:
-        return tf[0] + (v - tv[0]) * (tf[1] - tf[0]) / (tv[1] - tv[0])
-    if v >= tv[tn - 1]:
-        return tf[tn - 1] + (v - tv[tn - 1]) * (tf[tn - 1] - tf[tn - 2]) / (tv[tn - 1] - tv[tn - 2])
-    lo, hi = 0, tn - 1
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if tv[mid] <= v:
-            lo = mid
-        else:
-            hi = mid
-    return tf[lo] + (v - tv[lo]) * (tf[hi] - tf[lo]) / (tv[hi] - tv[lo])
-
-
-def bump_table(delta: float) -> tuple[np.ndarray, np.ndarray]:
+def bump_table(delta: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Cubic-Hermite table of the Stribeck bump ``g(q) = exp(-|q|^delta)``.
 
     Returns ``(table, meta)``: ``table[0]`` the values and ``table[1]`` the derivatives times
@@ -151,251 +111,260 @@ def bump_table(delta: float) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([g, dg * dq]), np.array([q_max, 1.0 / dq])
 
 
-@nb.njit(cache=True, inline="always")
-def _bump(q: float, delta: float, bt: np.ndarray, bm: np.ndarray) -> float:
-    """exp(-|q|^delta), the Stribeck bump: from the table ``bt`` (see bump_table), else exactly."""
-    a = abs(q)
-    if bm[0] > 0.0:
-        if a >= bm[0]:
-            return 0.0
-        s = a * bm[1]
-        i = int(s)
-        t = s - i
-        u = 1.0 - t
-        return ((1.0 + 2.0 * t) * u * u * bt[0, i] + t * u * u * bt[1, i]
-                + t * t * (3.0 - 2.0 * t) * bt[0, i + 1] - t * t * u * bt[1, i + 1])
-    if a == 0.0:
-        return 1.0
-    return math.exp(-math.exp(delta * math.log(a)))
 
 
-@nb.njit(cache=True, inline="always")
-def _sat(x: float) -> float:
-    """clip(x, -1, 1): the saturated-linear sign."""
-    if x >= 1.0:
-        return 1.0
-    if x <= -1.0:
-        return -1.0
-    return x
+# --- the compiled kernel -----------------------------------------------------------------------
+
+class KernelMissingError(NestedCtlError, RuntimeError):
+    """The compiled kernel is not installed (or is not the one this source expects)."""
 
 
-@nb.njit(cache=True, inline="always")
-def _friction(code: int, p: np.ndarray, tv: np.ndarray, tf: np.ndarray, tn: int, bt: np.ndarray, bm: np.ndarray,
-              v: float, applied: float, z: float) -> tuple[float, float]:
-    """Friction force and bristle-state derivative. See nestedctl.friction for the models."""
-    if code == 0:  # viscous
-        return p[0] * v, 0.0
-    if code == 1:  # Stribeck (Coulomb-viscous when Fs = Fc)
-        level = p[1] + (p[2] - p[1]) * _bump(v / p[3], p[4], bt, bm)
-        mode = p[9]
-        if mode == 0.0:  # tanh regularized sign; tanh is exactly +-1 in double beyond |x| = 19.1
-            x = v / p[5]
-            sgn = math.tanh(x) if abs(x) < TANH_SATURATES else math.copysign(1.0, x)
-            return sgn * level + p[0] * v, 0.0
-        if mode == 3.0:  # saturated-linear sign clip(v / dv, -1, 1)
-            return _sat(v / p[5]) * level + p[0] * v, 0.0
-        if mode == 1.0 and abs(v) < p[5]:  # Karnopp stick-slip, band |v| < dv
-            if abs(applied) <= p[2]:
-                return applied, 0.0
-            return math.copysign(p[2], applied), 0.0
-        s = 0.0 if v == 0.0 else math.copysign(1.0, v)
-        return s * level + p[0] * v, 0.0
-    if code == 2:  # table
-        return _table_force(tv, tf, tn, v), 0.0
-    # LuGre
-    g = p[1] + (p[2] - p[1]) * _bump(v / p[3], p[4], bt, bm)
-    dz = v - p[6] * abs(v) * z / g
-    return p[6] * z + p[7] * dz + p[0] * v, dz
+#: The kernel's interface version (``NC_ABI`` in _engine.c): a stale build is refused.
+ABI = 1
+_I64P = ctypes.POINTER(ctypes.c_int64)
+_F64P = ctypes.POINTER(ctypes.c_double)
 
 
-@nb.njit(cache=True, inline="always")
-def _deriv(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, nnz: int, nx: int, nv: np.ndarray, code: int,
-           p: np.ndarray, tv: np.ndarray, tf: np.ndarray, tn: int, bt: np.ndarray, bm: np.ndarray,
-           x: np.ndarray, r: float, out: np.ndarray) -> None:
-    """out = M x + n r - e2 F: M as its nonzero entries (rows, cols, vals)[:nnz], states [:nx]."""
-    for i in range(nx):
-        out[i] = nv[i] * r
-    for k in range(nnz):
-        out[rows[k]] += vals[k] * x[cols[k]]
-    f, dz = _friction(code, p, tv, tf, tn, bt, bm, x[1], out[1], x[6])
-    out[1] -= f
-    if nx == NX:
-        out[6] = dz
+class _CBatch(ctypes.Structure):
+    """``nc_batch`` of _engine.c, field for field."""
+
+    _fields_ = [("n_runs", ctypes.c_int64), ("M", _F64P), ("nvec", _F64P), ("urow", _F64P), ("x3row", _F64P),
+                ("fbrow", _F64P), ("fcode", _I64P), ("fpar", _F64P), ("tv", _F64P), ("tf", _F64P),
+                ("tmax", ctypes.c_int64), ("tn", _I64P), ("phi", _F64P), ("amp", _F64P), ("omega", _F64P),
+                ("h", _F64P), ("nsteps", _I64P), ("wprev", _F64P), ("wlast", _F64P), ("rec_every", ctypes.c_int64),
+                ("n_rec", ctypes.c_int64), ("bump", _F64P), ("bump_meta", _F64P), ("bump_idx", _I64P),
+                ("xs", _F64P), ("ys", _F64P), ("carry", _F64P), ("acc", _F64P), ("rec", _F64P),
+                ("status", _I64P), ("fail_step", _I64P)]
 
 
-@nb.njit(cache=True, inline="always")
-def _accumulate(acc: np.ndarray, k0: int, t0: float, t1: float, w0: float, w1: float,
-                e0: float, e1: float, yr0: float, yr1: float, u1: float) -> None:
-    """Add the step interval [t0, t1] clipped to the window [w0, w1] to acc[k0:k0+4].
-
-    Trapezoidal rule on e^2 and yr^2, linearly interpolated where the window cuts the
-    interval; maxima of |e| and |u| at the grid points inside the window.
-    """
-    a = t0 if t0 > w0 else w0
-    c = t1 if t1 < w1 else w1
-    if c <= a:
-        return
-    dt = t1 - t0
-    e00, e11, y00, y11 = e0 * e0, e1 * e1, yr0 * yr0, yr1 * yr1
-    ta = (a - t0) / dt
-    tc = (c - t0) / dt
-    acc[k0] += 0.5 * (c - a) * (2.0 * e00 + (ta + tc) * (e11 - e00))
-    acc[k0 + 1] += 0.5 * (c - a) * (2.0 * y00 + (ta + tc) * (y11 - y00))
-    if t1 <= w1 + 1e-9 * dt:
-        if abs(e1) > acc[k0 + 2]:
-            acc[k0 + 2] = abs(e1)
-        if abs(u1) > acc[k0 + 3]:
-            acc[k0 + 3] = abs(u1)
+_lib: list[ctypes.CDLL] = []
+_lock = threading.Lock()
 
 
-@nb.njit(cache=True, parallel=True)
-def integrate(M: np.ndarray, nvec: np.ndarray, urow: np.ndarray, x3row: np.ndarray, fbrow: np.ndarray,
-              fcode: np.ndarray, fpar: np.ndarray, tv: np.ndarray, tf: np.ndarray, tn: np.ndarray,
-              phi: np.ndarray, amp: np.ndarray, omega: np.ndarray, h: np.ndarray, nsteps: np.ndarray,
-              wprev: np.ndarray, wlast: np.ndarray, rec_every: int, bump: np.ndarray, bump_meta: np.ndarray,
-              bump_idx: np.ndarray, k_start: int, k_stop: int, xs: np.ndarray, ys: np.ndarray, carry: np.ndarray,
-              acc: np.ndarray, rec: np.ndarray, status: np.ndarray, fail_step: np.ndarray) -> None:
-    """Integrate steps ``[k_start, k_stop)`` of every run of a batch; see the module docstring.
+def kernel() -> ctypes.CDLL:
+    """The compiled kernel (loaded once); :class:`KernelMissingError` if it is not installed."""
+    if _lib:
+        return _lib[0]
+    with _lock:
+        if not _lib:
+            spec = importlib.util.find_spec("nestedctl._engine")
+            path = spec.origin if spec is not None else None
+            try:
+                if path is None:
+                    raise OSError("not found")
+                lib = ctypes.CDLL(path)
+                abi = lib.nc_abi()
+            except (OSError, AttributeError) as exc:
+                raise KernelMissingError(
+                    f"the compiled simulation kernel nestedctl._engine is missing or broken ({exc}); reinstall "
+                    "nestedctl to build it: pip install -e .") from None
+            if abi != ABI:
+                raise KernelMissingError(f"the compiled simulation kernel is out of date (interface {abi}, this "
+                                         f"source needs {ABI}); reinstall nestedctl to rebuild it: pip install -e .")
+            lib.nc_integrate.argtypes = [ctypes.POINTER(_CBatch), _I64P, ctypes.c_int64, ctypes.c_int64,
+                                         ctypes.c_int64]
+            lib.nc_integrate.restype = ctypes.c_int
+            lib.nc_friction.argtypes = [ctypes.c_int64, _F64P, _F64P, _F64P, ctypes.c_int64, _F64P, _F64P,
+                                        ctypes.c_double, ctypes.c_double, ctypes.c_double, _F64P]
+            lib.nc_friction.restype = ctypes.c_double
+            lib.nc_bump.argtypes = [ctypes.c_int64, _F64P, _F64P, ctypes.c_double, _F64P, _F64P]
+            lib.nc_bump.restype = None
+            _lib.append(lib)
+    return _lib[0]
+
+
+def lanes() -> int:
+    """Runs per lockstep block of the compiled kernel."""
+    return int(kernel().nc_lanes())
+
+
+def _f64(a: NDArray[Any]) -> Any:
+    assert a.dtype == np.float64 and a.flags.c_contiguous, (a.dtype, a.flags)
+    return a.ctypes.data_as(_F64P)
+
+
+def _i64(a: NDArray[Any]) -> Any:
+    assert a.dtype == np.int64 and a.flags.c_contiguous, (a.dtype, a.flags)
+    return a.ctypes.data_as(_I64P)
+
+
+@dataclass
+class Batch:
+    """A batch of runs for the kernel: one structure of arrays, each indexed by run first.
 
     Per run b: ``M[b]`` (NX, NX), ``nvec[b]``, ``urow[b]``, ``x3row[b]``, ``fbrow[b]`` (NX);
     friction ``fcode[b]``, ``fpar[b]``, table ``tv[b, :tn[b]]``, ``tf[b, :tn[b]]``; exact
     reference-model step ``phi[b]`` (NY, NY) (output = its state 0); reference amplitude and
     angular frequency; step ``h[b]`` and ``nsteps[b]``; metric windows start at ``wprev[b]``
-    and ``wlast[b]`` (s); Stribeck-bump table ``bump[bump_idx[b]]`` with ``bump_meta[...]``.
+    and ``wlast[b]`` (s); Stribeck-bump table ``bump[bump_idx[b]]`` with ``bump_meta[...]``;
+    series recorded every ``rec_every`` steps into ``n_rec`` samples.
 
     The run's state is kept between calls (from :func:`initial_state`), so that a long batch
     is integrated as a sequence of calls of bounded wall time, with the very same arithmetic
     as in one call: ``xs`` (B, NX) the closed-loop state, ``ys`` (B, NY) the reference model
     with its sine generator, ``carry`` (B, N_CARRY) the rotated (sin, cos) of the reference
     and the previous error and reference output, ``acc`` (B, N_ACC) the metric accumulators,
-    ``rec`` (B, N_CH, n_rec) the recorded series, ``status`` and ``fail_step`` (B,). A run
-    that has failed, or has done its ``nsteps[b]``, is left as it is.
+    ``rec`` (B, N_CH, n_rec) the recorded series, ``status`` and ``fail_step`` (B,).
     """
-    nb_runs = M.shape[0]
-    n_rec = rec.shape[2]
-    for b in nb.prange(nb_runs):
-        k_end = min(k_stop, nsteps[b])
-        if status[b] == STATUS_OK and k_start < k_end:
-            Mb = M[b]
-            nv = nvec[b]
-            code = fcode[b]
-            p = fpar[b]
-            tvb = tv[b]
-            tfb = tf[b]
-            tnb = tn[b]
-            ph = phi[b]
-            A = amp[b]
-            w = omega[b]
-            hb = h[b]
-            btb = bump[bump_idx[b]]
-            bmb = bump_meta[bump_idx[b]]
-            x = xs[b]
-            yrs = ys[b]
-            xt = np.zeros(NX)
-            k1 = np.zeros(NX)
-            k2 = np.zeros(NX)
-            k3 = np.zeros(NX)
-            k4 = np.zeros(NX)
-            yrn = np.zeros(NY)
-            rows = np.zeros(NX * NX, dtype=np.int64)
-            cols = np.zeros(NX * NX, dtype=np.int64)
-            vals = np.zeros(NX * NX)
-            nnz = 0
-            nx = 2 if code != 3 else NX  # states in use: up to the last nonzero of M (LuGre: all)
-            for i in range(NX):
-                for j in range(NX):
-                    if Mb[i, j] != 0.0:
-                        rows[nnz] = i
-                        cols[nnz] = j
-                        vals[nnz] = Mb[i, j]
-                        nnz += 1
-                        nx = max(nx, i + 1, j + 1)
-                if nv[i] != 0.0:
-                    nx = max(nx, i + 1)
-            w_first = wprev[b]
-            # r(t) = A sin(w t) at the stage times by rotation (exact sin/cos every RESYNC steps)
-            sh = math.sin(0.5 * w * hb)
-            chh = math.cos(0.5 * w * hb)
-            s0 = carry[b, C_SIN]
-            c0 = carry[b, C_COS]
-            e_prev = carry[b, C_E]
-            yr_prev = carry[b, C_YR]
-            for k in range(k_start, k_end):
-                t0 = k * hb
-                t1 = (k + 1) * hb
-                if k % RESYNC == 0:
-                    s0 = math.sin(w * t0)
-                    c0 = math.cos(w * t0)
-                s_h = s0 * chh + c0 * sh
-                c_h = c0 * chh - s0 * sh
-                s1 = s_h * chh + c_h * sh
-                c1 = c_h * chh - s_h * sh
-                r0 = A * s0
-                rh = A * s_h
-                r1 = A * s1
-                s0 = s1
-                c0 = c1
-                _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, x, r0, k1)
-                for i in range(nx):
-                    xt[i] = x[i] + 0.5 * hb * k1[i]
-                _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, rh, k2)
-                for i in range(nx):
-                    xt[i] = x[i] + 0.5 * hb * k2[i]
-                _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, rh, k3)
-                for i in range(nx):
-                    xt[i] = x[i] + hb * k3[i]
-                _deriv(rows, cols, vals, nnz, nx, nv, code, p, tvb, tfb, tnb, btb, bmb, xt, r1, k4)
-                for i in range(nx):
-                    x[i] += hb / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-                if k % CHECK_EVERY == 0 or k == nsteps[b] - 1:
-                    bad = False
-                    for i in range(nx):
-                        if not math.isfinite(x[i]):
-                            status[b] = STATUS_NONFINITE
-                            bad = True
-                        elif abs(x[i]) > EXPLODE_LIMIT:
-                            status[b] = STATUS_EXPLODED
-                            bad = True
-                    if bad:
-                        fail_step[b] = k + 1
-                        break
-                # exact reference model step; the sine generator (last two states) is rotated exactly
-                for i in range(NY - 2):
-                    acc_y = 0.0
-                    for j in range(NY):
-                        acc_y += ph[i, j] * yrs[j]
-                    yrn[i] = acc_y
-                for i in range(NY - 2):
-                    yrs[i] = yrn[i]
-                yrs[NY - 2] = s1
-                yrs[NY - 1] = c1
-                yr1 = yrs[0]
-                e1 = yr1 - x[0]
-                recording = n_rec > 0 and (k + 1) % rec_every == 0
-                u1 = 0.0
-                if t1 > w_first or recording:
-                    for i in range(nx):
-                        u1 += urow[b, i] * x[i]
-                if t1 > w_first:
-                    _accumulate(acc[b], 0, t0, t1, wlast[b], np.inf, e_prev, e1, yr_prev, yr1, u1)
-                    _accumulate(acc[b], 4, t0, t1, w_first, wlast[b], e_prev, e1, yr_prev, yr1, u1)
-                e_prev = e1
-                yr_prev = yr1
-                if recording:
-                    j = (k + 1) // rec_every
-                    if j < n_rec:
-                        x3 = 0.0
-                        fb = 0.0
-                        for i in range(nx):
-                            x3 += x3row[b, i] * x[i]
-                            fb += fbrow[b, i] * x[i]
-                        rec[b, CH_R, j] = r1
-                        rec[b, CH_Y, j] = x[0]
-                        rec[b, CH_YR, j] = yr1
-                        rec[b, CH_U, j] = u1
-                        rec[b, CH_X3, j] = x3
-                        rec[b, CH_X3FB, j] = fb
-            carry[b, C_SIN] = s0
-            carry[b, C_COS] = c0
-            carry[b, C_E] = e_prev
-            carry[b, C_YR] = yr_prev
+
+    M: NDArray[np.float64]
+    nvec: NDArray[np.float64]
+    urow: NDArray[np.float64]
+    x3row: NDArray[np.float64]
+    fbrow: NDArray[np.float64]
+    fcode: NDArray[np.int64]
+    fpar: NDArray[np.float64]
+    tv: NDArray[np.float64]
+    tf: NDArray[np.float64]
+    tn: NDArray[np.int64]
+    phi: NDArray[np.float64]
+    amp: NDArray[np.float64]
+    omega: NDArray[np.float64]
+    h: NDArray[np.float64]
+    nsteps: NDArray[np.int64]
+    wprev: NDArray[np.float64]
+    wlast: NDArray[np.float64]
+    rec_every: int
+    n_rec: int
+    bump: NDArray[np.float64]
+    bump_meta: NDArray[np.float64]
+    bump_idx: NDArray[np.int64]
+    xs: NDArray[np.float64] = field(init=False)
+    ys: NDArray[np.float64] = field(init=False)
+    carry: NDArray[np.float64] = field(init=False)
+    acc: NDArray[np.float64] = field(init=False)
+    rec: NDArray[np.float64] = field(init=False)
+    status: NDArray[np.int64] = field(init=False)
+    fail_step: NDArray[np.int64] = field(init=False)
+    blocks: list[NDArray[np.int64]] = field(init=False, repr=False)
+    _c: _CBatch = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        n = len(self.nsteps)
+        self.xs, self.ys, self.carry, self.acc, self.rec, self.status, self.fail_step = initial_state(n, self.n_rec)
+        shapes = {"M": (n, NX, NX), "nvec": (n, NX), "urow": (n, NX), "x3row": (n, NX), "fbrow": (n, NX),
+                  "fcode": (n,), "fpar": (n, 10), "tn": (n,), "phi": (n, NY, NY), "amp": (n,), "omega": (n,),
+                  "h": (n,), "wprev": (n,), "wlast": (n,), "bump_idx": (n,)}
+        for name, shape in shapes.items():
+            got = getattr(self, name).shape
+            if got != shape:
+                raise ValueError(f"Batch.{name}: shape {got}, expected {shape}")
+        if self.tv.shape != self.tf.shape or self.tv.shape[0] != n or self.tv.shape[1] < 2:
+            raise ValueError(f"Batch.tv, tf: shapes {self.tv.shape}, {self.tf.shape}")
+        if self.bump.shape[1:] != (2, BUMP_N + 1) or self.bump_meta.shape != (len(self.bump), 2):
+            raise ValueError(f"Batch.bump: shape {self.bump.shape}")
+        if np.any(self.bump_idx < 0) or np.any(self.bump_idx >= len(self.bump)):
+            raise ValueError("Batch.bump_idx: outside the bump tables")
+        if self.rec_every < 1 or self.n_rec < 0:
+            raise ValueError(f"Batch.rec_every {self.rec_every}, n_rec {self.n_rec}")
+        self.blocks = split_blocks(make_blocks(self.fcode, self.fpar, self.nsteps, self.M, self.nvec),
+                                   self.nsteps, threads)
+        self._c = _CBatch(n, *(_f64(getattr(self, k)) for k in ("M", "nvec", "urow", "x3row", "fbrow")),
+                          _i64(self.fcode), _f64(self.fpar), _f64(self.tv), _f64(self.tf), self.tv.shape[1],
+                          _i64(self.tn), *(_f64(getattr(self, k)) for k in ("phi", "amp", "omega", "h")),
+                          _i64(self.nsteps), _f64(self.wprev), _f64(self.wlast), self.rec_every, self.n_rec,
+                          _f64(self.bump), _f64(self.bump_meta), _i64(self.bump_idx),
+                          *(_f64(getattr(self, k)) for k in ("xs", "ys", "carry", "acc", "rec")),
+                          _i64(self.status), _i64(self.fail_step))
+
+
+def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDArray[np.int64],
+                M: NDArray[np.float64], nvec: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The runs sorted into lockstep blocks of :func:`lanes` runs, ``(n_blocks, lanes)``, -1 padded.
+
+    The runs of a block share the step count, the friction model (and sign mode) and the
+    nonzero pattern of ``M`` and ``n``, so that they run the same code on the same states.
+    """
+    n_lanes = lanes()
+    n = len(nsteps)
+    if n == 0:
+        return np.zeros((0, n_lanes), dtype=np.int64)
+    pattern = np.packbits(np.concatenate([(M != 0.0).reshape(n, -1), nvec != 0.0], axis=1), axis=1)
+    keys = np.column_stack([fcode, np.where(fcode == 1, fpar[:, 9], 0.0), nsteps, pattern])
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    order = np.lexsort((np.arange(n), group.ravel()))
+    rows: list[NDArray[np.int64]] = []
+    sorted_group = group.ravel()[order]
+    cuts = np.flatnonzero(np.diff(sorted_group)) + 1
+    for members in np.split(order, cuts):
+        for i in range(0, len(members), n_lanes):
+            row = np.full(n_lanes, -1, dtype=np.int64)
+            part = members[i:i + n_lanes]
+            row[:len(part)] = part
+            rows.append(row)
+    return np.stack(rows)
+
+
+def split_blocks(blocks: NDArray[np.int64], nsteps: NDArray[np.int64], parts: int) -> list[NDArray[np.int64]]:
+    """``blocks`` dealt into at most ``parts`` shares of about equal work (run-steps), one per thread."""
+    parts = max(1, min(parts, len(blocks)))
+    if parts == 1:
+        return [np.ascontiguousarray(blocks)]
+    work = np.array([int(nsteps[row[row >= 0]].sum()) for row in blocks])
+    load = [0] * parts
+    shares: list[list[int]] = [[] for _ in range(parts)]
+    for i in np.argsort(-work, kind="stable"):  # the largest first, each to the least loaded share
+        j = load.index(min(load))
+        shares[j].append(int(i))
+        load[j] += int(work[i])
+    return [np.ascontiguousarray(blocks[sorted(s)]) for s in shares if s]
+
+
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+#: Threads a batch is split across (one per core this process may use); set it to 1 where each
+#: process is one worker of a pool (nestedctl.parallel).
+threads = _cores()
+_pool: list[ThreadPoolExecutor] = []
+
+
+def _call(batch: Batch, blocks: NDArray[np.int64], k_start: int, k_stop: int) -> None:
+    rc = kernel().nc_integrate(ctypes.byref(batch._c), _i64(blocks), len(blocks), k_start, k_stop)
+    if rc != 0:
+        raise RuntimeError("nc_integrate: a block's runs do not share one step count")
+
+
+def integrate(batch: Batch, k_start: int, k_stop: int) -> None:
+    """Integrate steps ``[k_start, k_stop)`` of every run of ``batch``, in place; see :class:`Batch`.
+
+    A run that has failed, or has done its ``nsteps[b]``, is left as it is. The batch's block
+    shares run on as many threads (this one and a pool's), the GIL released in the kernel.
+    """
+    shares = batch.blocks
+    if len(shares) == 1:
+        _call(batch, shares[0], k_start, k_stop)
+        return
+    if not _pool:
+        with _lock:
+            if not _pool:
+                _pool.append(ThreadPoolExecutor(max_workers=max(1, _cores() - 1), thread_name_prefix="nestedctl"))
+    futures: list[Future[None]] = [_pool[0].submit(_call, batch, s, k_start, k_stop) for s in shares[1:]]
+    _call(batch, shares[0], k_start, k_stop)
+    for f in futures:
+        f.result()
+
+
+def _friction(code: int, p: NDArray[np.float64], tv: NDArray[np.float64], tf: NDArray[np.float64], tn: int,
+              bt: NDArray[np.float64], bm: NDArray[np.float64], v: float, applied: float,
+              z: float) -> tuple[float, float]:
+    """The kernel's friction force and bristle-state derivative at one point (for tests and checks)."""
+    dz = ctypes.c_double(0.0)
+    arrs = [np.ascontiguousarray(a, dtype=np.float64) for a in (p, tv, tf, bt, bm)]
+    f = kernel().nc_friction(code, *(_f64(a) for a in arrs[:3]), tn, _f64(arrs[3]), _f64(arrs[4]), v, applied, z,
+                             ctypes.byref(dz))
+    return float(f), float(dz.value)
+
+
+def _bump(q: Any, delta: float, bt: NDArray[np.float64], bm: NDArray[np.float64]) -> Any:
+    """The kernel's Stribeck bump ``exp(-|q|^delta)`` at ``q`` (a number or an array)."""
+    qa = np.ascontiguousarray(q, dtype=np.float64)
+    out = np.empty_like(qa)
+    bt = np.ascontiguousarray(bt, dtype=np.float64)
+    bm = np.ascontiguousarray(bm, dtype=np.float64)
+    kernel().nc_bump(qa.size, _f64(qa), _f64(out), delta, _f64(bt), _f64(bm))
+    return float(out) if qa.ndim == 0 else out

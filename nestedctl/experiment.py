@@ -235,7 +235,7 @@ def run_record(spec: Experiment, started: float, finished: float) -> dict[str, A
         "wall_time_s": round(finished - started, 3),
         "git": _git_state(),
         "versions": {"nestedctl": __version__, **{p: _version(p) for p in ("numpy", "scipy", "control",
-                                                                             "numba", "pandas", "matplotlib")},
+                                                                             "pandas", "matplotlib")},
                      "python": platform.python_version()},
     }
 

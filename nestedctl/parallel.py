@@ -54,13 +54,11 @@ def cores() -> int:
 
 
 def _init_worker() -> None:
-    import numba
-
     # Ctrl-C (to the whole process group from a terminal) is for the main process, which
     # stops the workers; SIGTERM, from it, ends a worker at once even inside the compiled loop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    numba.set_num_threads(1)  # one process per core; no threads inside
+    engine.threads = 1  # one process per core; no threads inside
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -93,7 +91,6 @@ def execute(runs: Sequence[Run], jobs: int = 1, scheduler: str | None = None, re
     batches = _batches(runs, min(jobs, cores()))
     if len(batches) < 2:
         return simulate(runs, record_every=record_every, progress=progress)
-    engine.announce_compiling()  # the workers compile (or load) the kernel; the note is the main process's
     results: list[list[RunResult] | None] = [None] * len(batches)
     done = 0
     pool = ProcessPoolExecutor(max_workers=min(jobs, cores(), len(batches)), mp_context=get_context("spawn"),

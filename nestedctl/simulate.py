@@ -207,8 +207,6 @@ def simulate(runs: Sequence[Run], record_every: int | None = None,
     if record_every is not None and record_every < 1:
         raise SimulationError(f"record_every: {record_every} must be >= 1")
     out: list[RunResult] = []
-    if runs:
-        engine.announce_compiling()
     # with a progress display, about 20 updates (chunks of 64 runs at least, both cores busy)
     size = CHUNK if progress is None else max(PROGRESS_CHUNK_MIN, min(CHUNK, math.ceil(len(runs) / 20)))
     shown = [0]
@@ -295,7 +293,9 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
                         dtype=np.int64)
     rec_every = record_every or 1
     n_rec = int(np.max(nsteps)) // rec_every + 1 if record_every else 0
-    xs, ys, carry, acc, rec, status, fail = engine.initial_state(B, n_rec)
+    batch = engine.Batch(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps, wprev,
+                         wlast, rec_every, n_rec, bump, bump_meta, bump_idx)
+    status, fail, rec, acc = batch.status, batch.fail_step, batch.rec, batch.acc
     # the batch in slices of about SLICE_RUN_STEPS run-steps (a fraction of a second): Python
     # sees Ctrl-C and SIGTERM between them; the state carried over makes the slicing invisible
     total = int(nsteps.sum())
@@ -307,9 +307,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         if n_active == 0:
             break
         k1 = min(last, k0 + max(1, SLICE_RUN_STEPS // n_active))
-        engine.integrate(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps,
-                         wprev, wlast, rec_every, bump, bump_meta, bump_idx, k0, k1, xs, ys, carry, acc, rec,
-                         status, fail)
+        engine.integrate(batch, k0, k1)
         k0 = k1
         if progress is not None and k0 < last:
             progress(int(np.minimum(nsteps, k0).sum()) / total)

@@ -1,4 +1,4 @@
-"""Engine internals: the Stribeck-bump table, the engine in slices, the compile check."""
+"""Engine internals: the Stribeck-bump table, the engine in slices and blocks, a missing kernel."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 import nestedctl.simulate as simulate_module
 from nestedctl import engine
 from nestedctl.design import nested_design, standard_design
-from nestedctl.engine import _bump, bump_table, needs_compiling
+from nestedctl.engine import _bump, bump_table
 from nestedctl.errors import SimulationError
 from nestedctl.friction import LuGre, Stribeck, Table, Viscous
 from nestedctl.loops import ARCHITECTURES
@@ -24,7 +24,7 @@ BUMP_TOL = 1e-10
 def test_bump_table_matches_the_exact_bump(delta: float) -> None:
     bt, bm = bump_table(delta)
     q = np.concatenate([np.linspace(-4.0, 4.0, 200_001), [1e-9, -1e-9, bm[0] * 0.999999, bm[0] * 1.01]])
-    got = np.array([_bump(x, delta, bt, bm) for x in q])
+    got = _bump(q, delta, bt, bm)
     exact = np.exp(-np.abs(q) ** delta)
     assert np.max(np.abs(got - exact)) < BUMP_TOL
 
@@ -68,9 +68,9 @@ def test_the_engine_in_slices_gives_bit_identical_results(monkeypatch: pytest.Mo
     calls = []
     real = engine.integrate
 
-    def counted(*args: object) -> None:
-        calls.append(args[21:23])  # k_start, k_stop
-        real(*args)
+    def counted(batch: engine.Batch, k_start: int, k_stop: int) -> None:
+        calls.append((k_start, k_stop))
+        real(batch, k_start, k_stop)
 
     monkeypatch.setattr(engine, "integrate", counted)
     sliced = simulate(runs, record_every=7)
@@ -109,39 +109,72 @@ def test_progress_moves_during_a_long_chunk_and_never_back(monkeypatch: pytest.M
     assert len(seen) > 2 and seen == sorted(seen) and len(set(seen)) == len(seen)
 
 
-# --- is the kernel to be compiled? ---------------------------------------------------------------
+# --- lockstep blocks and threads: a run's figures do not depend on its neighbours -------------
 
-def _square(x: float) -> float:
-    return x * x
-
-
-def test_needs_compiling_reads_an_empty_and_a_populated_cache(tmp_path: Path,
-                                                              monkeypatch: pytest.MonkeyPatch) -> None:
-    import numba
-    from numba.core import config
-
-    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path))  # as NUMBA_CACHE_DIR would
-    cold = numba.njit(cache=True)(_square)
-    assert needs_compiling(cold)  # empty cache folder, nothing compiled
-    assert cold(3.0) == 9.0  # compiles and saves into tmp_path
-    assert not needs_compiling(cold)  # compiled in this process
-    assert list(tmp_path.rglob("*.nbi"))
-    warm = numba.njit(cache=True)(_square)  # a new dispatcher, as in a new process
-    assert not warm.signatures
-    assert not needs_compiling(warm)  # found in the populated cache
-    for f in tmp_path.rglob("*.nb*"):
-        f.unlink()
-    assert needs_compiling(numba.njit(cache=True)(_square))
+def test_a_run_gives_the_same_figures_alone_in_any_block_and_on_any_number_of_threads(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    runs = _mixed_runs()
+    together = _figures(simulate(runs))
+    alone = [_figures(simulate([r]))[0] for r in runs]
+    assert together == alone
+    monkeypatch.setattr(engine, "threads", 1)
+    assert _figures(simulate(runs)) == together
+    monkeypatch.setattr(engine, "threads", 3)
+    assert _figures(simulate(runs[::-1])) == together[::-1]
 
 
-def test_the_compile_note_is_given_once_and_only_when_compiling(monkeypatch: pytest.MonkeyPatch) -> None:
-    notes: list[str] = []
-    monkeypatch.setattr(engine, "_announced", [])
-    monkeypatch.setattr(engine, "on_compile", lambda: notes.append("compiling"))
-    monkeypatch.setattr(engine, "needs_compiling", lambda kernel=None: False)
-    engine.announce_compiling()
-    assert notes == []
-    monkeypatch.setattr(engine, "needs_compiling", lambda kernel=None: True)
-    engine.announce_compiling()
-    engine.announce_compiling()
-    assert notes == ["compiling"]
+def test_blocks_hold_runs_of_one_step_count_model_and_pattern() -> None:
+    runs = _mixed_runs() * 5
+    results = simulate(runs[:1])  # the kernel is loaded
+    assert results
+    n = len(runs)
+    fcode = np.array([r.friction.kernel(1.3)[0] for r in runs], dtype=np.int64)
+    fpar = np.stack([r.friction.kernel(1.3)[1] for r in runs])
+    nsteps = np.array([round(r.duration / r.step) for r in runs], dtype=np.int64)
+    from nestedctl.loops import closed_loop
+
+    loops = [closed_loop(r.system, r.design, r.plant_beta) for r in runs]
+    M = np.stack([lp.M for lp in loops])
+    nvec = np.stack([lp.n for lp in loops])
+    blocks = engine.make_blocks(fcode, fpar, nsteps, M, nvec)
+    assert blocks.shape[1] == engine.lanes()
+    members = blocks[blocks >= 0]
+    assert sorted(members.tolist()) == list(range(n))  # every run once
+    for row in blocks:
+        b = row[row >= 0]
+        assert len(set(nsteps[b])) == 1 and len(set(fcode[b])) == 1 and len({float(x) for x in fpar[b, 9]}) == 1
+        assert all(np.array_equal(M[b[0]] != 0, M[i] != 0) for i in b)
+    shares = engine.split_blocks(blocks, nsteps, 2)
+    assert len(shares) == 2 and sum(len(s) for s in shares) == len(blocks)
+    work = [int(nsteps[s[s >= 0]].sum()) for s in shares]
+    assert max(work) <= 1.5 * min(work)
+
+
+# --- a missing kernel ----------------------------------------------------------------------------
+
+def test_a_missing_kernel_is_one_line_saying_to_reinstall(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib.util
+
+    monkeypatch.setattr(engine, "_lib", [])
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(engine.KernelMissingError,
+                       match=r"missing .*; reinstall nestedctl to build it: pip install -e \.$"):
+        simulate(_mixed_runs()[:1])
+
+
+def test_the_cli_says_to_reinstall_when_the_kernel_is_missing(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    code = ("import importlib.util, sys; real = importlib.util.find_spec; "
+            "importlib.util.find_spec = lambda n, *a: None if n == 'nestedctl._engine' else real(n, *a); "
+            "from nestedctl.cli import main; sys.argv = ['nestedctl', 'simulate', 'configs/table2.yaml', '--out', "
+            f"{str(tmp_path / 'out')!r}]; main()")
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: the compiled simulation kernel nestedctl._engine is "
+                                                   "missing"), done.stderr
+    assert lines[0].endswith("pip install -e .")
+    assert not (tmp_path / "out").exists()

@@ -1,0 +1,493 @@
+/* The fixed-step closed-loop integrator of nestedctl, in C99 (see nestedctl/engine.py).
+ *
+ * Built at `pip install` as the extension nestedctl._engine and called through ctypes (which
+ * releases the GIL during the call). Every architecture is the closed loop
+ *
+ *     X' = M X + n r(t) - e2 F(x2, z)        (X = [x1, x2, xa, x3, o1, o2, z])
+ *
+ * integrated with classical RK4 at a fixed step. The runs of a batch are integrated in
+ * lockstep blocks of NC_LANES runs (the innermost loops run over the runs of a block, so
+ * that the compiler vectorizes across runs); the caller sorts the runs into blocks with the
+ * same step count, friction model and nonzero pattern of M (engine.make_blocks). Each run's
+ * arithmetic is exactly the one of a run integrated alone: the same operations in the same
+ * order, whatever block it is in and however the steps are sliced into calls.
+ *
+ * Adding a friction model: give it a code in nestedctl/friction.py and a case in friction().
+ */
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define NC_ABI 1
+#define NC_LANES 16
+#define NX 7
+#define NY 6
+#define N_CH 6
+#define N_ACC 8
+#define N_CARRY 4
+#define N_PAR 10
+#define C_SIN 0
+#define C_COS 1
+#define C_E 2
+#define C_YR 3
+#define CH_R 0
+#define CH_Y 1
+#define CH_YR 2
+#define CH_U 3
+#define CH_X3 4
+#define CH_X3FB 5
+#define STATUS_OK 0
+#define STATUS_NONFINITE 1
+#define STATUS_EXPLODED 2
+#define EXPLODE_LIMIT 1e6
+#define TANH_SATURATES 20.0
+#define RESYNC 1024
+#define BUMP_N 4096
+#define CHECK_EVERY 16
+
+/* friction codes and parameter layout: nestedctl/friction.py */
+#define CODE_VISCOUS 0
+#define CODE_STRIBECK 1
+#define CODE_TABLE 2
+#define CODE_LUGRE 3
+#define P_SIGMA 0
+#define P_FC 1
+#define P_FS 2
+#define P_VS 3
+#define P_DELTA 4
+#define P_VEPS 5
+#define P_S0 6
+#define P_S1 7
+#define P_S2 8
+#define P_SIGN 9
+
+/* The batch: one structure of arrays, each indexed by run first (C order). Mirrored by
+ * engine._CBatch; keep the two in the same order. */
+typedef struct {
+    int64_t n_runs;
+    const double *M;         /* (B, NX, NX) */
+    const double *nvec;      /* (B, NX) */
+    const double *urow;      /* (B, NX) plant input u = urow . X */
+    const double *x3row;     /* (B, NX) recorded x3 */
+    const double *fbrow;     /* (B, NX) recorded feedback */
+    const int64_t *fcode;    /* (B,) */
+    const double *fpar;      /* (B, N_PAR) */
+    const double *tv;        /* (B, tmax) table velocities */
+    const double *tf;        /* (B, tmax) table forces */
+    int64_t tmax;
+    const int64_t *tn;       /* (B,) table lengths */
+    const double *phi;       /* (B, NY, NY) exact reference-model step */
+    const double *amp;       /* (B,) */
+    const double *omega;     /* (B,) */
+    const double *h;         /* (B,) */
+    const int64_t *nsteps;   /* (B,) */
+    const double *wprev;     /* (B,) start of the previous-period window (s) */
+    const double *wlast;     /* (B,) start of the last-period window (s) */
+    int64_t rec_every;
+    int64_t n_rec;
+    const double *bump;      /* (n_delta, 2, BUMP_N + 1) */
+    const double *bump_meta; /* (n_delta, 2) */
+    const int64_t *bump_idx; /* (B,) */
+    double *xs;              /* (B, NX) state, carried between calls */
+    double *ys;              /* (B, NY) */
+    double *carry;           /* (B, N_CARRY) */
+    double *acc;             /* (B, N_ACC) */
+    double *rec;             /* (B, N_CH, n_rec) */
+    int64_t *status;         /* (B,) */
+    int64_t *fail_step;      /* (B,) */
+} nc_batch;
+
+int nc_abi(void) { return NC_ABI; }
+int nc_lanes(void) { return NC_LANES; }
+
+static inline double table_force(const double *tv, const double *tf, int64_t tn, double v)
+{
+    if (v <= tv[0])
+        return tf[0] + (v - tv[0]) * (tf[1] - tf[0]) / (tv[1] - tv[0]);
+    if (v >= tv[tn - 1])
+        return tf[tn - 1] + (v - tv[tn - 1]) * (tf[tn - 1] - tf[tn - 2]) / (tv[tn - 1] - tv[tn - 2]);
+    int64_t lo = 0, hi = tn - 1;
+    while (hi - lo > 1) {
+        int64_t mid = (lo + hi) / 2;
+        if (tv[mid] <= v)
+            lo = mid;
+        else
+            hi = mid;
+    }
+    return tf[lo] + (v - tv[lo]) * (tf[hi] - tf[lo]) / (tv[hi] - tv[lo]);
+}
+
+/* exp(-|q|^delta), the Stribeck bump: from the Hermite table bt (engine.bump_table), else exactly. */
+static inline double bump(double q, double delta, const double *bt, const double *bm)
+{
+    double a = fabs(q);
+    if (bm[0] > 0.0) {
+        if (!(a < bm[0])) /* beyond the table, or NaN (a diverging run): 0 */
+            return 0.0;
+        double s = a * bm[1];
+        int64_t i = (int64_t)s;
+        if (i > BUMP_N - 1)
+            i = BUMP_N - 1;
+        double t = s - (double)i;
+        double u = 1.0 - t;
+        const double *g = bt, *dg = bt + (BUMP_N + 1);
+        return (1.0 + 2.0 * t) * u * u * g[i] + t * u * u * dg[i]
+               + t * t * (3.0 - 2.0 * t) * g[i + 1] - t * t * u * dg[i + 1];
+    }
+    if (a == 0.0)
+        return 1.0;
+    return exp(-exp(delta * log(a)));
+}
+
+static inline double sat(double x)
+{
+    if (x >= 1.0)
+        return 1.0;
+    if (x <= -1.0)
+        return -1.0;
+    return x;
+}
+
+/* Friction force at velocity v (applied: the force without friction, for Karnopp's stick) and
+ * the bristle-state derivative *dz. See nestedctl.friction for the models. */
+static inline double friction(int64_t code, const double *p, const double *tv, const double *tf, int64_t tn,
+                              const double *bt, const double *bm, double v, double applied, double z, double *dz)
+{
+    *dz = 0.0;
+    if (code == CODE_VISCOUS)
+        return p[P_SIGMA] * v;
+    if (code == CODE_STRIBECK) {
+        double level = p[P_FC] + (p[P_FS] - p[P_FC]) * bump(v / p[P_VS], p[P_DELTA], bt, bm);
+        double mode = p[P_SIGN];
+        if (mode == 0.0) { /* tanh regularized sign; tanh is exactly +-1 in double beyond |x| = 19.1 */
+            double x = v / p[P_VEPS];
+            double sgn = fabs(x) < TANH_SATURATES ? tanh(x) : copysign(1.0, x);
+            return sgn * level + p[P_SIGMA] * v;
+        }
+        if (mode == 3.0) /* saturated-linear sign clip(v / dv, -1, 1) */
+            return sat(v / p[P_VEPS]) * level + p[P_SIGMA] * v;
+        if (mode == 1.0 && fabs(v) < p[P_VEPS]) { /* Karnopp stick-slip, band |v| < dv */
+            if (fabs(applied) <= p[P_FS])
+                return applied;
+            return copysign(p[P_FS], applied);
+        }
+        double s = v == 0.0 ? 0.0 : copysign(1.0, v);
+        return s * level + p[P_SIGMA] * v;
+    }
+    if (code == CODE_TABLE)
+        return table_force(tv, tf, tn, v);
+    /* LuGre */
+    double g = p[P_FC] + (p[P_FS] - p[P_FC]) * bump(v / p[P_VS], p[P_DELTA], bt, bm);
+    double d = v - p[P_S0] * fabs(v) * z / g;
+    *dz = d;
+    return p[P_S0] * z + p[P_S1] * d + p[P_SIGMA] * v;
+}
+
+/* For tests and the Python side: the kernel's own friction and bump functions. */
+double nc_friction(int64_t code, const double *p, const double *tv, const double *tf, int64_t tn,
+                   const double *bt, const double *bm, double v, double applied, double z, double *dz)
+{
+    return friction(code, p, tv, tf, tn, bt, bm, v, applied, z, dz);
+}
+
+void nc_bump(int64_t n, const double *q, double *out, double delta, const double *bt, const double *bm)
+{
+    for (int64_t i = 0; i < n; i++)
+        out[i] = bump(q[i], delta, bt, bm);
+}
+
+/* Add the step interval [t0, t1] clipped to the window [w0, w1] to acc[0:4]: trapezoidal rule on
+ * e^2 and yr^2, linearly interpolated where the window cuts the interval; maxima of |e| and |u|
+ * at the grid points inside the window. */
+static inline void accumulate(double *acc, double t0, double t1, double w0, double w1, double e0, double e1,
+                              double yr0, double yr1, double u1)
+{
+    double a = t0 > w0 ? t0 : w0;
+    double c = t1 < w1 ? t1 : w1;
+    if (c <= a)
+        return;
+    double dt = t1 - t0;
+    double e00 = e0 * e0, e11 = e1 * e1, y00 = yr0 * yr0, y11 = yr1 * yr1;
+    double ta = (a - t0) / dt;
+    double tc = (c - t0) / dt;
+    acc[0] += 0.5 * (c - a) * (2.0 * e00 + (ta + tc) * (e11 - e00));
+    acc[1] += 0.5 * (c - a) * (2.0 * y00 + (ta + tc) * (y11 - y00));
+    if (t1 <= w1 + 1e-9 * dt) {
+        if (fabs(e1) > acc[2])
+            acc[2] = fabs(e1);
+        if (fabs(u1) > acc[3])
+            acc[3] = fabs(u1);
+    }
+}
+
+#define L NC_LANES
+#define LANE for (int l = 0; l < L; l++)
+
+/* The friction data of a block's lanes. */
+typedef struct {
+    int64_t code[L];
+    const double *p[L];
+    const double *tv[L];
+    const double *tf[L];
+    int64_t tn[L];
+    const double *bt[L];
+    const double *bm[L];
+} lanes_friction;
+
+/* out = M x + n r - e2 F for the lanes of a block: M as the block's nonzero entries. */
+static inline void deriv(int nnz, const int *rows, const int *cols, const double (*restrict vals)[L], int nx,
+                         const double (*restrict nv)[L], const lanes_friction *fr, const double (*restrict x)[L],
+                         const double *restrict r, double (*restrict out)[L])
+{
+    for (int i = 0; i < nx; i++)
+        LANE out[i][l] = nv[i][l] * r[l];
+    for (int k = 0; k < nnz; k++) {
+        double *restrict o = out[rows[k]];
+        const double *restrict xj = x[cols[k]];
+        const double *restrict v = vals[k];
+        LANE o[l] += v[l] * xj[l];
+    }
+    for (int l = 0; l < L; l++) {
+        double dz;
+        double f = friction(fr->code[l], fr->p[l], fr->tv[l], fr->tf[l], fr->tn[l], fr->bt[l], fr->bm[l],
+                            x[1][l], out[1][l], x[6][l], &dz);
+        out[1][l] -= f;
+        if (nx == NX)
+            out[6][l] = dz;
+    }
+}
+
+/* Integrate steps [k_start, k_stop) of the runs idx[0:L] (-1: an empty lane). Returns 0, or -1 when
+ * the live runs of the block do not share one step count. */
+static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int64_t k_stop)
+{
+    int64_t run[L];
+    int live[L], entered[L];
+    int64_t first = -1;
+    for (int l = 0; l < L; l++) {
+        int64_t b = idx[l];
+        entered[l] = 0;
+        if (b >= 0 && b < B->n_runs && B->status[b] == STATUS_OK && k_start < B->nsteps[b] && k_start < k_stop) {
+            if (first < 0)
+                first = b;
+            else if (B->nsteps[b] != B->nsteps[first])
+                return -1;
+            entered[l] = 1;
+        }
+    }
+    if (first < 0)
+        return 0;
+    for (int l = 0; l < L; l++) {
+        run[l] = entered[l] ? idx[l] : first; /* an empty lane repeats a live run; nothing of it is written */
+        live[l] = entered[l];
+    }
+    const int64_t nsteps = B->nsteps[first];
+    const int64_t k_end = k_stop < nsteps ? k_stop : nsteps;
+    const int64_t n_rec = B->n_rec, rec_every = B->rec_every;
+
+    /* the nonzero pattern of M over the block, in row-major order; states in use */
+    int rows[NX * NX], cols[NX * NX], nnz = 0, nx = 2;
+    double vals[NX * NX][L];
+    double nv[NX][L], ur[NX][L], x3r[NX][L], fbr[NX][L];
+    for (int l = 0; l < L; l++)
+        if (B->fcode[run[l]] == CODE_LUGRE)
+            nx = NX;
+    for (int i = 0; i < NX; i++) {
+        for (int j = 0; j < NX; j++) {
+            int any = 0;
+            LANE any |= B->M[(run[l] * NX + i) * NX + j] != 0.0;
+            if (any) {
+                rows[nnz] = i;
+                cols[nnz] = j;
+                LANE vals[nnz][l] = B->M[(run[l] * NX + i) * NX + j];
+                nnz++;
+                if (i + 1 > nx)
+                    nx = i + 1;
+                if (j + 1 > nx)
+                    nx = j + 1;
+            }
+        }
+        int any = 0;
+        LANE any |= B->nvec[run[l] * NX + i] != 0.0;
+        if (any && i + 1 > nx)
+            nx = i + 1;
+    }
+    for (int i = 0; i < NX; i++) {
+        LANE nv[i][l] = B->nvec[run[l] * NX + i];
+        LANE ur[i][l] = B->urow[run[l] * NX + i];
+        LANE x3r[i][l] = B->x3row[run[l] * NX + i];
+        LANE fbr[i][l] = B->fbrow[run[l] * NX + i];
+    }
+    lanes_friction fr;
+    for (int l = 0; l < L; l++) {
+        int64_t b = run[l];
+        fr.code[l] = B->fcode[b];
+        fr.p[l] = B->fpar + b * N_PAR;
+        fr.tv[l] = B->tv + b * B->tmax;
+        fr.tf[l] = B->tf + b * B->tmax;
+        fr.tn[l] = B->tn[b];
+        fr.bt[l] = B->bump + B->bump_idx[b] * 2 * (BUMP_N + 1);
+        fr.bm[l] = B->bump_meta + B->bump_idx[b] * 2;
+    }
+    double ph[NY - 2][NY][L];
+    for (int i = 0; i < NY - 2; i++)
+        for (int j = 0; j < NY; j++)
+            LANE ph[i][j][l] = B->phi[(run[l] * NY + i) * NY + j];
+
+    double x[NX][L], xt[NX][L], k1[NX][L], k2[NX][L], k3[NX][L], k4[NX][L], yrs[NY][L], yrn[NY][L];
+    double A[L], w[L], hb[L], half_h[L], sixth_h[L], sh[L], chh[L], s0[L], c0[L], e_prev[L], yr_prev[L];
+    double w_first[L], w_last[L];
+    for (int i = 0; i < NX; i++)
+        LANE x[i][l] = B->xs[run[l] * NX + i];
+    for (int i = 0; i < NY; i++)
+        LANE yrs[i][l] = B->ys[run[l] * NY + i];
+    for (int l = 0; l < L; l++) {
+        int64_t b = run[l];
+        A[l] = B->amp[b];
+        w[l] = B->omega[b];
+        hb[l] = B->h[b];
+        half_h[l] = 0.5 * hb[l];
+        sixth_h[l] = hb[l] / 6.0;
+        /* r(t) = A sin(w t) at the stage times by rotation (exact sin/cos every RESYNC steps) */
+        sh[l] = sin(0.5 * w[l] * hb[l]);
+        chh[l] = cos(0.5 * w[l] * hb[l]);
+        s0[l] = B->carry[b * N_CARRY + C_SIN];
+        c0[l] = B->carry[b * N_CARRY + C_COS];
+        e_prev[l] = B->carry[b * N_CARRY + C_E];
+        yr_prev[l] = B->carry[b * N_CARRY + C_YR];
+        w_first[l] = B->wprev[b];
+        w_last[l] = B->wlast[b];
+    }
+    double r0[L], rh[L], r1[L], s1[L], c1[L];
+    int n_live = 0;
+    LANE n_live += live[l];
+
+    for (int64_t k = k_start; k < k_end && n_live > 0; k++) {
+        if (k % RESYNC == 0) {
+            for (int l = 0; l < L; l++) {
+                double t0 = (double)k * hb[l];
+                s0[l] = sin(w[l] * t0);
+                c0[l] = cos(w[l] * t0);
+            }
+        }
+        LANE {
+            double s_h = s0[l] * chh[l] + c0[l] * sh[l];
+            double c_h = c0[l] * chh[l] - s0[l] * sh[l];
+            s1[l] = s_h * chh[l] + c_h * sh[l];
+            c1[l] = c_h * chh[l] - s_h * sh[l];
+            r0[l] = A[l] * s0[l];
+            rh[l] = A[l] * s_h;
+            r1[l] = A[l] * s1[l];
+            s0[l] = s1[l];
+            c0[l] = c1[l];
+        }
+        deriv(nnz, rows, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
+              (const double (*)[L])x, r0, k1);
+        for (int i = 0; i < nx; i++)
+            LANE xt[i][l] = x[i][l] + half_h[l] * k1[i][l];
+        deriv(nnz, rows, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
+              (const double (*)[L])xt, rh, k2);
+        for (int i = 0; i < nx; i++)
+            LANE xt[i][l] = x[i][l] + half_h[l] * k2[i][l];
+        deriv(nnz, rows, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
+              (const double (*)[L])xt, rh, k3);
+        for (int i = 0; i < nx; i++)
+            LANE xt[i][l] = x[i][l] + hb[l] * k3[i][l];
+        deriv(nnz, rows, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
+              (const double (*)[L])xt, r1, k4);
+        for (int i = 0; i < nx; i++)
+            LANE x[i][l] += sixth_h[l] * (k1[i][l] + 2.0 * k2[i][l] + 2.0 * k3[i][l] + k4[i][l]);
+        if (k % CHECK_EVERY == 0 || k == nsteps - 1) {
+            for (int l = 0; l < L; l++) {
+                if (!live[l])
+                    continue;
+                int64_t st = STATUS_OK;
+                for (int i = 0; i < nx; i++) {
+                    if (!isfinite(x[i][l]))
+                        st = STATUS_NONFINITE;
+                    else if (fabs(x[i][l]) > EXPLODE_LIMIT)
+                        st = STATUS_EXPLODED;
+                }
+                if (st != STATUS_OK) {
+                    B->status[run[l]] = st;
+                    B->fail_step[run[l]] = k + 1;
+                    live[l] = 0;
+                    n_live--;
+                }
+            }
+        }
+        /* exact reference model step; the sine generator (last two states) is rotated exactly */
+        for (int i = 0; i < NY - 2; i++) {
+            LANE yrn[i][l] = 0.0;
+            for (int j = 0; j < NY; j++)
+                LANE yrn[i][l] += ph[i][j][l] * yrs[j][l];
+        }
+        for (int i = 0; i < NY - 2; i++)
+            LANE yrs[i][l] = yrn[i][l];
+        LANE yrs[NY - 2][l] = s1[l];
+        LANE yrs[NY - 1][l] = c1[l];
+        const int recording = n_rec > 0 && (k + 1) % rec_every == 0;
+        for (int l = 0; l < L; l++) {
+            double t1 = (double)(k + 1) * hb[l];
+            double yr1 = yrs[0][l];
+            double e1 = yr1 - x[0][l];
+            if (live[l] && (t1 > w_first[l] || recording)) {
+                int64_t b = run[l];
+                double t0 = (double)k * hb[l];
+                double u1 = 0.0;
+                for (int i = 0; i < nx; i++)
+                    u1 += ur[i][l] * x[i][l];
+                if (t1 > w_first[l]) {
+                    accumulate(B->acc + b * N_ACC, t0, t1, w_last[l], INFINITY, e_prev[l], e1, yr_prev[l], yr1, u1);
+                    accumulate(B->acc + b * N_ACC + 4, t0, t1, w_first[l], w_last[l], e_prev[l], e1, yr_prev[l],
+                               yr1, u1);
+                }
+                if (recording) {
+                    int64_t j = (k + 1) / rec_every;
+                    if (j < n_rec) {
+                        double x3 = 0.0, fb = 0.0;
+                        for (int i = 0; i < nx; i++) {
+                            x3 += x3r[i][l] * x[i][l];
+                            fb += fbr[i][l] * x[i][l];
+                        }
+                        double *rc = B->rec + b * N_CH * n_rec;
+                        rc[CH_R * n_rec + j] = r1[l];
+                        rc[CH_Y * n_rec + j] = x[0][l];
+                        rc[CH_YR * n_rec + j] = yr1;
+                        rc[CH_U * n_rec + j] = u1;
+                        rc[CH_X3 * n_rec + j] = x3;
+                        rc[CH_X3FB * n_rec + j] = fb;
+                    }
+                }
+            }
+            e_prev[l] = e1;
+            yr_prev[l] = yr1;
+        }
+    }
+    for (int l = 0; l < L; l++) {
+        if (!entered[l])
+            continue;
+        int64_t b = run[l];
+        for (int i = 0; i < NX; i++)
+            B->xs[b * NX + i] = x[i][l];
+        for (int i = 0; i < NY; i++)
+            B->ys[b * NY + i] = yrs[i][l];
+        B->carry[b * N_CARRY + C_SIN] = s0[l];
+        B->carry[b * N_CARRY + C_COS] = c0[l];
+        B->carry[b * N_CARRY + C_E] = e_prev[l];
+        B->carry[b * N_CARRY + C_YR] = yr_prev[l];
+    }
+    return 0;
+}
+
+/* Integrate steps [k_start, k_stop) of every run in the blocks blocks[0:n_blocks] (each NC_LANES run
+ * indices, -1 for an empty lane). A run that has failed, or has done its steps, is left as it is.
+ * Returns 0, or -1 if a block's live runs do not share one step count (nothing of that block done). */
+int nc_integrate(const nc_batch *B, const int64_t *blocks, int64_t n_blocks, int64_t k_start, int64_t k_stop)
+{
+    int rc = 0;
+    for (int64_t i = 0; i < n_blocks; i++)
+        if (run_block(B, blocks + i * NC_LANES, k_start, k_stop) != 0)
+            rc = -1;
+    return rc;
+}
