@@ -221,10 +221,32 @@ static inline void accumulate(double *acc, double t0, double t1, double w0, doub
 }
 
 #define L NC_LANES
+
+/* The block loop is compiled twice on x86-64, for the baseline (SSE2) and for AVX2, and the
+ * loader picks one for the CPU (an ifunc): the same IEEE operations either way, so the same
+ * figures, twice as many runs per instruction where AVX2 is there. No -march=native needed. */
+#if defined(__GNUC__)
+#define ALWAYS_INLINE __attribute__((always_inline))
+#else
+#define ALWAYS_INLINE
+#endif
+#if defined(__x86_64__) && defined(__has_attribute) && defined(__linux__)
+#if __has_attribute(target_clones)
+#define MULTIVERSION __attribute__((target_clones("avx2", "default")))
+#endif
+#endif
+#ifndef MULTIVERSION
+#define MULTIVERSION
+#endif
 #define LANE for (int l = 0; l < L; l++)
 
-/* The friction data of a block's lanes. */
+/* The friction data of a block's lanes. kind: how the block's friction is computed, KIND_LANES lane
+ * by lane (any model), or one of the Stribeck signs with the bump from its table, across the lanes. */
+#define KIND_LANES 0
+#define KIND_TANH 1
+#define KIND_SAT 2
 typedef struct {
+    int kind;
     int64_t code[L];
     const double *p[L];
     const double *tv[L];
@@ -232,34 +254,112 @@ typedef struct {
     int64_t tn[L];
     const double *bt[L];
     const double *bm[L];
+    /* for the Stribeck kinds: the parameters across the lanes */
+    double fc[L], dfs[L], vs[L], veps[L], sigma[L], qmax[L], qinv[L];
 } lanes_friction;
 
-/* out = M x + n r - e2 F for the lanes of a block: M as the block's nonzero entries. */
-static inline void deriv(int nnz, const int *rows, const int *cols, const double (*restrict vals)[L], int nx,
+static void friction_setup(lanes_friction *fr)
+{
+    int kind = -1;
+    for (int l = 0; l < L; l++) {
+        const double *p = fr->p[l];
+        int k = KIND_LANES;
+        if (fr->code[l] == CODE_STRIBECK && fr->bm[l][0] > 0.0)
+            k = p[P_SIGN] == 0.0 ? KIND_TANH : p[P_SIGN] == 3.0 ? KIND_SAT : KIND_LANES;
+        kind = (kind < 0 || kind == k) ? k : KIND_LANES;
+        fr->fc[l] = p[P_FC];
+        fr->dfs[l] = p[P_FS] - p[P_FC];
+        fr->vs[l] = p[P_VS];
+        fr->veps[l] = p[P_VEPS];
+        fr->sigma[l] = p[P_SIGMA];
+        fr->qmax[l] = fr->bm[l][0];
+        fr->qinv[l] = fr->bm[l][1];
+    }
+    fr->kind = kind;
+}
+
+/* out[1] -= F(v), out[6] = z' (LuGre): the same arithmetic as friction(), lane by lane or, for the
+ * Stribeck kinds, in passes across the lanes that the compiler vectorizes (the table reads and the
+ * unsaturated tanh are the only per-lane steps). */
+static inline ALWAYS_INLINE void friction_lanes(const lanes_friction *restrict fr, int nx, const double *restrict v,
+                                  double *restrict out1, const double *restrict z, double *restrict out6)
+{
+    if (fr->kind == KIND_LANES) {
+        for (int l = 0; l < L; l++) {
+            double dz;
+            double f = friction(fr->code[l], fr->p[l], fr->tv[l], fr->tf[l], fr->tn[l], fr->bt[l], fr->bm[l], v[l],
+                                out1[l], z[l], &dz);
+            out1[l] -= f;
+            if (nx == NX)
+                out6[l] = dz;
+        }
+        return;
+    }
+    double s[L], g0[L], d0[L], g1[L], d1[L], x[L], sgn[L];
+    int idx[L];
+    LANE {
+        double a = fabs(v[l] / fr->vs[l]);
+        s[l] = a < fr->qmax[l] ? a * fr->qinv[l] : -1.0; /* -1: beyond the table (or NaN), the bump is 0 */
+    }
+    LANE {
+        int i = s[l] > 0.0 ? (int)s[l] : 0;
+        idx[l] = i < BUMP_N - 1 ? i : BUMP_N - 1;
+    }
+    for (int l = 0; l < L; l++) {
+        const double *g = fr->bt[l], *dg = fr->bt[l] + (BUMP_N + 1);
+        int i = idx[l];
+        g0[l] = g[i];
+        d0[l] = dg[i];
+        g1[l] = g[i + 1];
+        d1[l] = dg[i + 1];
+    }
+    LANE {
+        double t = s[l] - (double)idx[l];
+        double u = 1.0 - t;
+        double b = (1.0 + 2.0 * t) * u * u * g0[l] + t * u * u * d0[l] + t * t * (3.0 - 2.0 * t) * g1[l]
+                   - t * t * u * d1[l];
+        double level = fr->fc[l] + fr->dfs[l] * (s[l] >= 0.0 ? b : 0.0);
+        x[l] = v[l] / fr->veps[l];
+        sgn[l] = level; /* kept for the pass below */
+    }
+    if (fr->kind == KIND_SAT) {
+        LANE {
+            double xs = x[l];
+            double c = xs >= 1.0 ? 1.0 : (xs <= -1.0 ? -1.0 : xs);
+            out1[l] -= c * sgn[l] + fr->sigma[l] * v[l];
+        }
+        return;
+    }
+    double sg[L];
+    LANE sg[l] = copysign(1.0, x[l]);
+    for (int l = 0; l < L; l++)
+        if (fabs(x[l]) < TANH_SATURATES) /* tanh is exactly +-1 in double beyond |x| = 19.1 */
+            sg[l] = tanh(x[l]);
+    LANE out1[l] -= sg[l] * sgn[l] + fr->sigma[l] * v[l];
+}
+
+/* out = M x + n r - e2 F for the lanes of a block: M as the block's nonzero entries, row i's being
+ * k = rowstart[i] .. rowstart[i + 1] - 1 (row-major order, the order of the sums). */
+static inline ALWAYS_INLINE void deriv(const int *rowstart, const int *cols, const double (*restrict vals)[L], int nx,
                          const double (*restrict nv)[L], const lanes_friction *fr, const double (*restrict x)[L],
                          const double *restrict r, double (*restrict out)[L])
 {
-    for (int i = 0; i < nx; i++)
-        LANE out[i][l] = nv[i][l] * r[l];
-    for (int k = 0; k < nnz; k++) {
-        double *restrict o = out[rows[k]];
-        const double *restrict xj = x[cols[k]];
-        const double *restrict v = vals[k];
-        LANE o[l] += v[l] * xj[l];
+    for (int i = 0; i < nx; i++) {
+        double o[L];
+        LANE o[l] = nv[i][l] * r[l];
+        for (int k = rowstart[i]; k < rowstart[i + 1]; k++) {
+            const double *restrict xj = x[cols[k]];
+            const double *restrict v = vals[k];
+            LANE o[l] += v[l] * xj[l];
+        }
+        LANE out[i][l] = o[l];
     }
-    for (int l = 0; l < L; l++) {
-        double dz;
-        double f = friction(fr->code[l], fr->p[l], fr->tv[l], fr->tf[l], fr->tn[l], fr->bt[l], fr->bm[l],
-                            x[1][l], out[1][l], x[6][l], &dz);
-        out[1][l] -= f;
-        if (nx == NX)
-            out[6][l] = dz;
-    }
+    friction_lanes(fr, nx, x[1], out[1], x[6], out[6]);
 }
 
 /* Integrate steps [k_start, k_stop) of the runs idx[0:L] (-1: an empty lane). Returns 0, or -1 when
  * the live runs of the block do not share one step count. */
-static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int64_t k_stop)
+MULTIVERSION static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int64_t k_stop)
 {
     int64_t run[L];
     int live[L], entered[L];
@@ -286,18 +386,18 @@ static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int
     const int64_t n_rec = B->n_rec, rec_every = B->rec_every;
 
     /* the nonzero pattern of M over the block, in row-major order; states in use */
-    int rows[NX * NX], cols[NX * NX], nnz = 0, nx = 2;
+    int rowstart[NX + 1], cols[NX * NX], nnz = 0, nx = 2;
     double vals[NX * NX][L];
     double nv[NX][L], ur[NX][L], x3r[NX][L], fbr[NX][L];
     for (int l = 0; l < L; l++)
         if (B->fcode[run[l]] == CODE_LUGRE)
             nx = NX;
     for (int i = 0; i < NX; i++) {
+        rowstart[i] = nnz;
         for (int j = 0; j < NX; j++) {
             int any = 0;
             LANE any |= B->M[(run[l] * NX + i) * NX + j] != 0.0;
             if (any) {
-                rows[nnz] = i;
                 cols[nnz] = j;
                 LANE vals[nnz][l] = B->M[(run[l] * NX + i) * NX + j];
                 nnz++;
@@ -312,6 +412,7 @@ static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int
         if (any && i + 1 > nx)
             nx = i + 1;
     }
+    rowstart[NX] = nnz;
     for (int i = 0; i < NX; i++) {
         LANE nv[i][l] = B->nvec[run[l] * NX + i];
         LANE ur[i][l] = B->urow[run[l] * NX + i];
@@ -329,6 +430,7 @@ static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int
         fr.bt[l] = B->bump + B->bump_idx[b] * 2 * (BUMP_N + 1);
         fr.bm[l] = B->bump_meta + B->bump_idx[b] * 2;
     }
+    friction_setup(&fr);
     double ph[NY - 2][NY][L];
     for (int i = 0; i < NY - 2; i++)
         for (int j = 0; j < NY; j++)
@@ -381,19 +483,19 @@ static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int
             s0[l] = s1[l];
             c0[l] = c1[l];
         }
-        deriv(nnz, rows, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
+        deriv(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
               (const double (*)[L])x, r0, k1);
         for (int i = 0; i < nx; i++)
             LANE xt[i][l] = x[i][l] + half_h[l] * k1[i][l];
-        deriv(nnz, rows, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
+        deriv(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
               (const double (*)[L])xt, rh, k2);
         for (int i = 0; i < nx; i++)
             LANE xt[i][l] = x[i][l] + half_h[l] * k2[i][l];
-        deriv(nnz, rows, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
+        deriv(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
               (const double (*)[L])xt, rh, k3);
         for (int i = 0; i < nx; i++)
             LANE xt[i][l] = x[i][l] + hb[l] * k3[i][l];
-        deriv(nnz, rows, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
+        deriv(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
               (const double (*)[L])xt, r1, k4);
         for (int i = 0; i < nx; i++)
             LANE x[i][l] += sixth_h[l] * (k1[i][l] + 2.0 * k2[i][l] + 2.0 * k3[i][l] + k4[i][l]);
@@ -427,10 +529,17 @@ static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int
         LANE yrs[NY - 2][l] = s1[l];
         LANE yrs[NY - 1][l] = c1[l];
         const int recording = n_rec > 0 && (k + 1) % rec_every == 0;
-        for (int l = 0; l < L; l++) {
+        double e1v[L], yr1v[L];
+        LANE {
+            yr1v[l] = yrs[0][l];
+            e1v[l] = yr1v[l] - x[0][l];
+        }
+        int need = recording;
+        LANE need |= (double)(k + 1) * hb[l] > w_first[l];
+        for (int l = 0; need && l < L; l++) { /* the metric windows and recording: the last periods only */
             double t1 = (double)(k + 1) * hb[l];
-            double yr1 = yrs[0][l];
-            double e1 = yr1 - x[0][l];
+            double yr1 = yr1v[l];
+            double e1 = e1v[l];
             if (live[l] && (t1 > w_first[l] || recording)) {
                 int64_t b = run[l];
                 double t0 = (double)k * hb[l];
@@ -460,8 +569,10 @@ static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int
                     }
                 }
             }
-            e_prev[l] = e1;
-            yr_prev[l] = yr1;
+        }
+        LANE {
+            e_prev[l] = e1v[l];
+            yr_prev[l] = yr1v[l];
         }
     }
     for (int l = 0; l < L; l++) {

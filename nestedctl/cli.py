@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -14,6 +15,10 @@ from typing import Annotated, Any, Literal, TypeVar
 import typer
 
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
+
+# The engine runs one thread per core; OpenBLAS's threads (idle spinning after each small
+# LAPACK call of the set-up) would only compete with them. Before numpy is first imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 app = typer.Typer(
     name="nestedctl",
