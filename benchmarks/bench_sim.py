@@ -1,75 +1,154 @@
-"""Benchmark: nestedctl's compiled fixed-step engine against python-control, side by side.
+"""Benchmark: nestedctl's C kernel against its baselines, each figure side by side in one run.
 
-Run as ``python benchmarks/bench_sim.py`` (``--quick`` for a smaller Monte Carlo grid).
-Prints a table and, last, one JSON line with every figure. Each nestedctl measurement runs
-in a fresh subprocess (after a warm-up call that loads the compiled engine) so that its peak
-memory (RSS) is its own. Wall times are single measurements on a shared machine: compare
-them side by side within one run, not across machines.
+Run as ``python benchmarks/bench_sim.py`` (``--quick`` for a 1,000-sample Monte Carlo instead of
+10,000). Prints a table of each figure next to its baseline and target and, last, one JSON line
+with every figure. Wall times are single measurements on a shared machine: compare them side by
+side within one run, not across machines.
 
-The baseline is the same closed loop (plant with the default Table II friction, controller,
-observer; ``nestedctl.loops``) built as a ``control.nlsys`` and integrated by
-``control.input_output_response`` (scipy's RK45) on the same output grid, at tolerances
-tight enough that its F agrees with ours within 0.01 point.
+- **Kernel:** run-steps/s of the C kernel (on every core) against the numba kernel nestedctl had
+  before (``benchmarks/numba_engine.py``, a verbatim copy, also on every core), on the same
+  batch: the nested loop with observer, the Table II friction (configs/table2.yaml), 1 ms
+  step, 8 s runs, the plant's beta drawn. The numba baseline is measured only where numba
+  happens to be installed (it is no dependency of nestedctl); otherwise it says so.
+- **Monte Carlo end to end:** ``nestedctl sweep`` on a 10,000-sample spec (fixed design model,
+  plant alpha, beta and Fs drawn, one system, 8 s runs), minus the same spec's 20-sample run
+  (the fixed start-up: imports, design, plots), as run-steps/s; the baseline is the same path
+  with the numba kernel swapped in.
+- **Start-up:** a cold first run (fresh process, empty matplotlib and numba caches) and a warm
+  run of ``nestedctl sweep configs/table2.yaml``; the baseline is the numba kernel, cold
+  (compiling) and warm (from its cache).
+- **Peak RSS:** of each process on its own, read from ``VmHWM`` in ``/proc/self/status`` at
+  exit (a new address space per exec; ``ru_maxrss`` would be inherited from the parent).
+- **python-control:** the Table II grid with ``control.input_output_response`` (scipy's RK45
+  at tolerances tight enough that its F agrees with ours within 0.01 point), against
+  nestedctl's ``simulate()`` of the same grid.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from nestedctl.simulate import DEFAULT_STEP
 
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+TABLE2 = ROOT / "configs" / "table2.yaml"
 BASELINE_RTOL = 1e-8
 BASELINE_ATOL = 1e-10
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+KERNEL_RUNS = 2000
 
-_WORKER = r"""
-import json, resource, sys, time
-import numpy as np
+# A process's own peak RSS (VmHWM) and the kernel's choice, for every measured process.
+_PRELUDE = r"""
+import atexit, json, os, sys
+kernel = sys.argv.pop(1)
+if kernel == "numba":
+    sys.path.insert(0, os.environ["BENCH_DIR"])
+    import numba_engine
+    from nestedctl import engine
+    engine.integrate = numba_engine.integrate_batch
+
+def _report():
+    with open("/proc/self/status") as f:
+        hwm = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
+    with open(os.environ["BENCH_OUT"], "w") as f:
+        json.dump({"peak_rss_mb": hwm / 1024, **globals().get("FIGURES", {})}, f)
+
+atexit.register(_report)
+"""
+
+_CLI = _PRELUDE + r"""
+from nestedctl.cli import main
+sys.argv = ["nestedctl", *sys.argv[1:]]
+main()
+"""
+
+_KERNEL = _PRELUDE + r"""
+import time
 from dataclasses import replace
-from nestedctl.friction import Stribeck
+import numpy as np
+from nestedctl import engine
 from nestedctl.simulate import simulate
-from nestedctl.spec import build_runs, parse_spec
+from nestedctl.spec import build_runs, load_spec
 
 which, n = sys.argv[1], int(sys.argv[2])
-spec = parse_spec({"plant": {"friction": {"model": "stribeck"}}})
-table = build_runs(spec)
-simulate(table[:1])  # load the compiled engine (not timed)
-if which == "one":
-    runs = [next(r for r in table if r.system == "nested-observer" and r.freq == 0.5)]
-elif which == "table2":
+table = build_runs(load_spec(sys.argv[3]))
+simulate(table[:1])  # load (or compile) the kernel: not timed
+if which == "table2":
     runs = table
-else:  # Monte Carlo: nested-observer at 0.5 Hz, plant alpha, beta +-30 %, friction levels +-50 %
-    rng = np.random.default_rng(1)
+else:
     base = next(r for r in table if r.system == "nested-observer" and r.freq == 0.5)
-    f0 = base.friction
-    runs = []
-    for i in range(n):
-        a, b = 1.3 * rng.uniform(0.7, 1.3, 2)
-        k = rng.uniform(0.5, 1.5)
-        fr = replace(f0, Fc=f0.Fc * k, Fs=f0.Fs * k)
-        runs.append(replace(base, plant_alpha=a, plant_beta=b, friction=fr))
-rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rng = np.random.default_rng(1)
+    runs = [replace(base, plant_beta=1.3 * rng.uniform(0.7, 1.3), duration=8.0) for _ in range(n)]
+spent = [0.0]
+integrate = engine.integrate
+
+def timed(batch, k0, k1):
+    t = time.perf_counter()
+    integrate(batch, k0, k1)
+    spent[0] += time.perf_counter() - t
+
+engine.integrate = timed
 t = time.perf_counter()
 res = simulate(runs)
 wall = time.perf_counter() - t
 steps = sum(round(r.duration / r.step) for r in runs)
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({"runs": len(runs), "run_steps": steps, "wall_s": wall, "run_steps_per_s": steps / wall,
-                  "peak_rss_mb": rss / 1024, "rss_before_mb": rss0 / 1024, "F": [r.F for r in res[:24]]}))
+FIGURES = {"runs": len(runs), "run_steps": steps, "wall_s": wall, "kernel_s": spent[0],
+           "kernel_run_steps_per_s": steps / spent[0], "run_steps_per_s": steps / wall, "F": [r.F for r in res[:24]]}
+"""
+
+_MC_SPEC = """\
+# the benchmark's Monte Carlo: one system, a fixed design model, the plant's alpha, beta, Fs drawn
+name: mc{n}
+samples: {n}
+seed: 1
+plant:
+  alpha: {{distribution: uniform, low: 0.91, high: 1.69}}
+  beta: {{distribution: uniform, low: 0.91, high: 1.69}}
+  friction:
+    model: stribeck
+    Fc: 0.0
+    Fs: {{distribution: uniform, low: 0.292, high: 0.876}}
+    vs: 0.162
+    delta: 4.2
+    sigma: 0.62
+    sign: sat
+    dv: 0.0108
+model: {{alpha: 1.3, beta: 1.3}}
+design: {{ts: 1.0, tsv: 0.25}}
+reference: {{amplitude: 0.05, freqs: [0.5]}}
+systems: [nested-observer]
+simulation: {{step: 1.0e-3, duration: 8.0}}
+outputs: {{dir: {out}}}
 """
 
 
-def measure(which: str, n: int = 0) -> dict[str, Any]:
-    out = subprocess.run([sys.executable, "-c", _WORKER, which, str(n)], capture_output=True, text=True, check=True)
-    return dict(json.loads(out.stdout.strip().splitlines()[-1]))
+def run_process(script: str, kernel: str, args: list[str], env: dict[str, str] | None = None) -> dict[str, Any]:
+    """Run ``script`` in a fresh interpreter; its figures, its own peak RSS and the wall time from outside."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "figures.json"
+        full = {**os.environ, "BENCH_OUT": str(out), "BENCH_DIR": str(HERE), **(env or {})}
+        start = time.perf_counter()
+        done = subprocess.run([sys.executable, "-c", script, kernel, *args], env=full, capture_output=True, text=True,
+                              cwd=ROOT)
+        wall = time.perf_counter() - start
+        if done.returncode != 0:
+            raise SystemExit(f"benchmark process failed ({kernel} {' '.join(args)}):\n{done.stderr}")
+        figures: dict[str, Any] = json.loads(out.read_text())
+    return {"process_wall_s": wall, **figures}
 
 
 def python_control_run(run: Any) -> tuple[float, float]:
@@ -100,19 +179,56 @@ def python_control_run(run: Any) -> tuple[float, float]:
     return figure_of_merit(t, np.asarray(resp.outputs).ravel(), np.asarray(yr).ravel(), run.freq), wall
 
 
+def _m(x: float) -> str:
+    return f"{x / 1e6:.1f} M"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="1,000-run Monte Carlo instead of 10,000")
+    ap.add_argument("--quick", action="store_true", help="1,000-sample Monte Carlo instead of 10,000")
     ap.add_argument("--baseline-runs", type=int, default=24, help="python-control runs (24: the Table II grid)")
     args = ap.parse_args()
     from nestedctl.simulate import simulate
-    from nestedctl.spec import build_runs, parse_spec
+    from nestedctl.spec import build_runs, load_spec
 
-    table = build_runs(parse_spec({"plant": {"friction": {"model": "stribeck"}}}))
+    kernels = ["c", "numba"] if HAVE_NUMBA else ["c"]
+    figures: dict[str, Any] = {"numba_installed": HAVE_NUMBA}
+
+    # 1. the kernel, on the same batch, each in a fresh process on every core
+    for k in kernels:
+        figures[f"kernel_{k}"] = run_process(_KERNEL, k, ["mc", str(KERNEL_RUNS), str(TABLE2)])
+    # 2. the Monte Carlo through nestedctl sweep, minus the 20-sample run's fixed start-up
+    n_mc = 1_000 if args.quick else 10_000
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in (20, n_mc):
+            (Path(tmp) / f"mc{n}.yaml").write_text(_MC_SPEC.format(n=n, out=Path(tmp) / "out"))
+        for k in kernels:
+            small = run_process(_CLI, k, ["sweep", str(Path(tmp) / "mc20.yaml"), "--quiet", "--out",
+                                          str(Path(tmp) / f"{k}-20")])
+            big = run_process(_CLI, k, ["sweep", str(Path(tmp) / f"mc{n_mc}.yaml"), "--quiet", "--out",
+                                        str(Path(tmp) / f"{k}-{n_mc}")])
+            steps = (n_mc - 20) * round(8.0 / DEFAULT_STEP)
+            extra = big["process_wall_s"] - small["process_wall_s"]
+            figures[f"mc_sweep_{k}"] = {"samples": n_mc, "wall_s": big["process_wall_s"],
+                                        "startup_wall_s": small["process_wall_s"], "run_steps": steps,
+                                        "run_steps_per_s": steps / extra, "peak_rss_mb": big["peak_rss_mb"],
+                                        "startup_peak_rss_mb": small["peak_rss_mb"]}
+        # 3. cold first run and warm run of the Table II sweep
+        for k in kernels:
+            caches = {"MPLCONFIGDIR": str(Path(tmp) / f"mpl-{k}"), "NUMBA_CACHE_DIR": str(Path(tmp) / f"numba-{k}")}
+            cold = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out", str(Path(tmp) / f"t2-{k}-cold")],
+                               caches)
+            warm = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out", str(Path(tmp) / f"t2-{k}-warm")],
+                               caches)
+            figures[f"table2_sweep_{k}"] = {"cold_s": cold["process_wall_s"], "warm_s": warm["process_wall_s"],
+                                            "peak_rss_mb": warm["peak_rss_mb"]}
+    # 4. python-control on the Table II grid against simulate()
+    table = build_runs(load_spec(TABLE2))
+    simulate(table[:1])
+    start = time.perf_counter()
     ours_table = simulate(table)
+    ours_wall = time.perf_counter() - start
     one = next(i for i, r in enumerate(table) if r.system == "nested-observer" and r.freq == 0.5)
-
-    # python-control: the Table II grid (or the 0.5 Hz nested-observer run repeated)
     base_runs = table[: args.baseline_runs] if args.baseline_runs <= len(table) else [table[one]] * args.baseline_runs
     base_F, base_wall = [], 0.0
     for run in base_runs:
@@ -121,35 +237,49 @@ def main() -> None:
         base_wall += w
     ours_F = [ours_table[table.index(r)].F for r in base_runs]
     dF = max(abs(a - b) for a, b in zip(base_F, ours_F, strict=True))
+    ratio = base_wall / ours_wall * (len(table) / len(base_runs))
+    figures["python_control"] = {"runs": len(base_runs), "wall_s": base_wall, "nestedctl_wall_s": ours_wall,
+                                 "ratio": ratio, "max_abs_F_difference": dF}
 
-    n_mc = 1_000 if args.quick else 10_000
-    m_one, m_table, m_mc = measure("one"), measure("table2"), measure("mc", n_mc)
-    ratio = base_wall / m_table["wall_s"] * (len(table) / len(base_runs))
+    # the table
+    na = "unavailable (numba not installed)"
 
+    def base(key: str, field: str, fmt: Any) -> str:
+        return fmt(figures[key][field]) if key in figures else na
+
+    kc = figures["kernel_c"]
+    mc = figures["mc_sweep_c"]
+    t2 = figures["table2_sweep_c"]
     rows = [
-        ("python-control input_output_response", len(base_runs), base_wall, None, None),
-        ("nestedctl, one run", 1, m_one["wall_s"], m_one["run_steps_per_s"], m_one["peak_rss_mb"]),
-        ("nestedctl, Table II grid", m_table["runs"], m_table["wall_s"], m_table["run_steps_per_s"],
-         m_table["peak_rss_mb"]),
-        (f"nestedctl, Monte Carlo {n_mc:,} runs", m_mc["runs"], m_mc["wall_s"], m_mc["run_steps_per_s"],
-         m_mc["peak_rss_mb"]),
+        ("kernel, run-steps/s (all cores)", _m(kc["kernel_run_steps_per_s"]),
+         base("kernel_numba", "kernel_run_steps_per_s", _m), "-"),
+        (f"Monte Carlo {n_mc:,} via sweep, run-steps/s", _m(mc["run_steps_per_s"]),
+         base("mc_sweep_numba", "run_steps_per_s", _m), ">= 40 M"),
+        (f"Monte Carlo {n_mc:,} via sweep, wall", f"{mc['wall_s']:.2f} s",
+         base("mc_sweep_numba", "wall_s", lambda x: f"{x:.2f} s"), "-"),
+        ("Monte Carlo 20 via sweep (start-up), wall", f"{mc['startup_wall_s']:.2f} s",
+         base("mc_sweep_numba", "startup_wall_s", lambda x: f"{x:.2f} s"), "-"),
+        ("table2 sweep, cold first run", f"{t2['cold_s']:.2f} s",
+         base("table2_sweep_numba", "cold_s", lambda x: f"{x:.2f} s"), "< 5 s"),
+        ("table2 sweep, warm", f"{t2['warm_s']:.2f} s",
+         base("table2_sweep_numba", "warm_s", lambda x: f"{x:.2f} s"), "< 1 s"),
+        ("peak RSS, table2 sweep", f"{t2['peak_rss_mb']:.0f} MB",
+         base("table2_sweep_numba", "peak_rss_mb", lambda x: f"{x:.0f} MB"), "-"),
+        ("peak RSS, Monte Carlo 20 via sweep", f"{mc['startup_peak_rss_mb']:.0f} MB",
+         base("mc_sweep_numba", "startup_peak_rss_mb", lambda x: f"{x:.0f} MB"), "-"),
+        (f"peak RSS, Monte Carlo {n_mc:,} via sweep", f"{mc['peak_rss_mb']:.0f} MB",
+         base("mc_sweep_numba", "peak_rss_mb", lambda x: f"{x:.0f} MB"), "flat"),
+        ("Table II grid, python-control / simulate()", f"{ratio:,.0f}x", f"{base_wall:.1f} s (python-control)",
+         ">= 500x"),
     ]
-    print(f"machine: {platform.machine()}, {platform.python_version()}; step {DEFAULT_STEP:g} s; "
-          f"python-control rtol {BASELINE_RTOL:g}, atol {BASELINE_ATOL:g}")
-    print(f"{'what':<42} {'runs':>7} {'wall (s)':>10} {'run-steps/s':>13} {'peak RSS (MB)':>14}")
-    for name, n, wall, rate, rss in rows:
-        print(f"{name:<42} {n:>7} {wall:>10.3f} {(rate and f'{rate:,.0f}') or '-':>13} "
-              f"{(rss and f'{rss:.0f}') or '-':>14}")
-    print(f"Table II grid, python-control / nestedctl: {ratio:,.0f}x at equal accuracy "
-          f"(largest |F difference| {dF:.2g} points over {len(base_runs)} runs)")
-    print(json.dumps({
-        "step_s": DEFAULT_STEP,
-        "python_control": {"runs": len(base_runs), "wall_s": base_wall, "rtol": BASELINE_RTOL, "F": base_F},
-        "nestedctl_one": m_one, "nestedctl_table2": {k: v for k, v in m_table.items()},
-        "nestedctl_mc": {k: v for k, v in m_mc.items() if k != "F"},
-        "F_nestedctl": ours_F, "max_abs_F_difference": dF,
-        "ratio_vs_python_control": ratio,
-    }))
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+          f"step {DEFAULT_STEP:g} s; each figure from a fresh process; shared machine: compare within this run")
+    print(f"{'what':<46} {'C kernel':>14} {'baseline (numba kernel)':>26} {'target':>9}")
+    for name, new, old, target in rows:
+        print(f"{name:<46} {new:>14} {old:>26} {target:>9}")
+    print(f"(python-control: largest |F difference| {dF:.2g} points over {len(base_runs)} runs, "
+          f"rtol {BASELINE_RTOL:g}, atol {BASELINE_ATOL:g})")
+    print(json.dumps({"step_s": DEFAULT_STEP, **figures}))
 
 
 if __name__ == "__main__":
