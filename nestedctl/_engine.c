@@ -1,3 +1,4 @@
+#ifndef NC_BLOCK_PASS
 /* The fixed-step closed-loop integrator of nestedctl, in C99 (see nestedctl/engine.py).
  *
  * Built at `pip install` as the extension nestedctl._engine and called through ctypes (which
@@ -20,6 +21,7 @@
 
 #define NC_ABI 1
 #define NC_LANES 16
+#define NC_NARROW 4 /* the narrow blocks are run_block_4: change both together */
 #define NX 7
 #define NY 6
 #define N_CH 6
@@ -220,7 +222,6 @@ static inline void accumulate(double *acc, double t0, double t1, double w0, doub
     }
 }
 
-#define L NC_LANES
 
 /* The block loop is compiled twice on x86-64, for the baseline (SSE2) and for AVX2, and the
  * loader picks one for the CPU (an ifunc): the same IEEE operations either way, so the same
@@ -239,12 +240,53 @@ static inline void accumulate(double *acc, double t0, double t1, double w0, doub
 #define MULTIVERSION
 #endif
 #define LANE for (int l = 0; l < L; l++)
-
-/* The friction data of a block's lanes. kind: how the block's friction is computed, KIND_LANES lane
- * by lane (any model), or one of the Stribeck signs with the bump from its table, across the lanes. */
 #define KIND_LANES 0
 #define KIND_TANH 1
 #define KIND_SAT 2
+/* the names of the block code compiled for L lanes: run_block_16, run_block_4, ... */
+#define BL(name) BL_(name, L)
+#define BL_(name, lanes) BL__(name, lanes)
+#define BL__(name, lanes) name##_##lanes
+
+/* The block code, compiled for full blocks of NC_LANES runs, for narrow blocks of NC_NARROW and
+ * for a run alone (a group of few runs, e.g. one run per step count, should not pay for 16
+ * lanes): this file includes itself once per width, with L defined. */
+#define NC_BLOCK_PASS
+#define L NC_LANES
+#include "_engine.c"
+#undef L
+#define L NC_NARROW
+#include "_engine.c"
+#undef L
+#define L 1
+#include "_engine.c"
+#undef L
+#undef NC_BLOCK_PASS
+
+/* Integrate steps [k_start, k_stop) of every run in the blocks blocks[0:n_blocks] (each NC_LANES run
+ * indices, -1 for an empty lane). A run that has failed, or has done its steps, is left as it is.
+ * Returns 0, or -1 if a block's live runs do not share one step count (nothing of that block done). */
+int nc_integrate(const nc_batch *B, const int64_t *blocks, int64_t n_blocks, int64_t k_start, int64_t k_stop)
+{
+    int rc = 0;
+    for (int64_t i = 0; i < n_blocks; i++) {
+        const int64_t *idx = blocks + i * NC_LANES;
+        int used = 0;
+        for (int l = 0; l < NC_LANES; l++)
+            used += idx[l] >= 0;
+        int r = used == 1 && idx[0] >= 0 ? run_block_1(B, idx, k_start, k_stop)
+                : used <= NC_NARROW && idx[NC_NARROW] < 0 ? run_block_4(B, idx, k_start, k_stop)
+                : run_block_16(B, idx, k_start, k_stop);
+        if (r != 0)
+            rc = -1;
+    }
+    return rc;
+}
+
+#else /* NC_BLOCK_PASS: the block code for L lanes */
+
+/* The friction data of a block's L lanes. kind: how the block's friction is computed, KIND_LANES lane
+ * by lane (any model), or one of the Stribeck signs with the bump from its table, across the lanes. */
 typedef struct {
     int kind;
     int64_t code[L];
@@ -256,9 +298,9 @@ typedef struct {
     const double *bm[L];
     /* for the Stribeck kinds: the parameters across the lanes */
     double fc[L], dfs[L], vs[L], veps[L], sigma[L], qmax[L], qinv[L];
-} lanes_friction;
+} BL(lanes_friction);
 
-static void friction_setup(lanes_friction *fr)
+static void BL(friction_setup)(BL(lanes_friction) *fr)
 {
     int kind = -1;
     for (int l = 0; l < L; l++) {
@@ -281,7 +323,7 @@ static void friction_setup(lanes_friction *fr)
 /* out[1] -= F(v), out[6] = z' (LuGre): the same arithmetic as friction(), lane by lane or, for the
  * Stribeck kinds, in passes across the lanes that the compiler vectorizes (the table reads and the
  * unsaturated tanh are the only per-lane steps). */
-static inline ALWAYS_INLINE void friction_lanes(const lanes_friction *restrict fr, int nx, const double *restrict v,
+static inline ALWAYS_INLINE void BL(friction_lanes)(const BL(lanes_friction) *restrict fr, int nx, const double *restrict v,
                                   double *restrict out1, const double *restrict z, double *restrict out6)
 {
     if (fr->kind == KIND_LANES) {
@@ -340,8 +382,8 @@ static inline ALWAYS_INLINE void friction_lanes(const lanes_friction *restrict f
 
 /* out = M x + n r - e2 F for the lanes of a block: M as the block's nonzero entries, row i's being
  * k = rowstart[i] .. rowstart[i + 1] - 1 (row-major order, the order of the sums). */
-static inline ALWAYS_INLINE void deriv(const int *rowstart, const int *cols, const double (*restrict vals)[L], int nx,
-                         const double (*restrict nv)[L], const lanes_friction *fr, const double (*restrict x)[L],
+static inline ALWAYS_INLINE void BL(deriv)(const int *rowstart, const int *cols, const double (*restrict vals)[L], int nx,
+                         const double (*restrict nv)[L], const BL(lanes_friction) *fr, const double (*restrict x)[L],
                          const double *restrict r, double (*restrict out)[L])
 {
     for (int i = 0; i < nx; i++) {
@@ -354,12 +396,12 @@ static inline ALWAYS_INLINE void deriv(const int *rowstart, const int *cols, con
         }
         LANE out[i][l] = o[l];
     }
-    friction_lanes(fr, nx, x[1], out[1], x[6], out[6]);
+    BL(friction_lanes)(fr, nx, x[1], out[1], x[6], out[6]);
 }
 
 /* Integrate steps [k_start, k_stop) of the runs idx[0:L] (-1: an empty lane). Returns 0, or -1 when
  * the live runs of the block do not share one step count. */
-MULTIVERSION static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int64_t k_stop)
+MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int64_t k_start, int64_t k_stop)
 {
     int64_t run[L];
     int live[L], entered[L];
@@ -419,7 +461,7 @@ MULTIVERSION static int run_block(const nc_batch *B, const int64_t *idx, int64_t
         LANE x3r[i][l] = B->x3row[run[l] * NX + i];
         LANE fbr[i][l] = B->fbrow[run[l] * NX + i];
     }
-    lanes_friction fr;
+    BL(lanes_friction) fr;
     for (int l = 0; l < L; l++) {
         int64_t b = run[l];
         fr.code[l] = B->fcode[b];
@@ -430,7 +472,7 @@ MULTIVERSION static int run_block(const nc_batch *B, const int64_t *idx, int64_t
         fr.bt[l] = B->bump + B->bump_idx[b] * 2 * (BUMP_N + 1);
         fr.bm[l] = B->bump_meta + B->bump_idx[b] * 2;
     }
-    friction_setup(&fr);
+    BL(friction_setup)(&fr);
     double ph[NY - 2][NY][L];
     for (int i = 0; i < NY - 2; i++)
         for (int j = 0; j < NY; j++)
@@ -483,20 +525,22 @@ MULTIVERSION static int run_block(const nc_batch *B, const int64_t *idx, int64_t
             s0[l] = s1[l];
             c0[l] = c1[l];
         }
-        deriv(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
-              (const double (*)[L])x, r0, k1);
-        for (int i = 0; i < nx; i++)
-            LANE xt[i][l] = x[i][l] + half_h[l] * k1[i][l];
-        deriv(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
-              (const double (*)[L])xt, rh, k2);
-        for (int i = 0; i < nx; i++)
-            LANE xt[i][l] = x[i][l] + half_h[l] * k2[i][l];
-        deriv(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
-              (const double (*)[L])xt, rh, k3);
-        for (int i = 0; i < nx; i++)
-            LANE xt[i][l] = x[i][l] + hb[l] * k3[i][l];
-        deriv(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr,
-              (const double (*)[L])xt, r1, k4);
+        /* the four RK4 stages: k_s = f(x + c_s h k_{s-1}, r at the stage time), one loop so that the
+         * stage code is compiled once */
+        double (*ks[4])[L] = {k1, k2, k3, k4};
+        const double *rs[4] = {r0, rh, rh, r1};
+        const double *cs[3] = {half_h, half_h, hb};
+        for (int st = 0; st < 4; st++) {
+            const double (*in)[L] = st == 0 ? (const double (*)[L])x : (const double (*)[L])xt;
+            BL(deriv)(rowstart, cols, (const double (*)[L])vals, nx, (const double (*)[L])nv, &fr, in, rs[st],
+                      ks[st]);
+            if (st < 3) {
+                const double *c = cs[st];
+                double (*kp)[L] = ks[st];
+                for (int i = 0; i < nx; i++)
+                    LANE xt[i][l] = x[i][l] + c[l] * kp[i][l];
+            }
+        }
         for (int i = 0; i < nx; i++)
             LANE x[i][l] += sixth_h[l] * (k1[i][l] + 2.0 * k2[i][l] + 2.0 * k3[i][l] + k4[i][l]);
         if (k % CHECK_EVERY == 0 || k == nsteps - 1) {
@@ -591,14 +635,4 @@ MULTIVERSION static int run_block(const nc_batch *B, const int64_t *idx, int64_t
     return 0;
 }
 
-/* Integrate steps [k_start, k_stop) of every run in the blocks blocks[0:n_blocks] (each NC_LANES run
- * indices, -1 for an empty lane). A run that has failed, or has done its steps, is left as it is.
- * Returns 0, or -1 if a block's live runs do not share one step count (nothing of that block done). */
-int nc_integrate(const nc_batch *B, const int64_t *blocks, int64_t n_blocks, int64_t k_start, int64_t k_stop)
-{
-    int rc = 0;
-    for (int64_t i = 0; i < n_blocks; i++)
-        if (run_block(B, blocks + i * NC_LANES, k_start, k_stop) != 0)
-            rc = -1;
-    return rc;
-}
+#endif

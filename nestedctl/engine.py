@@ -268,12 +268,18 @@ class Batch:
                           _i64(self.status), _i64(self.fail_step))
 
 
+#: Runs in a narrow block (``NC_NARROW`` in _engine.c): a group's last few runs go into these.
+NARROW = 4
+
+
 def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDArray[np.int64],
                 M: NDArray[np.float64], nvec: NDArray[np.float64]) -> NDArray[np.int64]:
     """The runs sorted into lockstep blocks of :func:`lanes` runs, ``(n_blocks, lanes)``, -1 padded.
 
     The runs of a block share the step count, the friction model (and sign mode) and the
     nonzero pattern of ``M`` and ``n``, so that they run the same code on the same states.
+    A group's runs fill full blocks; its last few (up to ``lanes - NARROW``) go into narrow
+    blocks of :data:`NARROW` runs, which the kernel runs with that many lanes.
     """
     n_lanes = lanes()
     n = len(nsteps)
@@ -287,9 +293,14 @@ def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDA
     sorted_group = group.ravel()[order]
     cuts = np.flatnonzero(np.diff(sorted_group)) + 1
     for members in np.split(order, cuts):
-        for i in range(0, len(members), n_lanes):
+        full = len(members) // n_lanes
+        if len(members) - full * n_lanes > n_lanes - NARROW:
+            full += 1
+        # full blocks, then the rest in narrow ones (a narrow block costs NARROW lanes, not n_lanes)
+        parts = [members[i:i + n_lanes] for i in range(0, min(len(members), full * n_lanes), n_lanes)]
+        parts += [members[i:i + NARROW] for i in range(full * n_lanes, len(members), NARROW)]
+        for part in parts:
             row = np.full(n_lanes, -1, dtype=np.int64)
-            part = members[i:i + n_lanes]
             row[:len(part)] = part
             rows.append(row)
     return np.stack(rows)
