@@ -140,7 +140,8 @@ def run_process(script: str, kernel: str, args: list[str], env: dict[str, str] |
     """Run ``script`` in a fresh interpreter; its figures, its own peak RSS and the wall time from outside."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "figures.json"
-        full = {**os.environ, "BENCH_OUT": str(out), "BENCH_DIR": str(HERE), **(env or {})}
+        # OpenBLAS kept to one thread as the CLI does (its idle threads spin on the kernel's cores)
+        full = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "BENCH_OUT": str(out), "BENCH_DIR": str(HERE), **(env or {})}
         start = time.perf_counter()
         done = subprocess.run([sys.executable, "-c", script, kernel, *args], env=full, capture_output=True, text=True,
                               cwd=ROOT)
