@@ -45,7 +45,7 @@ MIN_DURATION = 8.0
 SETTLE_FACTOR = 3.0
 CHUNK = 4096
 PROGRESS_CHUNK_MIN = 64
-#: Run-steps per call of the compiled engine (about 0.1-0.3 s of one core): a long batch is
+#: Run-steps per call of the compiled engine (about 0.05 s of one core): a long batch is
 #: integrated in slices of this size, so that Ctrl-C and SIGTERM are seen within a fraction
 #: of a second. The results do not depend on it.
 SLICE_RUN_STEPS = 1_000_000

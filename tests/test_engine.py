@@ -113,7 +113,11 @@ def test_progress_moves_during_a_long_chunk_and_never_back(monkeypatch: pytest.M
 
 def test_a_run_gives_the_same_figures_alone_in_any_block_and_on_any_number_of_threads(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    runs = _mixed_runs()
+    from dataclasses import replace
+
+    # groups of 21 runs (a full block of 16, a narrow one of 4, one alone) and runs alone
+    groups = [replace(r, plant_beta=1.2 + 0.01 * i) for r in _mixed_runs() if r.step == 1e-3 for i in range(21)]
+    runs = _mixed_runs() + groups
     together = _figures(simulate(runs))
     alone = [_figures(simulate([r]))[0] for r in runs]
     assert together == alone
