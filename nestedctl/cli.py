@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -14,6 +15,10 @@ from typing import Annotated, Any, Literal, TypeVar
 import typer
 
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
+
+# The engine runs one thread per core; OpenBLAS's threads (idle spinning after each small
+# LAPACK call of the set-up) would only compete with them. Before numpy is first imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 app = typer.Typer(
     name="nestedctl",
@@ -140,14 +145,6 @@ def _progress(total: int, quiet: bool, label: str) -> tuple[Callable[[int], None
     return update, lambda: bar.__exit__(None, None, None)
 
 
-def _say_when_compiling() -> None:
-    """Print a note on stderr before the first simulation compiles the engine (not when it is cached)."""
-    from nestedctl import engine
-
-    engine.on_compile = lambda: typer.echo("compiling the simulation engine (first run only; about 30 s)...",
-                                           err=True)
-
-
 def _note_jobs_cap(jobs: int | None, executor: dict[str, Any]) -> None:
     """Say so (once, on stderr) when the local processes asked for are more than the cores."""
     from nestedctl.parallel import cores
@@ -240,7 +237,6 @@ def simulate(
     from nestedctl.simulate import simulate as run_batch
     from nestedctl.spec import budget_errors, build_runs, count_text, load_spec, series_errors
 
-    _say_when_compiling()
     spec = load_spec(config, force=True)  # the budget is checked below, on the selected runs
     systems, freqs = spec.systems, spec.freqs
     if system is not None:
@@ -307,7 +303,6 @@ def sweep(
         from nestedctl.parallel import check_address
 
         check_address(scheduler)  # its form, before anything else
-    _say_when_compiling()
     spec = load_spec(config, force=force)
     folder = _out_folder(spec, out)
     _note_jobs_cap(jobs, spec.executor if scheduler is None else {})
@@ -442,7 +437,6 @@ def fit_friction_cmd(
         raise fail(f"--min-f: {min_f:g} must be between 0 and 100")
     if max_evals < 1:
         raise fail(f"--max-evals: {max_evals} must be >= 1")
-    _say_when_compiling()
     spec = load_spec(config, force=force)
     try:
         table = load_paper_table(against)
