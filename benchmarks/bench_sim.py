@@ -11,7 +11,7 @@ side within one run, not across machines.
   step, 8 s runs, the plant's beta drawn. The numba baseline is measured only where numba
   happens to be installed (it is no dependency of nestedctl); otherwise it says so.
 - **Monte Carlo end to end:** ``nestedctl sweep`` on a 10,000-sample spec (fixed design model,
-  plant alpha, beta and Fs drawn, one system, 8 s runs), minus the same spec's 20-sample run
+  plant viscous term (sigma), beta and Fs drawn, one system, 8 s runs), minus the same spec's 20-sample run
   (the fixed start-up: imports, design, plots), as run-steps/s; the baseline is the same path
   with the numba kernel swapped in.
 - **Start-up:** a cold first run (fresh process, empty matplotlib and numba caches) and a warm
@@ -111,12 +111,12 @@ FIGURES = {"runs": len(runs), "run_steps": steps, "wall_s": wall, "kernel_s": sp
 """
 
 _MC_SPEC = """\
-# the benchmark's Monte Carlo: one system, a fixed design model, the plant's alpha, beta, Fs drawn
+# the benchmark's Monte Carlo: one system, a fixed design model, the plant's viscous term, beta and Fs
+# drawn (under stribeck the plant's viscous term -- its alpha -- is the friction's sigma)
 name: mc{n}
 samples: {n}
 seed: 1
 plant:
-  alpha: {{distribution: uniform, low: 0.91, high: 1.69}}
   beta: {{distribution: uniform, low: 0.91, high: 1.69}}
   friction:
     model: stribeck
@@ -124,7 +124,7 @@ plant:
     Fs: {{distribution: uniform, low: 0.292, high: 0.876}}
     vs: 0.162
     delta: 4.2
-    sigma: 0.62
+    sigma: {{distribution: uniform, low: 0.434, high: 0.806}}
     sign: sat
     dv: 0.0108
 model: {{alpha: 1.3, beta: 1.3}}
