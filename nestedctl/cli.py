@@ -14,6 +14,7 @@ from typing import Annotated, Any, Literal, TypeVar
 
 import typer
 
+from nestedctl import _signals
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
 
 # The engine runs one thread per core; OpenBLAS's threads (idle spinning after each small
@@ -41,13 +42,8 @@ def fail(lines: list[str] | str) -> typer.Exit:
     return typer.Exit(code=1)
 
 
-#: The signals received (see main): SIGTERM raises KeyboardInterrupt like Ctrl-C.
-_received: list[int] = []
-
-
-def _on_signal(signum: int, frame: object) -> None:
-    _received.append(signum)
-    raise KeyboardInterrupt
+#: The signals received (see main and nestedctl._signals): SIGTERM raises KeyboardInterrupt like Ctrl-C.
+_received = _signals.received
 
 
 def interrupted(what: str = "nothing was written (earlier results are untouched)") -> typer.Exit:
@@ -64,7 +60,8 @@ def handles_errors(fn: F) -> F:
     @wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
-            return fn(*args, **kwargs)
+            with _signals.running():
+                return fn(*args, **kwargs)
         except KeyboardInterrupt:
             raise interrupted() from None
         except NestedCtlError as exc:
@@ -527,9 +524,7 @@ def main() -> None:
     half-written output folder is removed) and the command ends with one line and exit code
     143 (130 for Ctrl-C). Signals that the caller has set to be ignored stay ignored.
     """
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        if signal.getsignal(sig) in (signal.SIG_DFL, signal.default_int_handler):
-            signal.signal(sig, _on_signal)
+    _signals.install()
     app(prog_name="nestedctl")
 
 

@@ -229,3 +229,33 @@ def test_a_failed_connection_gives_one_line_and_nothing_from_the_client(address:
     assert done.returncode == 0
     assert done.stderr.strip().startswith(f"--scheduler: no Dask scheduler answers at {address!r} within 1 s")
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+@pytest.mark.parametrize("delay", [0.1, 0.25], ids=lambda d: f"{d:g}s")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=lambda s: s.name)
+def test_an_early_signal_is_one_line_too(tmp_path: Path, sig: signal.Signals, delay: float) -> None:
+    """A signal during start-up (imports, option parsing) or the run: one line, 128 + signal, no traceback.
+
+    Before the command body there is nothing to clean up, so the handler exits at once;
+    without it a Ctrl-C during the imports printed a traceback and one during option parsing
+    exited silently (Click's own handling).
+    """
+    (tmp_path / "s.yaml").write_text(QUICK)
+    proc = subprocess.Popen([sys.executable, "-m", "nestedctl", "sweep", str(tmp_path / "s.yaml"), "--out",
+                             str(tmp_path / "res"), "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        time.sleep(delay)
+        if proc.poll() is not None:
+            pytest.fail(f"the sweep ended before the signal (exit {proc.returncode}): {proc.communicate()[1]}")
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=EXIT_WITHIN)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    lines = err.strip().splitlines()
+    assert proc.returncode == 128 + sig.value, err
+    assert len(lines) == 1 and lines[0].startswith(f"error: interrupted ({sig.name})"), err
+    assert not (tmp_path / "res").exists() or (tmp_path / "res" / "runs.csv").exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".res")] == []
