@@ -48,3 +48,15 @@ def running() -> Iterator[None]:
         yield
     finally:
         phase = "finished"
+
+
+def check() -> None:
+    """Raise ``KeyboardInterrupt`` if a signal arrived while the command runs.
+
+    The handler's own ``KeyboardInterrupt`` can be swallowed by code that catches every
+    exception (a bare ``except:`` in a library, a finalizer); the engine's slice loop and the
+    move of results into place call this, so that a signal still stops the command and
+    nothing is moved into place after it. Outside the command line (no handler), a no-op.
+    """
+    if phase == "running" and received:
+        raise KeyboardInterrupt

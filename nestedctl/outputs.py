@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import pandas as pd
 
+from nestedctl import _signals
 from nestedctl.errors import OutputError
 
 if TYPE_CHECKING:
@@ -395,6 +396,7 @@ def staged_dir(target: Path, what: str = "output folder", command: str = "sweep"
             raise
         except OSError as exc:
             raise _write_error(exc, target, held.what) from None
+        _signals.check()  # an interrupt that a library swallowed: nothing is moved into place
         _check_replaceable(target, held.command, held.what, "dir")  # still ours, just before replacing it
         _move_into_place(tmp, target, held.what)
     finally:
@@ -425,6 +427,7 @@ def staged_file(target: Path, what: str = "output file", command: str = "frictio
             raise
         except OSError as exc:
             raise _write_error(exc, target, held.what) from None
+        _signals.check()
         _check_replaceable(target, held.command, held.what, "file")
         try:
             tmp.replace(target)

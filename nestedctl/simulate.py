@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import linalg
 
-from nestedctl import engine
+from nestedctl import _signals, engine
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
 from nestedctl.friction import FrictionModel, Table, stiffness, viscous_slope
@@ -307,6 +307,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         if n_active == 0:
             break
         k1 = min(last, k0 + max(1, SLICE_RUN_STEPS // n_active))
+        _signals.check()  # a signal whose KeyboardInterrupt was swallowed still stops the run
         engine.integrate(batch, k0, k1)
         k0 = k1
         if progress is not None and k0 < last:
