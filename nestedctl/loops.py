@@ -108,6 +108,17 @@ def closed_loop(system: str, design: TrackingDesign | NestedDesign, plant_beta: 
     return ClosedLoop(M, n, urow, _unit(IX3), fb, ref.Ar, ref.br, ref.cr)
 
 
+def plant_rows(loop: ClosedLoop, plant_betas: Array) -> Array:
+    """``M`` of ``loop`` for each plant input gain in ``plant_betas``, ``(len(plant_betas), NX, NX)``.
+
+    Only the plant's row (``x2' = beta u``) depends on the plant's beta: each matrix is the
+    one :func:`closed_loop` builds for that beta, entry for entry, without a loop per beta.
+    """
+    M = np.repeat(loop.M[None], len(plant_betas), axis=0)
+    M[:, IX2, :] = plant_betas[:, None] * loop.urow[None, :]
+    return M
+
+
 #: The controller's states in X, per architecture (the plant's are x1, x2; z is the friction's).
 CONTROLLER_STATES: dict[str, tuple[int, ...]] = {
     "standard": (IXA,),

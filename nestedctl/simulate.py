@@ -29,8 +29,8 @@ from nestedctl import engine
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
 from nestedctl.friction import FrictionModel, Table, stiffness, viscous_slope
-from nestedctl.loops import ClosedLoop, closed_loop
-from nestedctl.metrics import STEADY_TOL, merit_from_integrals
+from nestedctl.loops import ClosedLoop, closed_loop, plant_rows
+from nestedctl.metrics import STEADY_TOL
 
 #: Default fixed step (s). With the default friction curve (tanh sign, v_eps = 1e-3 m/s,
 #: stiffness ~ 575 1/s, so h lambda ~ 0.6) halving it changes no Table II F by more than
@@ -135,21 +135,22 @@ class RunResult:
         return abs(self.F - self.F_prev) <= STEADY_TOL
 
 
-def _linear_checks(loops: Sequence[ClosedLoop], viscous: Array, steepest: Array) -> list[tuple[complex, float]]:
-    """Per loop: the rightmost pole with the viscous slope, and the fastest dynamics (1/s) with
-    the steepest slope. One batched eigenvalue call for all loops."""
-    m = np.stack([loop.M[:6, :6] for loop in loops])
+def _linear_checks(m: Array, viscous: Array, steepest: Array) -> tuple[Array, Array]:
+    """Per closed loop (``m``: the linear parts ``M[:6, :6]``, stacked): the rightmost pole with the
+    viscous slope, and the fastest dynamics (1/s) with the steepest slope. One batched eigenvalue
+    call for all loops."""
+    n = len(m)
     both = np.concatenate([m, m])
-    both[: len(loops), 1, 1] -= viscous
-    both[len(loops):, 1, 1] -= steepest
+    both[:n, 1, 1] -= viscous
+    both[n:, 1, 1] -= steepest
     eig = np.linalg.eigvals(both)
-    lin, stiff = eig[: len(loops)], eig[len(loops):]
-    worst = lin[np.arange(len(loops)), np.argmax(lin.real, axis=1)]
+    lin, stiff = eig[:n], eig[n:]
+    worst = lin[np.arange(n), np.argmax(lin.real, axis=1)]
     fastest = np.maximum(np.max(np.abs(stiff), axis=1), steepest)
-    return [(complex(w), float(f)) for w, f in zip(worst, fastest, strict=True)]
+    return worst, fastest
 
 
-def _check_run(i: int, run: Run, loop: ClosedLoop, linear: tuple[complex, float]) -> None:
+def _check_run(i: int, run: Run, linear: tuple[complex, float]) -> None:
     where = f"run {i} ({run.describe()})"
     if not (math.isfinite(run.step) and run.step > 0):
         raise SimulationError(f"{where}: step {run.step!r} must be a positive number of seconds")
@@ -170,6 +171,19 @@ def _check_run(i: int, run: Run, loop: ClosedLoop, linear: tuple[complex, float]
         raise SimulationError(
             f"{where}: step {run.step:g} s is too large for this model (fastest dynamics "
             f"{lam:.4g} 1/s; RK4 needs step <= {MAX_H_LAMBDA / lam:.3g} s)")
+
+
+def _failing(h: Array, freq: Array, duration: Array, settling: Array, worst: Array, lam: Array) -> NDArray[np.bool_]:
+    """The runs that fail any check of :func:`_check_run` (the same tests on arrays)."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        bad = ~(np.isfinite(h) & (h > 0))
+        bad |= ~(np.isfinite(freq) & (freq > 0))
+        n = duration / h
+        bad |= ~(np.abs(n - np.round(n)) <= 1e-6)
+        bad |= duration < settling + 1.0 / freq - 1e-9
+        bad |= worst.real > UNSTABLE_TOL
+        bad |= h * lam > MAX_H_LAMBDA
+    return bad
 
 
 def _reference_step(loop: ClosedLoop, omega: float, amp: float, h: float) -> Array:
@@ -236,61 +250,78 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
                     progress: Callable[[float], None] | None = None) -> list[RunResult]:
     B = len(runs)
     NX, NY = engine.NX, engine.NY
+    # the runs' scalars as arrays; designs are shared between runs (nestedctl.spec caches them),
+    # so the closed loops are built per (design, system) for all of its plant betas at once
+    beta = np.array([r.plant_beta for r in runs], dtype=float)
+    freq = np.array([r.freq for r in runs], dtype=float)
+    amp = np.array([r.amplitude for r in runs], dtype=float)
+    h = np.array([r.step for r in runs], dtype=float)
+    duration = np.array([r.duration for r in runs], dtype=float)
+    settling = np.array([r.settling for r in runs], dtype=float)
     M = np.zeros((B, NX, NX))
     nvec = np.zeros((B, NX))
     urow = np.zeros((B, NX))
     x3row = np.zeros((B, NX))
     fbrow = np.zeros((B, NX))
+    groups: dict[tuple[int, str], list[int]] = {}
+    for i, run in enumerate(runs):
+        groups.setdefault((id(run.design), run.system), []).append(i)
+    loops: dict[tuple[int, str], ClosedLoop] = {}
+    for key, members in groups.items():
+        run = runs[members[0]]
+        loop = loops[key] = closed_loop(run.system, run.design, run.plant_beta)
+        idx = np.array(members)
+        M[idx] = plant_rows(loop, beta[idx])
+        nvec[idx], urow[idx], x3row[idx], fbrow[idx] = loop.n, loop.urow, loop.x3row, loop.fbrow
+    # friction: the kernel's parameters and the slopes of the linear checks, once per model
     fcode = np.zeros(B, dtype=np.int64)
     fpar = np.zeros((B, 10))
+    viscous = np.zeros(B)
+    steepest = np.zeros(B)
     tmax = max([len(r.friction.v) for r in runs if isinstance(r.friction, Table)] + [2])
     tv = np.zeros((B, tmax))
     tf = np.zeros((B, tmax))
     tn = np.zeros(B, dtype=np.int64)
-    phi = np.zeros((B, NY, NY))
-    amp = np.zeros(B)
-    omega = np.zeros(B)
-    h = np.zeros(B)
-    nsteps = np.zeros(B, dtype=np.int64)
-    wprev = np.zeros(B)
-    wlast = np.zeros(B)
-    # designs are shared between runs (nestedctl.spec caches them): so are loops and checks
-    loops: dict[tuple[int, str, float], ClosedLoop] = {}
-    ckeys: list[tuple[int, str, float, float, float]] = []
-    for run in runs:
-        key = (id(run.design), run.system, run.plant_beta)
-        if key not in loops:
-            loops[key] = closed_loop(run.system, run.design, run.plant_beta)
-        ckeys.append((*key, viscous_slope(run.friction, run.plant_alpha), stiffness(run.friction, run.plant_alpha)))
-    unique = list(dict.fromkeys(ckeys))
-    found = _linear_checks([loops[k[:3]] for k in unique], np.array([k[3] for k in unique]),
-                           np.array([k[4] for k in unique]))
-    checks = dict(zip(unique, found, strict=True))
-    steps: dict[tuple[int, bool, float, float, float], Array] = {}
+    models: dict[tuple[int, float], tuple[int, Array, float, float]] = {}
     for i, run in enumerate(runs):
-        loop = loops[ckeys[i][:3]]
-        _check_run(offset + i, run, loop, checks[ckeys[i]])
-        M[i], nvec[i], urow[i], x3row[i], fbrow[i] = loop.M, loop.n, loop.urow, loop.x3row, loop.fbrow
-        fcode[i], fpar[i] = run.friction.kernel(run.plant_alpha)
-        if isinstance(run.friction, Table):
-            k = len(run.friction.v)
-            tv[i, :k], tf[i, :k], tn[i] = run.friction.v, run.friction.F, k
-        amp[i], omega[i], h[i] = run.amplitude, 2.0 * math.pi * run.freq, run.step
-        skey = (id(run.design), run.system == "standard", run.freq, run.amplitude, run.step)
-        if skey not in steps:
-            steps[skey] = _reference_step(loop, omega[i], amp[i], run.step)
-        phi[i] = steps[skey]
-        nsteps[i] = round(run.duration / run.step)
-        t_end = nsteps[i] * run.step
-        wlast[i] = t_end - 1.0 / run.freq
-        wprev[i] = t_end - 2.0 / run.freq
+        fr, alpha = run.friction, run.plant_alpha
+        mkey = (id(fr), alpha)
+        got = models.get(mkey)
+        if got is None:
+            code, par = fr.kernel(alpha)
+            got = models[mkey] = (code, par, viscous_slope(fr, alpha), stiffness(fr, alpha))
+        fcode[i], fpar[i], viscous[i], steepest[i] = got
+        if isinstance(fr, Table):
+            k = len(fr.v)
+            tv[i, :k], tf[i, :k], tn[i] = fr.v, fr.F, k
+    # the linear checks, once per distinct (loop, slopes)
+    ckeys = np.column_stack([M[:, :6, :6].reshape(B, -1), viscous, steepest])
+    _, first, inverse = np.unique(ckeys, axis=0, return_index=True, return_inverse=True)
+    worst_u, lam_u = _linear_checks(M[first, :6, :6], viscous[first], steepest[first])
+    inverse = inverse.ravel()
+    worst, lam = worst_u[inverse], lam_u[inverse]
+    for bad in np.flatnonzero(_failing(h, freq, duration, settling, worst, lam)).tolist():
+        _check_run(offset + bad, runs[bad], (complex(worst[bad]), float(lam[bad])))  # raises, naming the run
+    omega = 2.0 * math.pi * freq
+    phi = np.zeros((B, NY, NY))
+    steps: dict[tuple[int, bool, float, float, float], list[int]] = {}
+    for i, run in enumerate(runs):
+        steps.setdefault((id(run.design), run.system == "standard", run.freq, run.amplitude, run.step), []).append(i)
+    for members in steps.values():
+        i = members[0]
+        run = runs[i]
+        phi[members] = _reference_step(loops[(id(run.design), run.system)], float(omega[i]), run.amplitude, run.step)
+    nsteps = np.round(duration / h).astype(np.int64)
+    t_end = nsteps * h
+    wlast = t_end - 1.0 / freq
+    wprev = t_end - 2.0 / freq
     # one Stribeck-bump table per exponent (friction models with a bump: Stribeck, LuGre)
-    deltas = sorted({float(fpar[i, 4]) for i in range(B) if fcode[i] in (1, 3)}) or [2.0]
+    bumped = (fcode == 1) | (fcode == 3)
+    deltas = [float(d) for d in np.unique(fpar[bumped, 4])] or [2.0]
     tables = [engine.bump_table(d) for d in deltas]
     bump = np.stack([t for t, _ in tables])
     bump_meta = np.stack([m for _, m in tables])
-    bump_idx = np.array([deltas.index(float(fpar[i, 4])) if fcode[i] in (1, 3) else 0 for i in range(B)],
-                        dtype=np.int64)
+    bump_idx = np.where(bumped, np.searchsorted(np.array(deltas), fpar[:, 4]), 0).astype(np.int64)
     rec_every = record_every or 1
     n_rec = int(np.max(nsteps)) // rec_every + 1 if record_every else 0
     batch = engine.Batch(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps, wprev,
@@ -311,24 +342,28 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         k0 = k1
         if progress is not None and k0 < last:
             progress(int(np.minimum(nsteps, k0).sum()) / total)
+    for bad in np.flatnonzero(status != engine.STATUS_OK)[:1].tolist():
+        run = runs[bad]
+        what = "a non-finite state" if status[bad] == engine.STATUS_NONFINITE else \
+            f"a state beyond {engine.EXPLODE_LIMIT:g}"
+        raise SimulationError(f"run {offset + bad} ({run.describe()}): the simulation diverged at "
+                              f"t = {fail[bad] * run.step:.4g} s ({what}); the closed loop is unstable "
+                              f"for this plant, or the step is too large")
+    # the metrics of every run at once (merit_from_integrals on arrays: the same operations)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        F = np.where(acc[:, 1] <= 0.0, np.nan, 100.0 * (1.0 - acc[:, 0] / acc[:, 1])).tolist()
+        F_prev = np.where(acc[:, 5] <= 0.0, np.nan, 100.0 * (1.0 - acc[:, 4] / acc[:, 5])).tolist()
+    P, P_prev, u_peak = (1000.0 * acc[:, 2]).tolist(), (1000.0 * acc[:, 6]).tolist(), acc[:, 3].tolist()
+    if not record_every:
+        return [RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i]) for i, run in enumerate(runs)]
     results = []
     for i, run in enumerate(runs):
-        if status[i] != engine.STATUS_OK:
-            what = "a non-finite state" if status[i] == engine.STATUS_NONFINITE else \
-                f"a state beyond {engine.EXPLODE_LIMIT:g}"
-            raise SimulationError(f"run {offset + i} ({run.describe()}): the simulation diverged at "
-                                  f"t = {fail[i] * run.step:.4g} s ({what}); the closed loop is unstable "
-                                  f"for this plant, or the step is too large")
-        series = None
-        if record_every:
-            k = int(nsteps[i]) // rec_every + 1
-            t: Array = np.arange(k, dtype=float) * (run.step * rec_every)
-            series = Series(t, *(np.array(rec[i, c, :k], dtype=float) for c in (engine.CH_R, engine.CH_Y, engine.CH_YR,
-                                                                    engine.CH_U, engine.CH_X3,
-                                                                    engine.CH_X3FB)))
-        a = acc[i]
-        results.append(RunResult(run, merit_from_integrals(a[0], a[1]), 1000.0 * a[2],
-                                 merit_from_integrals(a[4], a[5]), 1000.0 * a[6], float(a[3]), series))
+        k = int(nsteps[i]) // rec_every + 1
+        t: Array = np.arange(k, dtype=float) * (run.step * rec_every)
+        series = Series(t, *(np.array(rec[i, c, :k], dtype=float) for c in (engine.CH_R, engine.CH_Y, engine.CH_YR,
+                                                                            engine.CH_U, engine.CH_X3,
+                                                                            engine.CH_X3FB)))
+        results.append(RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], series))
     return results
 
 

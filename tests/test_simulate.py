@@ -192,3 +192,34 @@ def test_bad_run_parameters(kwargs: dict[str, float], message: str) -> None:
     run = _run("standard", Stribeck(), args["freq"], args["step"], args["duration"])
     with pytest.raises(SimulationError, match=re.escape(message)):
         simulate([run])
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        ({"beta": -1.3}, "the closed loop is unstable with this plant"),
+        ({"step": 3e-4, "duration": 8.0}, "step 0.0003 s does not divide the duration 8 s"),
+        ({"step": 0.05, "duration": 8.0}, "step 0.05 s is too large for this model"),
+    ],
+    ids=["unstable", "step-divides", "step-too-large"],
+)
+def test_the_first_bad_run_of_a_batch_is_named(bad: dict[str, float], message: str) -> None:
+    # the checks run on the whole batch at once: the message must still name the first bad run
+    import re
+
+    good = [_run("standard", Stribeck(), 0.5, beta=b) for b in (1.1, 1.2)]
+    first = _run("standard", Stribeck(), 1.0, **bad)
+    later = _run("standard", Stribeck(), 0.5, beta=-2.0)  # unstable too, but after the first
+    with pytest.raises(SimulationError, match=r"^run 2 \(standard, f = 1 Hz\): " + re.escape(message)):
+        simulate([*good, first, good[0], later])
+
+
+def test_loops_for_many_betas_equal_the_loops_one_by_one() -> None:
+    from nestedctl.loops import plant_rows
+
+    betas = np.array([0.7, 1.3, 1.69, -0.2])
+    for system in ARCHITECTURES:
+        design = standard_design() if system == "standard" else nested_design()
+        many = plant_rows(closed_loop(system, design, 1.0), betas)
+        for b, m in zip(betas, many, strict=True):
+            assert np.array_equal(m, closed_loop(system, design, float(b)).M)
