@@ -65,7 +65,7 @@ def default_duration(freq: float, ts: float, step: float) -> float:
     return math.ceil(t / step - 1e-9) * step
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Run:
     """One closed-loop simulation.
 
@@ -114,7 +114,7 @@ class Series:
         return np.asarray(self.yr - self.y)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RunResult:
     """Metrics (and optionally series) of one run.
 
@@ -135,18 +135,31 @@ class RunResult:
         return abs(self.F - self.F_prev) <= STEADY_TOL
 
 
-def _linear_checks(m: Array, viscous: Array, steepest: Array) -> tuple[Array, Array]:
+def _linear_checks(m: Array, viscous: Array, steepest: Array, h: Array | None = None) -> tuple[Array, Array]:
     """Per closed loop (``m``: the linear parts ``M[:6, :6]``, stacked): the rightmost pole with the
-    viscous slope, and the fastest dynamics (1/s) with the steepest slope. One batched eigenvalue
-    call for all loops."""
+    viscous slope, and the fastest dynamics (1/s) with the steepest slope. Batched eigenvalue calls.
+
+    With the runs' steps ``h``, the fastest dynamics are computed only where the step check could
+    fail: the spectral radius is at most the matrix's 1- and infinity-norms, so where ``h`` times
+    that bound passes the check, the check passes, and the figure returned is the steepest slope
+    (a lower bound, only ever shown in the message of a failing check: none there).
+    """
     n = len(m)
-    both = np.concatenate([m, m])
-    both[:n, 1, 1] -= viscous
-    both[n:, 1, 1] -= steepest
-    eig = np.linalg.eigvals(both)
-    lin, stiff = eig[:n], eig[n:]
-    worst = lin[np.arange(n), np.argmax(lin.real, axis=1)]
-    fastest = np.maximum(np.max(np.abs(stiff), axis=1), steepest)
+    lin = m.copy()
+    lin[:, 1, 1] -= viscous
+    eig = np.linalg.eigvals(lin)
+    worst = eig[np.arange(n), np.argmax(eig.real, axis=1)]
+    stiff = m.copy()
+    stiff[:, 1, 1] -= steepest
+    fastest = steepest.copy()
+    need = np.ones(n, dtype=bool)
+    if h is not None:
+        a = np.abs(stiff)
+        bound = np.minimum(a.sum(axis=2).max(axis=1), a.sum(axis=1).max(axis=1)) * (1.0 + 1e-6)
+        with np.errstate(invalid="ignore"):
+            need = ~(h * np.maximum(bound, steepest) <= MAX_H_LAMBDA)
+    if need.any():
+        fastest[need] = np.maximum(np.max(np.abs(np.linalg.eigvals(stiff[need])), axis=1), steepest[need])
     return worst, fastest
 
 
@@ -295,13 +308,15 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
             k = len(fr.v)
             tv[i, :k], tf[i, :k], tn[i] = fr.v, fr.F, k
     # the linear checks, once per distinct (loop, slopes)
-    ckeys = np.column_stack([M[:, :6, :6].reshape(B, -1), viscous, steepest])
+    ckeys = np.column_stack([M[:, :6, :6].reshape(B, -1), viscous, steepest, h])
     _, first, inverse = np.unique(ckeys, axis=0, return_index=True, return_inverse=True)
-    worst_u, lam_u = _linear_checks(M[first, :6, :6], viscous[first], steepest[first])
+    worst_u, lam_u = _linear_checks(M[first, :6, :6], viscous[first], steepest[first], h[first])
     inverse = inverse.ravel()
     worst, lam = worst_u[inverse], lam_u[inverse]
     for bad in np.flatnonzero(_failing(h, freq, duration, settling, worst, lam)).tolist():
-        _check_run(offset + bad, runs[bad], (complex(worst[bad]), float(lam[bad])))  # raises, naming the run
+        # the fastest dynamics exactly (not only bounded), for the message
+        _, fastest = _linear_checks(M[bad:bad + 1, :6, :6], viscous[bad:bad + 1], steepest[bad:bad + 1])
+        _check_run(offset + bad, runs[bad], (complex(worst[bad]), float(fastest[0])))  # raises, naming the run
     omega = 2.0 * math.pi * freq
     phi = np.zeros((B, NY, NY))
     steps: dict[tuple[int, bool, float, float, float], list[int]] = {}

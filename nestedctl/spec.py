@@ -661,6 +661,7 @@ def build_runs(spec: Experiment) -> list[Run]:
     runs: list[Run] = []
     designs: dict[tuple[Any, ...], tuple[TrackingDesign, NestedDesign]] = {}
     varied = spec.varied
+    fkeys: list[tuple[str, str]] | None = None  # (path, name) of the friction parameters: the same at every point
     for point in spec.points():
         ts, tsv, tso = _resolved_times(point)
         alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
@@ -673,19 +674,22 @@ def build_runs(spec: Experiment) -> list[Run]:
             except DesignError as exc:
                 raise ConfigError(f"design ({_label_text(point, varied)}): {exc}") from None
         std, nested = designs[key]
-        fparams = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
+        if fkeys is None:
+            fkeys = [(k, k.split(".")[-1]) for k in point if k.startswith("plant.friction.")]
+        fparams = {name: point[k] for k, name in fkeys}
         try:
             friction = make_model(spec.friction_model, fparams, "plant.friction")
         except ConfigError as exc:
             raise ConfigError([f"{e} ({_label_text(point, varied)})" for e in exc.errors]) from None
         label = tuple((k, point[k]) for k in varied)
+        step, duration = point["simulation.step"], point["simulation.duration"]
+        p_alpha, p_beta, amp = point["plant.alpha"], point["plant.beta"], point["reference.amplitude"]
+        settling = SETTLE_FACTOR * ts
         for system in spec.systems:
+            design = std if system == "standard" else nested
             for f in spec.freqs:
-                step = point["simulation.step"]
-                dur = point["simulation.duration"] or default_duration(f, ts, step)
-                runs.append(Run(system, std if system == "standard" else nested, point["plant.alpha"],
-                                point["plant.beta"], friction, f, point["reference.amplitude"], step, dur,
-                                SETTLE_FACTOR * ts, label))
+                dur = duration or default_duration(f, ts, step)
+                runs.append(Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label))
     return runs
 
 

@@ -223,3 +223,23 @@ def test_loops_for_many_betas_equal_the_loops_one_by_one() -> None:
         many = plant_rows(closed_loop(system, design, 1.0), betas)
         for b, m in zip(betas, many, strict=True):
             assert np.array_equal(m, closed_loop(system, design, float(b)).M)
+
+
+def test_the_bounded_step_check_decides_as_the_exact_one() -> None:
+    # the fastest dynamics are only bounded where the bound already passes the step check:
+    # the check's verdict must be the exact one's, on either side of the limit
+    from nestedctl import simulate as sim
+
+    runs = build_runs(load_spec(CONFIGS / "table2.yaml"))
+    loops = [closed_loop(r.system, r.design, r.plant_beta) for r in runs]
+    m = np.stack([lp.M[:6, :6] for lp in loops])
+    visc = np.full(len(runs), 1.3)
+    steep = np.linspace(10.0, 800.0, len(runs))
+    _, exact = sim._linear_checks(m, visc, steep)
+    for h in (1e-4, 1e-3, 3e-3, 5e-3, 2e-2):
+        steps = np.full(len(runs), h)
+        _, bounded = sim._linear_checks(m, visc, steep, steps)
+        assert np.array_equal(h * bounded > sim.MAX_H_LAMBDA, h * exact > sim.MAX_H_LAMBDA)
+        assert np.all(bounded <= exact)
+    _, bounded = sim._linear_checks(m, visc, steep, np.full(len(runs), 5e-3))
+    assert np.any(bounded == exact) and np.any(5e-3 * exact > sim.MAX_H_LAMBDA)
