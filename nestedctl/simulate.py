@@ -308,10 +308,13 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
             k = len(fr.v)
             tv[i, :k], tf[i, :k], tn[i] = fr.v, fr.F, k
     # the linear checks, once per distinct (loop, slopes)
-    ckeys = np.column_stack([M[:, :6, :6].reshape(B, -1), viscous, steepest, h])
-    _, first, inverse = np.unique(ckeys, axis=0, return_index=True, return_inverse=True)
+    unique: dict[tuple[int, str, float, float, float, float], int] = {}
+    inverse = np.array([unique.setdefault(key, len(unique)) for key in
+                        zip([id(r.design) for r in runs], [r.system for r in runs], beta.tolist(), viscous.tolist(),
+                            steepest.tolist(), h.tolist(), strict=True)], dtype=np.int64)
+    first = np.zeros(len(unique), dtype=np.int64)
+    first[inverse[::-1]] = np.arange(B - 1, -1, -1)
     worst_u, lam_u = _linear_checks(M[first, :6, :6], viscous[first], steepest[first], h[first])
-    inverse = inverse.ravel()
     worst, lam = worst_u[inverse], lam_u[inverse]
     for bad in np.flatnonzero(_failing(h, freq, duration, settling, worst, lam)).tolist():
         # the fastest dynamics exactly (not only bounded), for the message
