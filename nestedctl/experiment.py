@@ -25,6 +25,7 @@ import pandas as pd
 from nestedctl import __version__
 from nestedctl.errors import ConfigError
 from nestedctl.loops import ARCHITECTURES, NESTED
+from nestedctl.metrics import STEADY_TOL
 from nestedctl.outputs import (
     plot_parameter,
     plot_robustness,
@@ -53,15 +54,26 @@ def _col(system: str) -> str:
 
 def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
     """One row per run: the varied parameters, system, frequency, F, P (mm), steady flag, peak input."""
-    rows = []
-    for res in results:
-        row: dict[str, Any] = {k: _plain(v) for k, v in res.run.label}
-        row.update({"system": res.run.system, "freq_hz": res.run.freq, "F": res.F, "P_mm": res.P_mm,
-                    "F_prev": res.F_prev, "P_prev_mm": res.P_prev_mm, "steady": res.steady,
-                    "u_peak_V": res.u_peak})
-        rows.append(row)
-    df = pd.DataFrame(rows)
-    return df.round(DECIMALS)
+    names = tuple(k for k, _ in results[0].run.label) if results else ()
+    if not results or any(tuple(k for k, _ in res.run.label) != names for res in results):
+        # runs with different parameters: one row each, the columns the union (missing values NaN)
+        rows = []
+        for res in results:
+            row: dict[str, Any] = {k: _plain(v) for k, v in res.run.label}
+            row.update({"system": res.run.system, "freq_hz": res.run.freq, "F": res.F, "P_mm": res.P_mm,
+                        "F_prev": res.F_prev, "P_prev_mm": res.P_prev_mm, "steady": res.steady,
+                        "u_peak_V": res.u_peak})
+            rows.append(row)
+        return pd.DataFrame(rows).round(DECIMALS)
+    # every run with the same parameters (a spec's runs): the table column by column
+    cols: dict[str, Any] = {k: [_plain(res.run.label[j][1]) for res in results] for j, k in enumerate(names)}
+    F = np.array([res.F for res in results], dtype=float)
+    F_prev = np.array([res.F_prev for res in results], dtype=float)
+    cols.update({"system": [res.run.system for res in results], "freq_hz": [res.run.freq for res in results],
+                 "F": F, "P_mm": [res.P_mm for res in results], "F_prev": F_prev,
+                 "P_prev_mm": [res.P_prev_mm for res in results], "steady": np.abs(F - F_prev) <= STEADY_TOL,
+                 "u_peak_V": [res.u_peak for res in results]})
+    return pd.DataFrame(cols).round(DECIMALS)
 
 
 def _plain(v: Any) -> Any:

@@ -1,0 +1,48 @@
+"""results_frame: the table of a batch's results, column by column, as one row per run would give it."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pandas as pd
+
+from nestedctl.experiment import DECIMALS, results_frame
+from nestedctl.simulate import RunResult
+from nestedctl.spec import build_runs, parse_spec
+
+
+def _results() -> list[RunResult]:
+    spec = parse_spec({"name": "t", "plant": {"beta": [1.2, 1.3]}, "reference": {"freqs": [0.5]},
+                       "systems": ["standard", "nested-observer"], "simulation": {"duration": 8.0}})
+    runs = build_runs(spec)
+    # metrics made up (no simulation needed): one unsteady run, one with a NaN F
+    return [RunResult(r, 90.0 + i, 0.1 * i, 90.0 + i + (0.5 if i == 1 else 0.0), 0.1, 0.4)
+            for i, r in enumerate(runs)] + [RunResult(runs[0], float("nan"), 1.0, 1.0, 1.0, 1.0)]
+
+
+def _by_rows(results: list[RunResult]) -> pd.DataFrame:
+    rows = [{**{k: v for k, v in res.run.label}, "system": res.run.system, "freq_hz": res.run.freq, "F": res.F,
+             "P_mm": res.P_mm, "F_prev": res.F_prev, "P_prev_mm": res.P_prev_mm, "steady": res.steady,
+             "u_peak_V": res.u_peak} for res in results]
+    return pd.DataFrame(rows).round(DECIMALS)
+
+
+def test_the_frame_equals_one_row_per_run() -> None:
+    results = _results()
+    df = results_frame(results)
+    assert list(df.columns) == ["plant.beta", "system", "freq_hz", "F", "P_mm", "F_prev", "P_prev_mm", "steady",
+                                "u_peak_V"]
+    assert df.equals(_by_rows(results))
+    assert list(df["steady"]) == [True, False, True, True, False]
+
+
+def test_runs_with_different_parameters_get_the_union_of_the_columns() -> None:
+    results = _results()
+    other = replace(results[0], run=replace(results[0].run, label=(("plant.alpha", 1.1),)))
+    df = results_frame([*results, other])
+    assert df.equals(_by_rows([*results, other]))
+    assert df["plant.alpha"].isna().sum() == len(results) and df["plant.beta"].isna().sum() == 1
+
+
+def test_no_results_no_rows() -> None:
+    assert results_frame([]).empty
