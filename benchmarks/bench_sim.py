@@ -21,7 +21,8 @@ side within one run, not across machines.
   exit (a new address space per exec; ``ru_maxrss`` would be inherited from the parent).
 - **python-control:** the Table II grid with ``control.input_output_response`` (scipy's RK45
   at tolerances tight enough that its F agrees with ours within 0.01 point), against
-  nestedctl's ``simulate()`` of the same grid.
+  nestedctl's ``simulate()`` of the same grid (the median of 5 calls; OpenBLAS on one thread in this
+  process as in the CLI's).
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+# OpenBLAS kept to one thread in this process too, as the CLI does: its idle threads, spinning after
+# each small LAPACK call of simulate()'s set-up, would compete with the kernel's (before numpy loads)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 
 from nestedctl.simulate import DEFAULT_STEP
@@ -50,6 +55,7 @@ BASELINE_RTOL = 1e-8
 BASELINE_ATOL = 1e-10
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 KERNEL_RUNS = 2000
+OURS_REPEATS = 5  # simulate() of the Table II grid: the median of this many
 
 # A process's own peak RSS (VmHWM) and the kernel's choice, for every measured process.
 _PRELUDE = r"""
@@ -226,9 +232,12 @@ def main() -> None:
     # 4. python-control on the Table II grid against simulate()
     table = build_runs(load_spec(TABLE2))
     simulate(table[:1])
-    start = time.perf_counter()
-    ours_table = simulate(table)
-    ours_wall = time.perf_counter() - start
+    walls = []
+    for _ in range(OURS_REPEATS):  # a figure of some 15 ms: the median of a few
+        start = time.perf_counter()
+        ours_table = simulate(table)
+        walls.append(time.perf_counter() - start)
+    ours_wall = float(np.median(walls))
     one = next(i for i, r in enumerate(table) if r.system == "nested-observer" and r.freq == 0.5)
     base_runs = table[: args.baseline_runs] if args.baseline_runs <= len(table) else [table[one]] * args.baseline_runs
     base_F, base_wall = [], 0.0
