@@ -243,3 +243,12 @@ def test_the_bounded_step_check_decides_as_the_exact_one() -> None:
         assert np.all(bounded <= exact)
     _, bounded = sim._linear_checks(m, visc, steep, np.full(len(runs), 5e-3))
     assert np.any(bounded == exact) and np.any(5e-3 * exact > sim.MAX_H_LAMBDA)
+
+
+def test_a_bad_run_in_a_later_chunk_is_named_by_its_index_in_the_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib
+
+    monkeypatch.setattr(importlib.import_module("nestedctl.simulate"), "CHUNK", 2)
+    runs = [_run("standard", Stribeck(), 0.5, beta=b) for b in (1.1, 1.2, 1.3, -1.3, 1.2)]
+    with pytest.raises(SimulationError, match=r"^run 3 \(standard, f = 0.5 Hz\): the closed loop is unstable"):
+        simulate(runs)
