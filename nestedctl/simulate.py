@@ -199,8 +199,9 @@ def _failing(h: Array, freq: Array, duration: Array, settling: Array, worst: Arr
     return bad
 
 
-def _reference_step(loop: ClosedLoop, omega: float, amp: float, h: float) -> Array:
-    """Exact one-step transition of [reference model; sin; cos] (Van Loan), padded to NY."""
+def _reference_generator(loop: ClosedLoop, omega: float, amp: float, h: float) -> Array:
+    """``h`` times the generator of [reference model; sin; cos], padded to NY: its matrix
+    exponential is the exact one-step transition (Van Loan), see :func:`_reference_steps`."""
     nr = loop.Ar.shape[0]
     if not (loop.cr[0] == 1.0 and np.all(loop.cr[1:] == 0.0)):
         raise ValueError("reference model output must be its first state")
@@ -209,7 +210,14 @@ def _reference_step(loop: ClosedLoop, omega: float, amp: float, h: float) -> Arr
     big[:nr, engine.NY - 2] = amp * loop.br  # r = amp * s
     big[engine.NY - 2, engine.NY - 1] = omega  # s' = w c
     big[engine.NY - 1, engine.NY - 2] = -omega  # c' = -w s
-    return np.asarray(linalg.expm(big * h))
+    return big * h
+
+
+def _reference_steps(generators: Array) -> Array:
+    """The exact one-step transitions of a stack of :func:`_reference_generator` matrices: one call
+    of scipy's ``expm``, which takes each matrix of the stack on its own (the figures of one call
+    per matrix)."""
+    return np.asarray(linalg.expm(generators))
 
 
 def simulate(runs: Sequence[Run], record_every: int | None = None,
@@ -325,10 +333,14 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     steps: dict[tuple[int, bool, float, float, float], list[int]] = {}
     for i, run in enumerate(runs):
         steps.setdefault((id(run.design), run.system == "standard", run.freq, run.amplitude, run.step), []).append(i)
+    gens = []
     for members in steps.values():
         i = members[0]
         run = runs[i]
-        phi[members] = _reference_step(loops[(id(run.design), run.system)], float(omega[i]), run.amplitude, run.step)
+        gens.append(_reference_generator(loops[(id(run.design), run.system)], float(omega[i]), run.amplitude,
+                                         run.step))
+    for members, step in zip(steps.values(), _reference_steps(np.stack(gens)), strict=True):
+        phi[members] = step
     nsteps = np.round(duration / h).astype(np.int64)
     t_end = nsteps * h
     wlast = t_end - 1.0 / freq
