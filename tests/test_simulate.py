@@ -192,3 +192,77 @@ def test_bad_run_parameters(kwargs: dict[str, float], message: str) -> None:
     run = _run("standard", Stribeck(), args["freq"], args["step"], args["duration"])
     with pytest.raises(SimulationError, match=re.escape(message)):
         simulate([run])
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        ({"beta": -1.3}, "the closed loop is unstable with this plant"),
+        ({"step": 3e-4, "duration": 8.0}, "step 0.0003 s does not divide the duration 8 s"),
+        ({"step": 0.05, "duration": 8.0}, "step 0.05 s is too large for this model"),
+    ],
+    ids=["unstable", "step-divides", "step-too-large"],
+)
+def test_the_first_bad_run_of_a_batch_is_named(bad: dict[str, float], message: str) -> None:
+    # the checks run on the whole batch at once: the message must still name the first bad run
+    import re
+
+    good = [_run("standard", Stribeck(), 0.5, beta=b) for b in (1.1, 1.2)]
+    first = _run("standard", Stribeck(), 1.0, **bad)
+    later = _run("standard", Stribeck(), 0.5, beta=-2.0)  # unstable too, but after the first
+    with pytest.raises(SimulationError, match=r"^run 2 \(standard, f = 1 Hz\): " + re.escape(message)):
+        simulate([*good, first, good[0], later])
+
+
+def test_loops_for_many_betas_equal_the_loops_one_by_one() -> None:
+    from nestedctl.loops import plant_rows
+
+    betas = np.array([0.7, 1.3, 1.69, -0.2])
+    for system in ARCHITECTURES:
+        design = standard_design() if system == "standard" else nested_design()
+        many = plant_rows(closed_loop(system, design, 1.0), betas)
+        for b, m in zip(betas, many, strict=True):
+            assert np.array_equal(m, closed_loop(system, design, float(b)).M)
+
+
+def test_the_bounded_step_check_decides_as_the_exact_one() -> None:
+    # the fastest dynamics are only bounded where the bound already passes the step check:
+    # the check's verdict must be the exact one's, on either side of the limit
+    from nestedctl import simulate as sim
+
+    runs = build_runs(load_spec(CONFIGS / "table2.yaml"))
+    loops = [closed_loop(r.system, r.design, r.plant_beta) for r in runs]
+    m = np.stack([lp.M[:6, :6] for lp in loops])
+    visc = np.full(len(runs), 1.3)
+    steep = np.linspace(10.0, 800.0, len(runs))
+    _, exact = sim._linear_checks(m, visc, steep)
+    for h in (1e-4, 1e-3, 3e-3, 5e-3, 2e-2):
+        steps = np.full(len(runs), h)
+        _, bounded = sim._linear_checks(m, visc, steep, steps)
+        assert np.array_equal(h * bounded > sim.MAX_H_LAMBDA, h * exact > sim.MAX_H_LAMBDA)
+        assert np.all(bounded <= exact)
+    _, bounded = sim._linear_checks(m, visc, steep, np.full(len(runs), 5e-3))
+    assert np.any(bounded == exact) and np.any(5e-3 * exact > sim.MAX_H_LAMBDA)
+
+
+def test_a_bad_run_in_a_later_chunk_is_named_by_its_index_in_the_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib
+
+    monkeypatch.setattr(importlib.import_module("nestedctl.simulate"), "CHUNK", 2)
+    runs = [_run("standard", Stribeck(), 0.5, beta=b) for b in (1.1, 1.2, 1.3, -1.3, 1.2)]
+    with pytest.raises(SimulationError, match=r"^run 3 \(standard, f = 0.5 Hz\): the closed loop is unstable"):
+        simulate(runs)
+
+
+def test_the_reference_steps_of_a_stack_equal_those_one_by_one() -> None:
+    # one expm call for a chunk's reference models: it must give each matrix's own figures
+    from scipy import linalg
+
+    from nestedctl import simulate as sim
+
+    runs = build_runs(load_spec(CONFIGS / "table2.yaml"))
+    gens = np.stack([sim._reference_generator(closed_loop(r.system, r.design, r.plant_beta), 2 * math.pi * r.freq,
+                                              r.amplitude, r.step) for r in runs])
+    many = sim._reference_steps(gens)
+    for g, m in zip(gens, many, strict=True):
+        assert np.array_equal(m, linalg.expm(g))
