@@ -231,7 +231,7 @@ def test_a_failed_connection_gives_one_line_and_nothing_from_the_client(address:
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 
-@pytest.mark.parametrize("delay", [0.1, 0.25], ids=lambda d: f"{d:g}s")
+@pytest.mark.parametrize("delay", [0.2, 0.35], ids=lambda d: f"{d:g}s")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=lambda s: s.name)
 def test_an_early_signal_is_one_line_too(tmp_path: Path, sig: signal.Signals, delay: float) -> None:
     """A signal during start-up (imports, option parsing) or the run: one line, 128 + signal, no traceback.
@@ -259,3 +259,13 @@ def test_an_early_signal_is_one_line_too(tmp_path: Path, sig: signal.Signals, de
     assert len(lines) == 1 and lines[0].startswith(f"error: interrupted ({sig.name})"), err
     assert not (tmp_path / "res").exists() or (tmp_path / "res" / "runs.csv").exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".res")] == []
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=lambda s: s.name)
+def test_a_signal_before_the_command_exits_at_once_with_one_line(sig: signal.Signals) -> None:
+    """The handler's start-up branch: no command running yet, so one line and 128 + signal, at once."""
+    code = ("import os, signal, time\nfrom nestedctl import _signals\n_signals.install()\n"
+            f"os.kill(os.getpid(), signal.{sig.name})\ntime.sleep(10)\nprint('not stopped')\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=EXIT_WITHIN)
+    assert proc.returncode == 128 + sig.value
+    assert proc.stderr == f"error: interrupted ({sig.name}); nothing was written\n" and proc.stdout == ""
