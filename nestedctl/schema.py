@@ -184,6 +184,8 @@ class LogNormal(_Strict):
 
 
 Distribution = Uniform | Normal | LogNormal
+#: The distribution models, for isinstance checks.
+DISTRIBUTION_TYPES = (Uniform, Normal, LogNormal)
 DISTRIBUTIONS: dict[str, type[_Strict]] = {"uniform": Uniform, "normal": Normal, "lognormal": LogNormal}
 
 
@@ -246,7 +248,7 @@ def _distinct(values: Sequence[Any]) -> None:
 
 def values_of(v: Any) -> list[float]:
     """The listed values of a validated sweepable field ([] for a distribution or None)."""
-    if v is None or isinstance(v, (Uniform, Normal, LogNormal)):
+    if v is None or isinstance(v, DISTRIBUTION_TYPES):
         return []
     return [float(x) for x in (v if isinstance(v, list) else [v])]
 
@@ -326,7 +328,7 @@ def _grid(info: ValidationInfo, *names: str) -> list[list[float | None]] | None:
         if n not in info.data:
             return None
         v = info.data[n]
-        if isinstance(v, (Uniform, Normal, LogNormal)):
+        if isinstance(v, DISTRIBUTION_TYPES):
             return None
         out.append([None] if v is None else list(values_of(v)))
     return out
@@ -362,7 +364,7 @@ class Design(_Strict):
     def _tsv(cls, v: Any, info: ValidationInfo) -> Any:
         out = sweepable(v, "pos", nullable=True)
         grid = _grid(info, "ts")
-        if grid is not None and out is not None and not isinstance(out, (Uniform, Normal, LogNormal)):
+        if grid is not None and out is not None and not isinstance(out, DISTRIBUTION_TYPES):
             for ts in grid[0]:
                 for tsv in values_of(out):
                     err = tsv_error(float(ts), tsv, None)  # type: ignore[arg-type]
@@ -385,7 +387,7 @@ class Design(_Strict):
     def _tso(cls, v: Any, info: ValidationInfo) -> Any:
         out = sweepable(v, "pos", nullable=True)
         grid = _grid(info, "ts", "tsv", "tsv_ratio")
-        if grid is not None and out is not None and not isinstance(out, (Uniform, Normal, LogNormal)):
+        if grid is not None and out is not None and not isinstance(out, DISTRIBUTION_TYPES):
             for ts in grid[0]:
                 for tsv in grid[1]:
                     for ratio in grid[2]:
@@ -459,7 +461,7 @@ class Simulation(_Strict):
     """The fixed-step RK4 integration of each run."""
 
     step: Sweepable = Field(DEFAULT_STEP, description=(
-        "Fixed RK4 step h (s). Default 1e-3; halving it changes no Table II F by more than 2e-5 points."))
+        "Fixed RK4 step h (s). Default 1e-3; halving it changes no Table II F or P by more than 1e-4."))
     duration: SweepableOrNone = Field(None, description=(
         "Simulated time per run (s). Default max(8, 3 Ts + 2/f) per frequency; F and P are taken over the "
         "last period."))
@@ -627,7 +629,7 @@ class _FrictionBase(_Strict):
                 continue
             if k in ("v", "F"):
                 listed[k] = [tuple(val)]
-            elif not isinstance(val, (Uniform, Normal, LogNormal)):
+            elif not isinstance(val, DISTRIBUTION_TYPES):
                 listed[k] = list(val) if isinstance(val, list) else [val]
         first = {k: v[0] for k, v in listed.items()}
         errors: list[str] = []
@@ -897,7 +899,7 @@ class Spec(_Strict):
 
     def drawn(self) -> list[str]:
         """The paths drawn from a distribution."""
-        return [k for k, v in self.sweepables().items() if isinstance(v, (Uniform, Normal, LogNormal))]
+        return [k for k, v in self.sweepables().items() if isinstance(v, DISTRIBUTION_TYPES)]
 
     @property
     def n_runs(self) -> int:

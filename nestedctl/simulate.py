@@ -32,9 +32,9 @@ from nestedctl.friction import FrictionModel, Table, stiffness, viscous_slope
 from nestedctl.loops import ClosedLoop, closed_loop, plant_rows
 from nestedctl.metrics import STEADY_TOL
 
-#: Default fixed step (s). With the default friction curve (tanh sign, v_eps = 1e-3 m/s,
-#: stiffness ~ 575 1/s, so h lambda ~ 0.6) halving it changes no Table II F by more than
-#: 2e-5 points and no P by more than 3e-5 mm; a linear plant tracks its reference model to
+#: Default fixed step (s). With the Table II curve (sat sign, dv = 1.08 cm/s) halving it
+#: changes no Table II F or P by more than 1e-4 (with the sharp tanh curve, v_eps = 1e-3 m/s,
+#: 2e-5 points of F and 3e-5 mm of P); a linear plant tracks its reference model to
 #: 2e-12 m. Stiffer models (smaller v_eps, LuGre, Karnopp) need smaller steps: the step
 #: check refuses a step beyond RK4's stability bound and says which step would do.
 DEFAULT_STEP = 1e-3

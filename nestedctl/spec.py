@@ -35,6 +35,7 @@ from nestedctl.errors import ConfigError, DesignError
 from nestedctl.friction import MODELS, FrictionModel, make_model
 from nestedctl.schema import (
     BYTES_PER_RUN,
+    DISTRIBUTION_TYPES,
     MAX_RUNS,
     PAPER_AMPLITUDE,
     PAPER_FREQS,
@@ -443,7 +444,7 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
     values: dict[str, tuple[Any, ...]] = {}
     random: list[str] = []
     for key, v in doc.sweepables().items():
-        if isinstance(v, (Uniform, Normal, LogNormal)):
+        if isinstance(v, DISTRIBUTION_TYPES):
             assert samples is not None
             values[key] = _draw(key, v, samples, doc.seed)
             errors.extend(_check_drawn(key, v, values[key]))
