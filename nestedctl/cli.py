@@ -327,7 +327,8 @@ def sweep(
     if len(shown) > 40:
         typer.echo(f"{len(shown)} table rows; see {folder / 'table.md'}")
     else:
-        typer.echo(shown.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+        params = {c: (lambda v: f"{v:g}") for c in shown.columns if "." in c}  # the spec's parameters
+        typer.echo(shown.to_string(index=False, float_format=lambda v: f"{v:.2f}", formatters=params))
     if spec.samples:
         typer.echo(f"medians over {spec.samples} samples; distributions in {folder / 'robustness.csv'}")
     if outcome.unsteady:

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import ctypes
 import importlib.util
+import math
 import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -52,17 +53,27 @@ from numpy.typing import NDArray
 
 from nestedctl.errors import NestedCtlError
 
-NX = 7  # closed-loop state length
+NX = 10  # the longest closed-loop state: belt plant (4), controller slots (4), two friction states
 NY = 6  # augmented reference-model state length (4 + sine generator)
-N_CH = 6  # recorded channels: r, y, yr, u, x3, x3fb
-CH_R, CH_Y, CH_YR, CH_U, CH_X3, CH_X3FB = range(N_CH)
+NC = 4  # the most states of a sampled controller
+N_CH = 7  # recorded channels: r, y, yr, u, x3, x3fb, the measured position
+CH_R, CH_Y, CH_YR, CH_U, CH_X3, CH_X3FB, CH_YM = range(N_CH)
 # metric accumulators per run: [int e^2, int yr^2, max|e|, max|u|] for the last and the
 # previous period
 N_ACC = 8
 # state carried between calls besides x and the reference model: the rotated (sin, cos) of the
-# reference, and the error and reference output at the last step
-N_CARRY = 4
-C_SIN, C_COS, C_E, C_YR = range(N_CARRY)
+# reference, the error and reference output at the last step, and the sampled controller's held
+# input, delayed input, last measured position, filtered velocity and last input w = [r, y_m, v_m]
+N_CARRY = 11
+C_SIN, C_COS, C_E, C_YR, C_UH, C_UN, C_YMP, C_VF, C_W = range(9)
+#: The integers of a run's layout (``layout[b]``), shared by the runs of a block.
+LAYOUT = ("iy", "sites", "iv0", "ir0", "iz0", "iv1", "ir1", "iz1", "ns", "nxc", "delay", "vel", "sat", "ref",
+          "mevery", "imy")
+N_LAYOUT = len(LAYOUT)
+#: The per-run hardware figures (``hw[b]``).
+HW = ("u_max", "dac", "q_pos", "vf_a", "noise_y", "noise_v", "T", "imv")
+N_HW = len(HW)
+VEL_CODES = {"ideal": 0, "difference": 1, "filtered": 2}
 STATUS_OK, STATUS_NONFINITE, STATUS_EXPLODED = 0, 1, 2
 EXPLODE_LIMIT = 1e6  # |state| beyond this is divergence
 TANH_SATURATES = 20.0
@@ -75,19 +86,20 @@ CHECK_EVERY = 16  # look for non-finite or exploding states every this many step
 def initial_state(n_runs: int, n_rec: int) -> tuple[NDArray[Any], ...]:
     """The state of ``n_runs`` runs at t = 0, for :func:`integrate`.
 
-    Returns ``(xs, ys, carry, acc, rec, status, fail_step)``: everything at rest, the sine
-    generator at (sin, cos) = (0, 1), no metric accumulated, status OK, no failing step.
+    Returns ``(xs, ys, carry, xcs, acc, rec, status, fail_step)``: everything at rest, the sine
+    generator at (sin, cos) = (0, 1), no input held, no metric accumulated, status OK, no failing step.
     """
     xs = np.zeros((n_runs, NX))
     ys = np.zeros((n_runs, NY))
     ys[:, NY - 1] = 1.0  # sine generator: s = 0, c = 1 at t = 0
     carry = np.zeros((n_runs, N_CARRY))
     carry[:, C_COS] = 1.0
+    xcs = np.zeros((n_runs, NC))
     acc = np.zeros((n_runs, N_ACC))
     rec = np.zeros((n_runs, N_CH, n_rec))
     status = np.full(n_runs, STATUS_OK, dtype=np.int64)
     fail_step = np.full(n_runs, -1, dtype=np.int64)
-    return xs, ys, carry, acc, rec, status, fail_step
+    return xs, ys, carry, xcs, acc, rec, status, fail_step
 
 
 def bump_table(delta: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -120,21 +132,26 @@ class KernelMissingError(NestedCtlError, RuntimeError):
 
 
 #: The kernel's interface version (``NC_ABI`` in _engine.c): a stale build is refused.
-ABI = 1
+ABI = 2
 _I64P = ctypes.POINTER(ctypes.c_int64)
 _F64P = ctypes.POINTER(ctypes.c_double)
+_U64P = ctypes.POINTER(ctypes.c_uint64)
 
 
 class _CBatch(ctypes.Structure):
     """``nc_batch`` of _engine.c, field for field."""
 
-    _fields_ = [("n_runs", ctypes.c_int64), ("M", _F64P), ("nvec", _F64P), ("urow", _F64P), ("x3row", _F64P),
-                ("fbrow", _F64P), ("fcode", _I64P), ("fpar", _F64P), ("tv", _F64P), ("tf", _F64P),
+    _fields_ = [("n_runs", ctypes.c_int64), ("M", _F64P), ("nvec", _F64P), ("bu", _F64P), ("urow", _F64P),
+                ("x3row", _F64P), ("fbrow", _F64P), ("layout", _I64P), ("coef", _F64P), ("hw", _F64P),
+                ("cA", _F64P), ("cB", _F64P), ("cC", _F64P), ("cD", _F64P),
+                ("fcode", _I64P), ("fpar", _F64P), ("tv", _F64P), ("tf", _F64P),
                 ("tmax", ctypes.c_int64), ("tn", _I64P), ("phi", _F64P), ("amp", _F64P), ("omega", _F64P),
                 ("h", _F64P), ("nsteps", _I64P), ("wprev", _F64P), ("wlast", _F64P), ("rec_every", ctypes.c_int64),
                 ("n_rec", ctypes.c_int64), ("bump", _F64P), ("bump_meta", _F64P), ("bump_idx", _I64P),
-                ("xs", _F64P), ("ys", _F64P), ("carry", _F64P), ("acc", _F64P), ("rec", _F64P),
-                ("status", _I64P), ("fail_step", _I64P)]
+                ("rtab", _F64P), ("rt_idx", _I64P), ("rt_len", ctypes.c_int64),
+                ("yrtab", _F64P), ("yt_idx", _I64P), ("yt_len", ctypes.c_int64),
+                ("xs", _F64P), ("ys", _F64P), ("carry", _F64P), ("xcs", _F64P), ("rng", _U64P), ("acc", _F64P),
+                ("rec", _F64P), ("status", _I64P), ("fail_step", _I64P)]
 
 
 _lib: list[ctypes.CDLL] = []
@@ -169,6 +186,8 @@ def kernel() -> ctypes.CDLL:
             lib.nc_friction.restype = ctypes.c_double
             lib.nc_bump.argtypes = [ctypes.c_int64, _F64P, _F64P, ctypes.c_double, _F64P, _F64P]
             lib.nc_bump.restype = None
+            lib.nc_normals.argtypes = [ctypes.c_uint64, ctypes.c_int64, _F64P]
+            lib.nc_normals.restype = None
             _lib.append(lib)
     return _lib[0]
 
@@ -192,19 +211,28 @@ def _i64(a: NDArray[Any]) -> Any:
 class Batch:
     """A batch of runs for the kernel: one structure of arrays, each indexed by run first.
 
-    Per run b: ``M[b]`` (NX, NX), ``nvec[b]``, ``urow[b]``, ``x3row[b]``, ``fbrow[b]`` (NX);
-    friction ``fcode[b]``, ``fpar[b]``, table ``tv[b, :tn[b]]``, ``tf[b, :tn[b]]``; exact
-    reference-model step ``phi[b]`` (NY, NY) (output = its state 0); reference amplitude and
-    angular frequency; step ``h[b]`` and ``nsteps[b]``; metric windows start at ``wprev[b]``
-    and ``wlast[b]`` (s); Stribeck-bump table ``bump[bump_idx[b]]`` with ``bump_meta[...]``;
-    series recorded every ``rec_every`` steps into ``n_rec`` samples.
+    Per run b, the loop (``nestedctl.blocks``): ``M[b]`` (NX, NX), ``nvec[b]`` (the reference's
+    column), ``bu[b]`` (the held or saturated input's column), ``urow[b]``, ``x3row[b]``,
+    ``fbrow[b]`` (NX: the continuous controller's output rows); ``layout[b]`` (:data:`LAYOUT`,
+    shared by the runs of a block: output and friction-site indices, the steps per controller
+    sample ``ns`` (0: continuous), the sampled controller's states, delay, velocity measurement,
+    saturation, reference mode, metric spacing); ``coef[b]`` the friction sites' coefficients;
+    ``hw[b]`` (:data:`HW`: u_max, DAC step, encoder step, velocity-filter factor, noise levels, T,
+    the measured velocity's index); the sampled controller ``cA[b]`` (NC, NC), ``cB[b]`` (NC, 3),
+    ``cC[b]`` (3, NC), ``cD[b]`` (3, 3) with outputs (u, x3, x3fb) and inputs (r, y_m, v_m).
+    Friction ``fcode[b]``, ``fpar[b]``, table ``tv[b, :tn[b]]``, ``tf[b, :tn[b]]``. Reference: the
+    exact reference-model step ``phi[b]`` (NY, NY) of the sine, its amplitude and angular frequency;
+    or (layout ``ref`` 1) ``r`` at the stage times from ``rtab[rt_idx[b]]`` and ``yr`` at the steps
+    from ``yrtab[yt_idx[b]]``. Step ``h[b]`` and ``nsteps[b]``; metric windows start at ``wprev[b]``
+    and ``wlast[b]`` (s); Stribeck-bump table ``bump[bump_idx[b]]`` with ``bump_meta[...]``; series
+    recorded every ``rec_every`` steps into ``n_rec`` samples; the noise stream's seed ``seed[b]``.
 
     The run's state is kept between calls (from :func:`initial_state`), so that a long batch
     is integrated as a sequence of calls of bounded wall time, with the very same arithmetic
     as in one call: ``xs`` (B, NX) the closed-loop state, ``ys`` (B, NY) the reference model
-    with its sine generator, ``carry`` (B, N_CARRY) the rotated (sin, cos) of the reference
-    and the previous error and reference output, ``acc`` (B, N_ACC) the metric accumulators,
-    ``rec`` (B, N_CH, n_rec) the recorded series, ``status`` and ``fail_step`` (B,).
+    with its sine generator, ``carry`` (B, N_CARRY), ``xcs`` (B, NC) the sampled controller's
+    state, ``rng`` (B,) the noise streams, ``acc`` (B, N_ACC) the metric accumulators, ``rec``
+    (B, N_CH, n_rec) the recorded series, ``status`` and ``fail_step`` (B,).
     """
 
     M: NDArray[np.float64]
@@ -229,9 +257,24 @@ class Batch:
     bump: NDArray[np.float64]
     bump_meta: NDArray[np.float64]
     bump_idx: NDArray[np.int64]
+    layout: NDArray[np.int64] | None = None
+    bu: NDArray[np.float64] | None = None
+    coef: NDArray[np.float64] | None = None
+    hw: NDArray[np.float64] | None = None
+    cA: NDArray[np.float64] | None = None
+    cB: NDArray[np.float64] | None = None
+    cC: NDArray[np.float64] | None = None
+    cD: NDArray[np.float64] | None = None
+    rtab: NDArray[np.float64] | None = None
+    rt_idx: NDArray[np.int64] | None = None
+    yrtab: NDArray[np.float64] | None = None
+    yt_idx: NDArray[np.int64] | None = None
+    seed: NDArray[np.uint64] | None = None
     xs: NDArray[np.float64] = field(init=False)
     ys: NDArray[np.float64] = field(init=False)
     carry: NDArray[np.float64] = field(init=False)
+    xcs: NDArray[np.float64] = field(init=False)
+    rng: NDArray[np.uint64] = field(init=False)
     acc: NDArray[np.float64] = field(init=False)
     rec: NDArray[np.float64] = field(init=False)
     status: NDArray[np.int64] = field(init=False)
@@ -241,10 +284,33 @@ class Batch:
 
     def __post_init__(self) -> None:
         n = len(self.nsteps)
-        self.xs, self.ys, self.carry, self.acc, self.rec, self.status, self.fail_step = initial_state(n, self.n_rec)
-        shapes = {"M": (n, NX, NX), "nvec": (n, NX), "urow": (n, NX), "x3row": (n, NX), "fbrow": (n, NX),
+        (self.xs, self.ys, self.carry, self.xcs, self.acc, self.rec, self.status,
+         self.fail_step) = initial_state(n, self.n_rec)
+        # the ideal loop's defaults: the rigid cart's layout, no held input, no sampled controller
+        if self.layout is None:
+            self.layout = np.tile(default_layout(), (n, 1))
+        if self.bu is None:
+            self.bu = np.zeros((n, NX))
+        if self.coef is None:
+            self.coef = np.ones((n, 2))
+        if self.hw is None:
+            self.hw = np.tile(default_hw(), (n, 1))
+        ctrl_shapes: tuple[tuple[str, tuple[int, ...]], ...] = (("cA", (n, NC, NC)), ("cB", (n, NC, 3)),
+                                                                ("cC", (n, 3, NC)), ("cD", (n, 3, 3)))
+        for name, shape in ctrl_shapes:
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros(shape))
+        if self.rtab is None:
+            self.rtab, self.rt_idx = np.zeros((1, 1)), np.zeros(n, dtype=np.int64)
+        if self.yrtab is None:
+            self.yrtab, self.yt_idx = np.zeros((1, 1)), np.zeros(n, dtype=np.int64)
+        self.rng = np.zeros(n, dtype=np.uint64) if self.seed is None else np.array(self.seed, dtype=np.uint64)
+        shapes: dict[str, tuple[int, ...]] = {
+                  "M": (n, NX, NX), "nvec": (n, NX), "bu": (n, NX), "urow": (n, NX), "x3row": (n, NX),
+                  "fbrow": (n, NX), "layout": (n, N_LAYOUT), "coef": (n, 2), "hw": (n, N_HW),
                   "fcode": (n,), "fpar": (n, 10), "tn": (n,), "phi": (n, NY, NY), "amp": (n,), "omega": (n,),
-                  "h": (n,), "wprev": (n,), "wlast": (n,), "bump_idx": (n,)}
+                  "h": (n,), "wprev": (n,), "wlast": (n,), "bump_idx": (n,), "rt_idx": (n,), "yt_idx": (n,),
+                  "rng": (n,)}
         for name, shape in shapes.items():
             got = getattr(self, name).shape
             if got != shape:
@@ -257,15 +323,49 @@ class Batch:
             raise ValueError("Batch.bump_idx: outside the bump tables")
         if self.rec_every < 1 or self.n_rec < 0:
             raise ValueError(f"Batch.rec_every {self.rec_every}, n_rec {self.n_rec}")
-        self.blocks = split_blocks(make_blocks(self.fcode, self.fpar, self.nsteps, self.M, self.nvec),
+        layout, rtab, yrtab, rt_idx, yt_idx = self.layout, self.rtab, self.yrtab, self.rt_idx, self.yt_idx
+        assert layout is not None and rtab is not None and yrtab is not None and rt_idx is not None
+        assert yt_idx is not None
+        tables = layout[:, LAYOUT.index("ref")] == 1
+        if tables.any():
+            need_r = 2 * int(self.nsteps[tables].max()) + 1
+            need_y = int(self.nsteps[tables].max()) + 1
+            if rtab.shape[1] < need_r or yrtab.shape[1] < need_y:
+                raise ValueError(f"Batch.rtab, yrtab: {rtab.shape}, {yrtab.shape} shorter than the runs")
+            if (np.any(rt_idx[tables] >= len(rtab)) or np.any(yt_idx[tables] >= len(yrtab))
+                    or np.any(rt_idx < 0) or np.any(yt_idx < 0)):
+                raise ValueError("Batch.rt_idx, yt_idx: outside the tables")
+        self.blocks = split_blocks(make_blocks(self.fcode, self.fpar, self.nsteps, self.M, self.nvec, layout),
                                    self.nsteps, threads)
-        self._c = _CBatch(n, *(_f64(getattr(self, k)) for k in ("M", "nvec", "urow", "x3row", "fbrow")),
+        arrays = ("M", "nvec", "bu", "urow", "x3row", "fbrow")
+        self._c = _CBatch(n, *(_f64(getattr(self, k)) for k in arrays), _i64(layout), _f64(self.coef),
+                          _f64(self.hw), *(_f64(getattr(self, k)) for k in ("cA", "cB", "cC", "cD")),
                           _i64(self.fcode), _f64(self.fpar), _f64(self.tv), _f64(self.tf), self.tv.shape[1],
                           _i64(self.tn), *(_f64(getattr(self, k)) for k in ("phi", "amp", "omega", "h")),
                           _i64(self.nsteps), _f64(self.wprev), _f64(self.wlast), self.rec_every, self.n_rec,
                           _f64(self.bump), _f64(self.bump_meta), _i64(self.bump_idx),
-                          *(_f64(getattr(self, k)) for k in ("xs", "ys", "carry", "acc", "rec")),
+                          _f64(rtab), _i64(rt_idx), rtab.shape[1], _f64(yrtab), _i64(yt_idx), yrtab.shape[1],
+                          *(_f64(getattr(self, k)) for k in ("xs", "ys", "carry", "xcs")),
+                          self.rng.ctypes.data_as(_U64P), _f64(self.acc), _f64(self.rec),
                           _i64(self.status), _i64(self.fail_step))
+
+
+def default_layout() -> NDArray[np.int64]:
+    """The layout of the ideal loop: the rigid cart (output x1, friction on x2, LuGre state 6), continuous."""
+    lay = np.zeros(N_LAYOUT, dtype=np.int64)
+    lay[LAYOUT.index("sites")] = 1
+    lay[LAYOUT.index("iv0")], lay[LAYOUT.index("ir0")], lay[LAYOUT.index("iz0")] = 1, 1, 6
+    lay[LAYOUT.index("iv1")], lay[LAYOUT.index("ir1")], lay[LAYOUT.index("iz1")] = 1, 1, 6
+    lay[LAYOUT.index("mevery")] = 1
+    return lay
+
+
+def default_hw() -> NDArray[np.float64]:
+    """No saturation, no DAC, exact sensors, the velocity measured at x2."""
+    hw = np.zeros(N_HW)
+    hw[HW.index("u_max")] = math.inf
+    hw[HW.index("imv")] = 1.0
+    return hw
 
 
 #: Runs in a narrow block (``NC_NARROW`` in _engine.c): a group's last few runs go into these.
@@ -273,11 +373,13 @@ NARROW = 4
 
 
 def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDArray[np.int64],
-                M: NDArray[np.float64], nvec: NDArray[np.float64]) -> NDArray[np.int64]:
+                M: NDArray[np.float64], nvec: NDArray[np.float64],
+                layout: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
     """The runs sorted into lockstep blocks of :func:`lanes` runs, ``(n_blocks, lanes)``, -1 padded.
 
     The runs of a block share the step count, the friction model (and sign mode) and the
     nonzero pattern of ``M`` and ``n``, so that they run the same code on the same states.
+    The runs of a block also share their :data:`LAYOUT` (plant, controller sampling, sensors).
     A group's runs fill full blocks; its last few (up to ``lanes - NARROW``) go into narrow
     blocks of :data:`NARROW` runs, which the kernel runs with that many lanes.
     """
@@ -286,7 +388,8 @@ def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDA
     if n == 0:
         return np.zeros((0, n_lanes), dtype=np.int64)
     pattern = np.packbits(np.concatenate([(M != 0.0).reshape(n, -1), nvec != 0.0], axis=1), axis=1)
-    keys = np.column_stack([fcode, np.where(fcode == 1, fpar[:, 9], 0.0), nsteps, pattern])
+    keys = np.column_stack([fcode, np.where(fcode == 1, fpar[:, 9], 0.0), nsteps, pattern]
+                           + ([] if layout is None else [layout]))
     _, group = np.unique(keys, axis=0, return_inverse=True)
     order = np.lexsort((np.arange(n), group.ravel()))
     rows: list[NDArray[np.int64]] = []
@@ -369,6 +472,13 @@ def _friction(code: int, p: NDArray[np.float64], tv: NDArray[np.float64], tf: ND
     f = kernel().nc_friction(code, *(_f64(a) for a in arrs[:3]), tn, _f64(arrs[3]), _f64(arrs[4]), v, applied, z,
                              ctypes.byref(dz))
     return float(f), float(dz.value)
+
+
+def normals(seed: int, n: int) -> NDArray[np.float64]:
+    """The first ``n`` standard normal draws of the kernel's noise stream with this seed (for tests)."""
+    out = np.empty(n)
+    kernel().nc_normals(seed, n, _f64(out))
+    return out
 
 
 def _bump(q: Any, delta: float, bt: NDArray[np.float64], bm: NDArray[np.float64]) -> Any:

@@ -442,7 +442,8 @@ def _md(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
             if isinstance(v, (bool, np.bool_)):
                 cells.append("yes" if v else "**no**")
             elif isinstance(v, (float, np.floating)):
-                cells.append(format(float(v), floatfmt) if c != "freq_hz" else f"{float(v):g}")
+                param = c == "freq_hz" or "." in c  # the frequency and the spec's parameters (dotted paths)
+                cells.append(f"{float(v):g}" if param else format(float(v), floatfmt))
             else:
                 cells.append(str(v))
         lines.append("| " + " | ".join(cells) + " |")

@@ -443,8 +443,12 @@ def write_csv(df: pd.DataFrame, path: Path) -> None:
 
 
 def series_frame(series: Series) -> pd.DataFrame:
-    return pd.DataFrame({"t_s": series.t, "r_m": series.r, "y_m": series.y, "yr_m": series.yr,
-                         "e_m": series.e, "u_V": series.u, "x3": series.x3, "x3_fb": series.x3fb})
+    """The series as a table; ``ymeas_m`` (the measured position) only where it is not ``y`` itself."""
+    df = pd.DataFrame({"t_s": series.t, "r_m": series.r, "y_m": series.y, "yr_m": series.yr,
+                       "e_m": series.e, "u_V": series.u, "x3": series.x3, "x3_fb": series.x3fb})
+    if series.y_meas is not None and not np.array_equal(series.y_meas, series.y):
+        df["ymeas_m"] = series.y_meas
+    return df
 
 
 def _pyplot() -> Any:

@@ -262,6 +262,185 @@ def _name(v: Any, allowed: Sequence[str], what: str) -> str:
 
 # ----------------------------------------------------------------------------- sections
 
+Choice = str | list[str]
+#: Discretization methods of a sampled controller (= nestedctl.blocks.METHODS).
+METHODS = ("zoh", "foh", "tustin", "euler", "backward_diff")
+VELOCITY_MODES = ("ideal", "difference", "filtered")  # = nestedctl.blocks.VELOCITY_MODES
+#: A belt resonance needs this many steps a period (= nestedctl.blocks.STEPS_PER_RESONANCE).
+STEPS_PER_RESONANCE = 10
+
+
+def choice(v: Any, allowed: Sequence[str], what: str) -> Any:
+    """One of ``allowed``, or a list of distinct ones (swept)."""
+    if isinstance(v, list):
+        if not v:
+            raise _fail(f"an empty list; choose from {', '.join(allowed)}")
+        for x in v:
+            _name(x, allowed, what)
+        _distinct(v)
+        return v
+    return _name(v, allowed, what)
+
+
+def choices_of(v: Any) -> list[Any]:
+    return list(v) if isinstance(v, list) else [v]
+
+
+class Belt(_Strict):
+    """A two-mass belt drive: motor-side mass and cart coupled by a belt (the designs stay rigid)."""
+
+    f_res: Sweepable = Field(..., description=(
+        "Resonance of the belt (Hz): the free mode of the motor-side mass and the cart on the belt. The step "
+        f"must resolve it ({STEPS_PER_RESONANCE} steps a period)."))
+    zeta: Sweepable = Field(0.05, description="Damping ratio of the belt's mode (>= 0). Default 0.05.")
+    mass_ratio: Sweepable = Field(1.0, description=(
+        "Cart mass over the motor-side (reflected) mass; their sum is the rigid cart's. Default 1."))
+    friction_on: Literal["cart", "motor", "both"] = Field("cart", description=(
+        "Where the friction curve acts: cart, motor, or both (split by friction_split). Default cart."))
+    friction_split: Sweepable = Field(0.5, description=(
+        "With friction_on both: the share of the friction force on the motor side (0-1). Default 0.5."))
+    measure: Literal["motor", "cart"] = Field("motor", description=(
+        "Where position and velocity are measured: motor (an encoder on the motor) or cart. F and P are "
+        "always those of the cart. Default motor."))
+
+    @field_validator("f_res", "mass_ratio", mode="before")
+    @classmethod
+    def _positive(cls, v: Any) -> Any:
+        return sweepable(v, "pos")
+
+    @field_validator("zeta", mode="before")
+    @classmethod
+    def _zeta(cls, v: Any) -> Any:
+        out = sweepable(v, "any")
+        for x in values_of(out):
+            if x < 0:
+                raise _fail(f"{x:g} must be >= 0")
+        return out
+
+    @field_validator("friction_split", mode="before")
+    @classmethod
+    def _split(cls, v: Any) -> Any:
+        out = sweepable(v, "any")
+        for x in values_of(out):
+            if not 0.0 <= x <= 1.0:
+                raise _fail(f"{x:g} must be between 0 and 1")
+        return out
+
+    @field_validator("friction_on", mode="before")
+    @classmethod
+    def _on(cls, v: Any) -> Any:
+        return _name(v, ("cart", "motor", "both"), "")
+
+    @field_validator("measure", mode="before")
+    @classmethod
+    def _measure(cls, v: Any) -> Any:
+        return _name(v, ("motor", "cart"), "")
+
+
+class Controller(_Strict):
+    """How the controller runs: in continuous time (the paper's simulations) or sampled (a digital rig)."""
+
+    sample_period: SweepableOrNone = Field(None, description=(
+        "Sample period T of a digital controller (s), a whole number of simulation steps; u is held between "
+        "samples (zero-order hold). Default: none, the continuous-time controller."))
+    method: Choice = Field("zoh", description=(
+        "How the continuous controller is discretized (python-control's sample_system): zoh, foh, tustin, "
+        "euler, backward_diff; a list sweeps them. Default zoh."))
+    delay: int | list[int] = Field(0, description=(
+        "Computation delay in samples: 1 applies each sample's u at the next sample, 0 at once. Default 0."))
+
+    @field_validator("sample_period", mode="before")
+    @classmethod
+    def _period(cls, v: Any) -> Any:
+        return sweepable(v, "pos", nullable=True)
+
+    @field_validator("method", mode="before")
+    @classmethod
+    def _method(cls, v: Any) -> Any:
+        return choice(v, METHODS, "a discretization method")
+
+    @field_validator("delay", mode="before")
+    @classmethod
+    def _delay(cls, v: Any) -> Any:
+        raw = v if isinstance(v, list) else [v]
+        if not raw:
+            raise _fail("an empty list; give 0 or 1")
+        for x in raw:
+            if isinstance(x, bool) or x not in (0, 1) or not isinstance(x, int):
+                raise _fail(f"{show(x)} must be 0 or 1 (samples)")
+        _distinct(raw)
+        return v
+
+
+class Actuator(_Strict):
+    """The amplifier between the controller and the motor."""
+
+    u_max: SweepableOrNone = Field(None, description=(
+        "Saturation of the plant input, |u| <= u_max (V). Default: none. The integrators have no anti-windup."))
+    dac_resolution: SweepableOrNone = Field(None, description=(
+        "Step of the DAC (V): u is rounded to it (needs controller.sample_period). Default: none."))
+
+    @field_validator("u_max", "dac_resolution", mode="before")
+    @classmethod
+    def _positive(cls, v: Any) -> Any:
+        return sweepable(v, "pos", nullable=True)
+
+
+class Sensors(_Strict):
+    """The measurements of a sampled controller (every key but the defaults needs controller.sample_period)."""
+
+    position_resolution: SweepableOrNone = Field(None, description=(
+        "Encoder resolution (m per count): the measured position is rounded to it. Default: exact."))
+    velocity: Choice = Field("ideal", description=(
+        "The measured velocity: ideal (the true one), difference (backward difference of the measured "
+        "position over T, what most rigs do) or filtered (that difference through a first-order low-pass "
+        "of time constant velocity_filter). Default ideal."))
+    velocity_filter: SweepableOrNone = Field(None, validate_default=True, description=(
+        "Time constant of the velocity filter (s), for velocity: filtered."))
+    position_noise: Sweepable = Field(0.0, description=(
+        "Standard deviation of Gaussian noise on the measured position (m). Default 0."))
+    velocity_noise: Sweepable = Field(0.0, description=(
+        "Standard deviation of Gaussian noise on the measured velocity (m/s), with velocity: ideal. Default 0."))
+    noise_seed: int = Field(0, description=(
+        "Seed of the measurement noise; each run has its own stream, the same on every rerun. Default 0."))
+
+    @field_validator("position_resolution", "velocity_filter", mode="before")
+    @classmethod
+    def _positive(cls, v: Any) -> Any:
+        return sweepable(v, "pos", nullable=True)
+
+    @field_validator("position_noise", "velocity_noise", mode="before")
+    @classmethod
+    def _noise(cls, v: Any) -> Any:
+        out = sweepable(v, "any")
+        for x in values_of(out):
+            if x < 0:
+                raise _fail(f"{x:g} must be >= 0")
+        return out
+
+    @field_validator("velocity", mode="before")
+    @classmethod
+    def _velocity(cls, v: Any) -> Any:
+        return choice(v, VELOCITY_MODES, "a velocity measurement")
+
+    @field_validator("velocity_filter", mode="after")
+    @classmethod
+    def _filter_given(cls, v: Any, info: ValidationInfo) -> Any:
+        modes = choices_of(info.data.get("velocity", "ideal"))
+        if "filtered" in modes and v is None:
+            raise _fail("required with velocity: filtered (the filter's time constant, s)")
+        if "filtered" not in modes and v is not None:
+            raise _fail(f"given, but velocity is {modes[0]} (the filter is used with velocity: filtered)")
+        return v
+
+    @field_validator("noise_seed", mode="before")
+    @classmethod
+    def _seed(cls, v: Any) -> Any:
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
+            raise _fail(f"{show(v)} must be a whole number >= 0 (and below 2**63)")
+        return v
+
+
 class Plant(_Strict):
     """The simulated plant ``x2' = -F(x2) + beta u`` (the paper's eq. 6 with F(x2) = alpha x2)."""
 
@@ -274,6 +453,9 @@ class Plant(_Strict):
     friction: Friction | None = Field(None, description=(
         "The friction curve F(v) (force per unit mass, N, against velocity, m/s). Default: none, the "
         "linear plant (viscous friction alpha v)."))
+    belt: Belt | None = Field(None, description=(
+        "A two-mass belt drive instead of the rigid cart: {f_res, zeta, mass_ratio, friction_on, measure}. "
+        "Default: none, the rigid cart of eq. (6)."))
 
     @field_validator("alpha", "beta", mode="before")
     @classmethod
@@ -755,6 +937,10 @@ class Spec(_Strict):
     design: Design = Field(Design(), description="The controllers' settling times and poles.")
     reference: Reference = Field(Reference(), description="The sine reference and its frequencies.")
     simulation: Simulation = Field(Simulation(), description="The fixed-step integration.")
+    controller: Controller = Field(Controller(), description=(
+        "Continuous-time (default) or sampled controller: sample period, discretization, delay."))
+    actuator: Actuator = Field(Actuator(), description="The amplifier: saturation and DAC resolution.")
+    sensors: Sensors = Field(Sensors(), description="The measurements: encoder, velocity estimate, noise.")
     outputs: Outputs = Field(Outputs(), description="Where results go, and the comparison table.")
     systems: list[Literal[SYSTEMS]] = Field(list(SYSTEMS), description=(  # type: ignore[valid-type]
         "The architectures to run: standard (Sec. II), nested-measured (x3 measured), nested-observer "
@@ -815,7 +1001,8 @@ class Spec(_Strict):
             raise _fail("must be text")
         return v
 
-    @field_validator("plant", "model", "design", "reference", "simulation", "outputs", mode="before")
+    @field_validator("plant", "model", "design", "reference", "simulation", "outputs", "controller", "actuator",
+                     "sensors", mode="before")
     @classmethod
     def _section(cls, v: Any) -> Any:
         if v is None:
@@ -881,15 +1068,32 @@ class Spec(_Strict):
             raise _fail_lines([too_many_runs(n)])
         return self
 
+    @model_validator(mode="after")
+    def _hardware(self) -> Spec:
+        """The rig's keys against each other and the step (listed values; draws: nestedctl.spec)."""
+        lines = hardware_errors(values_of(self.controller.sample_period) if self.controller.sample_period
+                                is not None else [None], values_of(self.simulation.step),
+                                values_of(self.plant.belt.f_res) if self.plant.belt is not None else [],
+                                self.sensors, self.actuator)
+        if self.controller.sample_period is not None and isinstance(self.controller.sample_period,
+                                                                     DISTRIBUTION_TYPES):
+            lines = [x for x in lines if "needs a sampled controller" not in x]
+        if lines:
+            raise _fail_lines(lines)
+        return self
+
     def sweepables(self) -> dict[str, Any]:
         """Every sweepable field by dotted path (value, list or distribution), in the spec's order."""
         out: dict[str, Any] = {}
-        for sec in ("plant", "model", "design", "reference", "simulation"):
+        for sec in ("plant", "model", "design", "reference", "simulation", "controller", "actuator", "sensors"):
             section = getattr(self, sec)
             for k in type(section).model_fields:
-                if k in ("friction", "poles", "freqs", "record_every"):
+                if k in ("friction", "belt", "poles", "freqs", "record_every", "noise_seed"):
                     continue
                 out[f"{sec}.{k}"] = getattr(section, k)
+        if self.plant.belt is not None:
+            for k in type(self.plant.belt).model_fields:
+                out[f"plant.belt.{k}"] = getattr(self.plant.belt, k)
         if self.plant.friction is not None:
             fr = self.plant.friction
             for k in type(fr).model_fields:
@@ -911,6 +1115,43 @@ class Spec(_Strict):
         fr = self.plant.friction
         sign = getattr(fr, "sign", None) if fr is not None else None
         return n * (len(sign) if isinstance(sign, list) else 1)
+
+
+def hardware_errors(periods: Sequence[float | None], steps: Sequence[float], f_res: Sequence[float],
+                    sensors: Sensors | None = None, actuator: Actuator | None = None) -> list[str]:
+    """One line per problem of the rig's keys: a sample period that is not a whole number of steps, a
+    belt resonance the step cannot resolve, a sensor or DAC key without a sampled controller."""
+    lines: list[str] = []
+    for T in periods:
+        for h in steps:
+            if T is not None and (h * (1 - 1e-9) > T or abs(T / h - round(T / h)) > 1e-6):
+                line = (f"controller.sample_period: {T:g} s is not a whole number of simulation steps "
+                        f"({h:g} s)")
+                if line not in lines:
+                    lines.append(line)
+    for f in f_res:
+        for h in steps:
+            need = 1.0 / (STEPS_PER_RESONANCE * f)
+            if h > need * (1 + 1e-9):
+                line = (f"plant.belt.f_res: the step {h:g} s cannot resolve a {f:g} Hz resonance "
+                        f"(simulation.step <= {need:.3g} s: {STEPS_PER_RESONANCE} steps a period)")
+                if line not in lines:
+                    lines.append(line)
+    if all(T is None for T in periods):
+        given = []
+        if sensors is not None:
+            if sensors.position_resolution is not None:
+                given.append("sensors.position_resolution")
+            if choices_of(sensors.velocity) != ["ideal"]:
+                given.append("sensors.velocity")
+            if values_of(sensors.position_noise) != [0.0] or isinstance(sensors.position_noise, DISTRIBUTION_TYPES):
+                given.append("sensors.position_noise")
+            if values_of(sensors.velocity_noise) != [0.0] or isinstance(sensors.velocity_noise, DISTRIBUTION_TYPES):
+                given.append("sensors.velocity_noise")
+        if actuator is not None and actuator.dac_resolution is not None:
+            given.append("actuator.dac_resolution")
+        lines.extend(f"{k}: needs a sampled controller (set controller.sample_period)" for k in given)
+    return lines
 
 
 def count_text(n: float) -> str:
@@ -958,7 +1199,8 @@ def _plain_message(e: Any) -> str:
 
 #: Allowed keys of each section, for the 'unknown key' message.
 SECTIONS: dict[str, type[BaseModel]] = {"plant": Plant, "model": Model, "design": Design, "reference": Reference,
-                                        "simulation": Simulation, "outputs": Outputs, "executor": Executor}
+                                        "simulation": Simulation, "outputs": Outputs, "executor": Executor,
+                                        "controller": Controller, "actuator": Actuator, "sensors": Sensors}
 
 
 def format_errors(exc: ValidationError) -> list[str]:
@@ -1060,6 +1302,7 @@ def markdown_table() -> str:
                     if key != "model":
                         rows.append((f"plant.friction.{key} ({name})", _type_text(ff.annotation),
                                      ff.description or ""))
+            rows.extend(_rows("plant.belt.", Belt))
     lines = ["| key | type | meaning (unit); default |", "|---|---|---|"]
     lines += [f"| `{p}` | {t} | {d.replace('|', '/')} |" for p, t, d in rows]
     return "\n".join(lines) + "\n"

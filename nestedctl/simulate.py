@@ -14,6 +14,7 @@ interrupt is seen within a fraction of a second however long the runs.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import sys
 import types
@@ -25,11 +26,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import linalg
 
-from nestedctl import _signals, engine
+from nestedctl import _signals, blocks, engine
+from nestedctl.blocks import IDEAL, Hardware
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
 from nestedctl.friction import FrictionModel, Table, stiffness, viscous_slope
-from nestedctl.loops import ClosedLoop, closed_loop, plant_rows
+from nestedctl.loops import NX_RIGID, ClosedLoop, closed_loop, plant_rows
 from nestedctl.metrics import STEADY_TOL
 
 #: Default fixed step (s). With the Table II curve (sat sign, dv = 1.08 cm/s) halving it
@@ -77,6 +79,8 @@ class Run:
     freq (Hz), amplitude (m) : reference ``r = A sin(2 pi f t)``.
     step, duration (s) : fixed step and simulated time.
     label : the run's parameter values, for tables and messages.
+    hardware : what the rig adds (:class:`nestedctl.blocks.Hardware`: belt, sampled controller,
+        actuator and sensors); the default is the ideal loop.
     """
 
     system: str
@@ -90,6 +94,7 @@ class Run:
     duration: float
     settling: float
     label: tuple[tuple[str, Any], ...] = ()
+    hardware: Hardware = IDEAL
 
     def describe(self) -> str:
         parts = [self.system, f"f = {self.freq:g} Hz"] + [f"{k} = {v}" for k, v in self.label
@@ -108,6 +113,7 @@ class Series:
     u: Array
     x3: Array
     x3fb: Array
+    y_meas: Array | None = None  # the measured position (what a sampled controller saw at its last sample)
 
     @property
     def e(self) -> Array:
@@ -199,6 +205,130 @@ def _failing(h: Array, freq: Array, duration: Array, settling: Array, worst: Arr
     return bad
 
 
+class _Hardware:
+    """The engine's arrays for the runs that are not the ideal loop (:class:`nestedctl.blocks.Hardware`).
+
+    Per run: the plant block (rigid or belt), the controller block (continuous, interconnected
+    with the plant; or sampled), the layout, the sensors' and actuator's figures, the linear
+    checks (continuous poles, or the sampled loop's largest |z|) and any problem found.
+    """
+
+    def __init__(self, n: int) -> None:
+        NX = engine.NX
+        self.layout = np.tile(engine.default_layout(), (n, 1))
+        self.bu = np.zeros((n, NX))
+        self.coef = np.ones((n, 2))
+        self.hw = np.tile(engine.default_hw(), (n, 1))
+        self.cA = np.zeros((n, engine.NC, engine.NC))
+        self.cB = np.zeros((n, engine.NC, 3))
+        self.cC = np.zeros((n, 3, engine.NC))
+        self.cD = np.zeros((n, 3, 3))
+        self.seed = np.zeros(n, dtype=np.uint64)
+        self.linear: dict[int, tuple[complex, float]] = {}
+        self.problems: dict[int, str] = {}
+        self._ctrl: dict[tuple[Any, ...], blocks.ControllerBlock] = {}
+        self._checks: dict[tuple[Any, ...], tuple[tuple[complex, float], str | None]] = {}
+
+    def arrays(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in ("layout", "bu", "coef", "hw", "cA", "cB", "cC", "cD", "seed")}
+
+    def controller(self, run: Run) -> blocks.ControllerBlock:
+        hw = run.hardware
+        key = (id(run.design), run.system, hw.sample_period, hw.method)
+        got = self._ctrl.get(key)
+        if got is None:
+            ctrl = blocks.controller_block(run.system, run.design)
+            if hw.sample_period is not None:
+                ctrl = blocks.sampled_controller(ctrl, hw.sample_period, hw.method)
+            got = self._ctrl[key] = ctrl
+        return got
+
+    def build(self, i: int, offset: int, run: Run, M: Array, nvec: Array, urow: Array, x3row: Array, fbrow: Array,
+              viscous: float, steepest: float) -> None:
+        hw = run.hardware
+        L = engine.LAYOUT.index
+        H = engine.HW.index
+        plant = blocks.plant_block(run.plant_beta, hw.belt)
+        ctrl = self.controller(run)
+        continuous = hw.sample_period is None
+        nx = blocks.state_count(plant, continuous)
+        lay = self.layout[i]
+        lay[L("iy")] = plant.iy
+        lay[L("imy")] = plant.imy
+        lay[L("sites")] = len(plant.sites)
+        for s, (vel, row, coef) in enumerate(plant.sites):
+            lay[L(f"iv{s}")], lay[L(f"ir{s}")] = vel, row
+            lay[L(f"iz{s}")] = blocks.friction_state(plant, s, continuous)
+            self.coef[i, s] = coef
+        if len(plant.sites) == 1:
+            lay[L("iv1")], lay[L("ir1")], lay[L("iz1")] = lay[L("iv0")], lay[L("ir0")], lay[L("iz0")]
+        self.hw[i, H("imv")] = plant.imv
+        if hw.u_max is not None:
+            self.hw[i, H("u_max")] = hw.u_max
+        if continuous:
+            saturated = hw.u_max is not None
+            loop = blocks.interconnect(plant, ctrl, nx, saturated)
+            M[i, :nx, :nx] = loop.M
+            nvec[i, :nx], urow[i, :nx], x3row[i, :nx], fbrow[i, :nx] = loop.n, loop.urow, loop.x3row, loop.fbrow
+            self.bu[i, :nx] = loop.bu
+            lay[L("sat")] = int(saturated)
+        else:
+            T = float(hw.sample_period)  # type: ignore[arg-type]
+            ns = round(T / run.step)
+            if ns < 1 or abs(T / run.step - ns) > 1e-6:
+                self.problems[i] = (f"the controller's sample period {T:g} s is not a whole number of steps "
+                                    f"({run.step:g} s)")
+                ns = max(ns, 1)
+            M[i, :plant.n, :plant.n] = plant.A
+            self.bu[i, :plant.n] = plant.b
+            nc = len(ctrl.states)
+            self.cA[i, :nc, :nc], self.cB[i, :nc], self.cC[i, :, :nc], self.cD[i] = ctrl.A, ctrl.B, ctrl.C, ctrl.D
+            lay[L("ns")], lay[L("nxc")], lay[L("delay")] = ns, nc, hw.delay
+            lay[L("vel")] = engine.VEL_CODES[hw.velocity]
+            self.hw[i, H("T")] = T
+            self.hw[i, H("dac")] = hw.dac or 0.0
+            self.hw[i, H("q_pos")] = hw.position_resolution or 0.0
+            if hw.velocity == "filtered":
+                self.hw[i, H("vf_a")] = math.exp(-T / float(hw.velocity_tau or T))
+            self.hw[i, H("noise_y")], self.hw[i, H("noise_v")] = hw.noise_position, hw.noise_velocity
+        if hw.noise_position or hw.noise_velocity:
+            text = repr((hw.seed, run.system, run.freq, run.amplitude, run.label)).encode()
+            self.seed[i] = int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "little")
+        key = (id(run.design), run.system, hw, run.plant_beta, viscous, steepest, run.step)
+        got = self._checks.get(key)
+        if got is None:
+            got = self._checks[key] = self._check(run, plant, ctrl, viscous, steepest)
+        self.linear[i] = got[0]
+        if got[1] is not None and i not in self.problems:
+            self.problems[i] = got[1]
+
+    @staticmethod
+    def _check(run: Run, plant: blocks.PlantBlock, ctrl: blocks.ControllerBlock, viscous: float,
+               steepest: float) -> tuple[tuple[complex, float], str | None]:
+        """((rightmost continuous pole, fastest dynamics), problem) of a run's loop."""
+        hw = run.hardware
+        sites = len(plant.sites)
+        stiff = plant.linear(np.full(sites, steepest))
+        problem = None
+        if hw.belt is not None:
+            need = 1.0 / (blocks.STEPS_PER_RESONANCE * hw.belt.f_res)
+            if run.step > need * (1 + 1e-9):
+                problem = (f"step {run.step:g} s cannot resolve the belt resonance at {hw.belt.f_res:g} Hz "
+                           f"({blocks.STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
+        if ctrl.dt:
+            z = blocks.loop_eigenvalues(plant, np.full(sites, viscous), ctrl, hw.velocity, hw.velocity_tau, hw.delay)
+            big = float(np.max(np.abs(z)))
+            if problem is None and big >= 1.0 - 1e-9:
+                problem = (f"the sampled loop is unstable (largest |z| = {big:.6g} at T = {ctrl.dt:g} s, "
+                           f"{ctrl.method}{', one-sample delay' if hw.delay else ''}); shorten the sample period")
+            fastest = float(np.max(np.abs(np.linalg.eigvals(stiff)))) if plant.n else 0.0
+            return (0j, max(fastest, steepest)), problem
+        poles = blocks.loop_eigenvalues(plant, np.full(sites, viscous), ctrl)
+        worst = complex(poles[np.argmax(poles.real)])
+        fast = blocks.loop_eigenvalues(plant, np.full(sites, steepest), ctrl)
+        return (worst, max(float(np.max(np.abs(fast))), steepest)), problem
+
+
 def _reference_generator(loop: ClosedLoop, omega: float, amp: float, h: float) -> Array:
     """``h`` times the generator of [reference model; sin; cos], padded to NY: its matrix
     exponential is the exact one-step transition (Van Loan), see :func:`_reference_steps`."""
@@ -284,16 +414,20 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     urow = np.zeros((B, NX))
     x3row = np.zeros((B, NX))
     fbrow = np.zeros((B, NX))
+    ideal = np.array([r.hardware is IDEAL or r.hardware == IDEAL for r in runs])
     groups: dict[tuple[int, str], list[int]] = {}
     for i, run in enumerate(runs):
         groups.setdefault((id(run.design), run.system), []).append(i)
     loops: dict[tuple[int, str], ClosedLoop] = {}
+    n7 = NX_RIGID
     for key, members in groups.items():
         run = runs[members[0]]
         loop = loops[key] = closed_loop(run.system, run.design, run.plant_beta)
-        idx = np.array(members)
-        M[idx] = plant_rows(loop, beta[idx])
-        nvec[idx], urow[idx], x3row[idx], fbrow[idx] = loop.n, loop.urow, loop.x3row, loop.fbrow
+        idx = np.array([i for i in members if ideal[i]], dtype=np.int64)
+        if len(idx):  # the ideal loop: the rigid cart under the continuous controller
+            M[idx, :n7, :n7] = plant_rows(loop, beta[idx])
+            nvec[idx, :n7], urow[idx, :n7], x3row[idx, :n7], fbrow[idx, :n7] = (loop.n, loop.urow, loop.x3row,
+                                                                                loop.fbrow)
     # friction: the kernel's parameters and the slopes of the linear checks, once per model
     fcode = np.zeros(B, dtype=np.int64)
     fpar = np.zeros((B, 10))
@@ -315,19 +449,34 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         if isinstance(fr, Table):
             k = len(fr.v)
             tv[i, :k], tf[i, :k], tn[i] = fr.v, fr.F, k
-    # the linear checks, once per distinct (loop, slopes)
-    unique: dict[tuple[int, str, float, float, float, float], int] = {}
-    inverse = np.array([unique.setdefault(key, len(unique)) for key in
-                        zip([id(r.design) for r in runs], [r.system for r in runs], beta.tolist(), viscous.tolist(),
-                            steepest.tolist(), h.tolist(), strict=True)], dtype=np.int64)
-    first = np.zeros(len(unique), dtype=np.int64)
-    first[inverse[::-1]] = np.arange(B - 1, -1, -1)
-    worst_u, lam_u = _linear_checks(M[first, :6, :6], viscous[first], steepest[first], h[first])
-    worst, lam = worst_u[inverse], lam_u[inverse]
-    for bad in np.flatnonzero(_failing(h, freq, duration, settling, worst, lam)).tolist():
+    hwp = _Hardware(B) if not ideal.all() else None
+    if hwp is not None:
+        for i in np.flatnonzero(~ideal).tolist():
+            hwp.build(i, offset, runs[i], M, nvec, urow, x3row, fbrow, float(viscous[i]), float(steepest[i]))
+    # the linear checks of the ideal loops, once per distinct (loop, slopes)
+    worst = np.zeros(B, dtype=complex)
+    lam = np.zeros(B)
+    ideal_idx = np.flatnonzero(ideal)
+    ideal_list = ideal_idx.tolist()
+    if len(ideal_idx):
+        unique: dict[tuple[int, str, float, float, float, float], int] = {}
+        inverse = np.array([unique.setdefault(key, len(unique)) for key in
+                            zip([id(runs[i].design) for i in ideal_list], [runs[i].system for i in ideal_list],
+                                beta[ideal_idx].tolist(), viscous[ideal_idx].tolist(),
+                                steepest[ideal_idx].tolist(), h[ideal_idx].tolist(), strict=True)], dtype=np.int64)
+        first = np.zeros(len(unique), dtype=np.int64)
+        first[inverse[::-1]] = ideal_idx[::-1]
+        worst_u, lam_u = _linear_checks(M[first, :6, :6], viscous[first], steepest[first], h[first])
+        worst[ideal_idx], lam[ideal_idx] = worst_u[inverse], lam_u[inverse]
+    for bad in np.flatnonzero(_failing(h, freq, duration, settling, worst, lam) & ideal).tolist():
         # the fastest dynamics exactly (not only bounded), for the message
         _, fastest = _linear_checks(M[bad:bad + 1, :6, :6], viscous[bad:bad + 1], steepest[bad:bad + 1])
         _check_run(offset + bad, runs[bad], (complex(worst[bad]), float(fastest[0])))  # raises, naming the run
+    if hwp is not None:
+        for i in np.flatnonzero(~ideal).tolist():
+            _check_run(offset + i, runs[i], hwp.linear[i])
+            if i in hwp.problems:
+                raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {hwp.problems[i]}")
     omega = 2.0 * math.pi * freq
     phi = np.zeros((B, NY, NY))
     steps: dict[tuple[int, bool, float, float, float], list[int]] = {}
@@ -354,8 +503,9 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     bump_idx = np.where(bumped, np.searchsorted(np.array(deltas), fpar[:, 4]), 0).astype(np.int64)
     rec_every = record_every or 1
     n_rec = int(np.max(nsteps)) // rec_every + 1 if record_every else 0
+    extra = hwp.arrays() if hwp is not None else {}
     batch = engine.Batch(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps, wprev,
-                         wlast, rec_every, n_rec, bump, bump_meta, bump_idx)
+                         wlast, rec_every, n_rec, bump, bump_meta, bump_idx, **extra)
     status, fail, rec, acc = batch.status, batch.fail_step, batch.rec, batch.acc
     # the batch in slices of about SLICE_RUN_STEPS run-steps (a fraction of a second): Python
     # sees Ctrl-C and SIGTERM between them; the state carried over makes the slicing invisible
@@ -393,7 +543,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         t: Array = np.arange(k, dtype=float) * (run.step * rec_every)
         series = Series(t, *(np.array(rec[i, c, :k], dtype=float) for c in (engine.CH_R, engine.CH_Y, engine.CH_YR,
                                                                             engine.CH_U, engine.CH_X3,
-                                                                            engine.CH_X3FB)))
+                                                                            engine.CH_X3FB, engine.CH_YM)))
         results.append(RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], series))
     return results
 

@@ -16,7 +16,7 @@ import os
 import re
 import stat
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nestedctl.blocks import IDEAL, Belt, Hardware
 from nestedctl.design import (
     NestedDesign,
     TrackingDesign,
@@ -45,6 +46,7 @@ from nestedctl.schema import (
     Spec,
     Uniform,
     count_text,
+    hardware_errors,
     name_problem,
     resolved_tso,
     resolved_tsv,
@@ -64,7 +66,10 @@ KINDS: dict[str, str] = {
     "plant.alpha": "pos", "plant.beta": "pos", "model.alpha": "pos", "model.beta": "pos",
     "design.ts": "pos", "design.tsv": "pos", "design.tsv_ratio": "ratio", "design.tso": "pos",
     "design.tso_ratio": "ratio", "reference.amplitude": "pos", "simulation.step": "pos",
-    "simulation.duration": "pos",
+    "simulation.duration": "pos", "controller.sample_period": "pos", "actuator.u_max": "pos",
+    "actuator.dac_resolution": "pos", "sensors.position_resolution": "pos", "sensors.velocity_filter": "pos",
+    "sensors.position_noise": "nonneg", "sensors.velocity_noise": "nonneg", "plant.belt.f_res": "pos",
+    "plant.belt.zeta": "nonneg", "plant.belt.mass_ratio": "pos", "plant.belt.friction_split": "unit",
 }
 #: Total work a spec may ask for without ``--force``: runs x steps ("run-steps"). At the engine's
 #: measured rate (:data:`ENGINE_RATE`, the README's Monte Carlo benchmark on 2 cores) this is
@@ -109,6 +114,7 @@ class Experiment:
     seed: int = 0
     random: tuple[str, ...] = ()
     executor: dict[str, Any] = field(default_factory=dict)
+    noise_seed: int = 0
 
     @property
     def varied(self) -> list[str]:
@@ -188,7 +194,9 @@ class Experiment:
         fr.update({k.split(".")[-1]: val(k) for k in self.values if k.startswith("plant.friction.")})
         return {
             "name": self.name, "description": self.description,
-            "plant": {"alpha": val("plant.alpha"), "beta": val("plant.beta"), "friction": fr},
+            "plant": {"alpha": val("plant.alpha"), "beta": val("plant.beta"), "friction": fr,
+                      **({"belt": {k.split(".")[-1]: val(k) for k in self.values if k.startswith("plant.belt.")}}
+                         if "plant.belt.f_res" in self.values else {})},
             "model": {"alpha": val("model.alpha"), "beta": val("model.beta")},
             "design": {"ts": val("design.ts"), "tsv": val("design.tsv"), "tsv_ratio": val("design.tsv_ratio"),
                        "tso": val("design.tso"), "tso_ratio": val("design.tso_ratio"), "poles": self.poles},
@@ -196,9 +204,21 @@ class Experiment:
             "systems": list(self.systems),
             "simulation": {"step": val("simulation.step"), "duration": val("simulation.duration"),
                            "record_every": self.record_every},
+            **self._hardware_sections(val),
             "outputs": {"dir": str(self.out_dir), "compare": self.compare, "timeseries": self.timeseries},
             "samples": self.samples, "seed": self.seed, "executor": self.executor,
         }
+
+    def _hardware_sections(self, val: Callable[[str], Any]) -> dict[str, Any]:
+        """The rig's sections (controller, actuator, sensors, plant.belt), only where the spec gives any."""
+        out: dict[str, Any] = {}
+        for sec in ("controller", "actuator", "sensors"):
+            keys = [k for k in self.values if k.startswith(f"{sec}.")]
+            if sec in self.raw:
+                out[sec] = {k.split(".", 1)[1]: val(k) for k in keys}
+                if sec == "sensors":
+                    out[sec]["noise_seed"] = self.noise_seed
+        return out
 
     def raw_at(self, path: str) -> dict[str, Any]:
         """The spec's raw mapping at a dotted path (e.g. a parameter's distribution)."""
@@ -225,11 +245,12 @@ def _check_drawn(path: str, dist: Uniform | Normal | LogNormal, drawn: tuple[flo
     if kind is None:
         return []
     arr = np.asarray(drawn)
-    bad = np.nonzero(arr <= 0 if kind == "pos" else (arr <= 0) | (arr >= 1))[0]
+    masks = {"pos": arr <= 0, "nonneg": arr < 0, "unit": (arr < 0) | (arr > 1), "ratio": (arr <= 0) | (arr >= 1)}
+    bad = np.nonzero(masks[kind])[0]
     if not bad.size:
         return []
     i = int(bad[0])
-    allowed = "> 0" if kind == "pos" else "between 0 and 1"
+    allowed = {"pos": "> 0", "nonneg": ">= 0", "unit": "between 0 and 1"}.get(kind, "between 0 and 1")
     return [f"{path}: the {dist.distribution} distribution drew {drawn[i]:.4g} (sample {i}), but it must be "
             f"{allowed}; choose a narrower (or lognormal) distribution"]
 
@@ -475,7 +496,8 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
     exp = Experiment(doc.name or name, doc.description, path, values, model, doc.design.poles,
                      tuple(doc.reference.freqs), tuple(doc.systems), doc.simulation.record_every,
                      Path(doc.outputs.dir), doc.outputs.compare, doc.outputs.timeseries, raw, samples, doc.seed,
-                     tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {})
+                     tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {},
+                     doc.sensors.noise_seed)
     errors.extend(_alpha_checks(exp))
     errors.extend(_design_checks(exp))
     if not errors:
@@ -505,6 +527,14 @@ def _cross_checks(spec: Experiment) -> list[str]:
         for err in found:
             if err is not None and f"{err[0]}: {err[1]}" not in errors:
                 errors.append(f"{err[0]}: {err[1]}")
+    rig = tuple(k for k in ("controller.sample_period", "simulation.step", "plant.belt.f_res") if k in spec.values)
+    if any(k in spec.random for k in rig):
+        for point, _ in spec.sub_points(rig):
+            f_res = point.get("plant.belt.f_res")
+            for line in hardware_errors([point.get("controller.sample_period")], [point["simulation.step"]],
+                                        [] if f_res is None else [f_res]):
+                if line not in errors:
+                    errors.append(line)
     return errors
 
 
@@ -663,6 +693,7 @@ def build_runs(spec: Experiment) -> list[Run]:
     designs: dict[tuple[Any, ...], tuple[TrackingDesign, NestedDesign]] = {}
     varied = spec.varied
     fkeys: list[tuple[str, str]] | None = None  # (path, name) of the friction parameters: the same at every point
+    hardwares: dict[tuple[Any, ...], Hardware] = {}
     for point in spec.points():
         ts, tsv, tso = _resolved_times(point)
         alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
@@ -683,6 +714,7 @@ def build_runs(spec: Experiment) -> list[Run]:
         except ConfigError as exc:
             raise ConfigError([f"{e} ({_label_text(point, varied)})" for e in exc.errors]) from None
         label = tuple((k, point[k]) for k in varied)
+        hw = hardware(point, spec.noise_seed, hardwares)
         step, duration = point["simulation.step"], point["simulation.duration"]
         p_alpha, p_beta, amp = point["plant.alpha"], point["plant.beta"], point["reference.amplitude"]
         settling = SETTLE_FACTOR * ts
@@ -690,8 +722,35 @@ def build_runs(spec: Experiment) -> list[Run]:
             design = std if system == "standard" else nested
             for f in spec.freqs:
                 dur = duration or default_duration(f, ts, step)
-                runs.append(Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label))
+                runs.append(Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw))
     return runs
+
+
+def hardware(point: dict[str, Any], noise_seed: int = 0,
+             cache: dict[tuple[Any, ...], Hardware] | None = None) -> Hardware:
+    """The rig of a parameter point (:class:`nestedctl.blocks.Hardware`); the ideal loop when nothing is given."""
+    keys = [k for k in point if k.startswith(("plant.belt.", "controller.", "actuator.", "sensors."))]
+    sig = (*(point[k] for k in keys), noise_seed)
+    if cache is not None and sig in cache:
+        return cache[sig]
+    get = point.get
+    belt = None
+    if get("plant.belt.f_res") is not None:
+        belt = Belt(float(point["plant.belt.f_res"]), float(point["plant.belt.zeta"]),
+                    float(point["plant.belt.mass_ratio"]), str(point["plant.belt.friction_on"]),
+                    float(point["plant.belt.friction_split"]), str(point["plant.belt.measure"]))
+    T = get("controller.sample_period")
+    hw = Hardware(belt=belt, sample_period=None if T is None else float(T), method=str(get("controller.method", "zoh")),
+                  delay=int(get("controller.delay", 0)), u_max=get("actuator.u_max"),
+                  dac=get("actuator.dac_resolution"), position_resolution=get("sensors.position_resolution"),
+                  velocity=str(get("sensors.velocity", "ideal")), velocity_tau=get("sensors.velocity_filter"),
+                  noise_position=float(get("sensors.position_noise", 0.0)),
+                  noise_velocity=float(get("sensors.velocity_noise", 0.0)), seed=noise_seed)
+    if hw == IDEAL:
+        hw = IDEAL
+    if cache is not None:
+        cache[sig] = hw
+    return hw
 
 
 def _label_text(point: dict[str, Any], varied: list[str]) -> str:

@@ -83,8 +83,8 @@ def test_python_errors_are_the_cli_lines() -> None:
     with pytest.raises(ConfigError) as info:
         Spec(design={"tsv": 1.5}, plant={"beta": "x"}, bogus=1)
     assert info.value.errors == [
-        "bogus: unknown key (allowed: name, description, plant, model, design, reference, simulation, outputs, "
-        "systems, samples, seed, executor)",
+        "bogus: unknown key (allowed: name, description, plant, model, design, reference, simulation, controller, "
+        "actuator, sensors, outputs, systems, samples, seed, executor)",
         "plant.beta: 'x' must be a finite number",
         "design.tsv: 1.5 must be smaller than design.ts (1)",
     ]
