@@ -12,7 +12,7 @@
  * Continuous controller: M holds the controller and, without saturation, the plant input
  * (bu = 0); with saturation u = clip(urow X, +-u_max) enters through bu. Sampled controller
  * (ns = T / h steps a sample): M is the plant's alone and u is held between samples; at each
- * sample the measurements are taken (position quantized, noise added, velocity ideal, a
+ * sample the measurements are taken (noise added, the position quantized, velocity ideal, a
  * backward difference or a filtered one), the discrete controller xc+ = A xc + B w,
  * u = C xc + D w (w = [r, y_m, v_m]) runs, u is saturated and DAC-quantized, and applied at
  * once or one sample later.
@@ -742,12 +742,11 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
         }
         if (ns > 0 && k % ns == 0) { /* a sample: measure, run the controller, hold its output */
             for (int l = 0; l < L; l++) {
-                double y = x[imy][l], v = x[imv][l];
-                double ym = qpos[l] > 0.0 ? qpos[l] * floor(y / qpos[l] + 0.5) : y;
                 double ny = 0.0, nvv = 0.0;
                 if (noisy)
                     normal_pair(&rng[l], &ny, &nvv);
-                ym += noy[l] * ny;
+                double y = x[imy][l] + noy[l] * ny, v = x[imv][l]; /* noise, then the encoder's rounding */
+                double ym = qpos[l] > 0.0 ? qpos[l] * floor(y / qpos[l] + 0.5) : y;
                 double vm;
                 if (velmode == 0) {
                     vm = v + nov[l] * nvv;

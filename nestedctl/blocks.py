@@ -237,7 +237,8 @@ class Hardware:
         ``filtered`` (that difference through a first-order low-pass of time constant
         ``velocity_tau``).
     noise_position, noise_velocity : standard deviations of Gaussian noise on the measured
-        position (m) and, with ``ideal`` velocity, the measured velocity (m/s); ``seed`` seeds it.
+        position (m; added before the encoder's rounding) and, with ``ideal`` velocity, the
+        measured velocity (m/s); ``seed`` seeds it.
     """
 
     belt: Belt | None = None

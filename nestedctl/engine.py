@@ -75,6 +75,7 @@ HW = ("u_max", "dac", "q_pos", "vf_a", "noise_y", "noise_v", "T", "imv")
 N_HW = len(HW)
 VEL_CODES = {"ideal": 0, "difference": 1, "filtered": 2}
 STATUS_OK, STATUS_NONFINITE, STATUS_EXPLODED = 0, 1, 2
+STATUS_SKIPPED = 3  # not integrated (found unstable before the run)
 EXPLODE_LIMIT = 1e6  # |state| beyond this is divergence
 TANH_SATURATES = 20.0
 RESYNC = 1024  # recompute sin/cos exactly every this many steps (the rotation drifts ~1e-16 a step)

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from nestedctl import __version__
+from nestedctl import __version__, studies
 from nestedctl.errors import ConfigError
 from nestedctl.loops import ARCHITECTURES, NESTED
 from nestedctl.metrics import STEADY_TOL
@@ -73,6 +73,9 @@ def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
                  "F": F, "P_mm": [res.P_mm for res in results], "F_prev": F_prev,
                  "P_prev_mm": [res.P_prev_mm for res in results], "steady": np.abs(F - F_prev) <= STEADY_TOL,
                  "u_peak_V": [res.u_peak for res in results]})
+    if any(res.status != "ok" for res in results):  # runs recorded as unstable (simulation.on_unstable: skip)
+        cols["status"] = [res.status for res in results]
+        cols["steady"] = cols["steady"] | np.isnan(F)
     return pd.DataFrame(cols).round(DECIMALS)
 
 
@@ -152,10 +155,11 @@ def comparison(ours: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
 
 
 def usable_bandwidth(freqs: Sequence[float], merit: Sequence[float], threshold: float = THRESHOLD) -> float:
-    """Highest tested frequency up to which every F is >= threshold (0 if the first is below)."""
+    """Highest tested frequency up to which every F is >= threshold (0 if the first is below; a run with
+    no F, an unstable loop, ends it too)."""
     bw = 0.0
     for f, m in sorted(zip(freqs, merit, strict=True)):
-        if m < threshold:
+        if not m >= threshold:
             break
         bw = f
     return bw
@@ -383,6 +387,10 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
     df = results_frame(results)
     params = spec.varied
     listed = spec.swept
+    sampled = any(r.hardware.sample_period is not None for r in runs)
+    if sampled:  # beside each sampled run, the same loop under the continuous controller
+        twins, of = studies.continuous_twins(runs)
+        df = studies.with_continuous(df, execute(twins, jobs, scheduler), of)
     robust = robustness_frame(df, listed) if spec.samples else None
     if robust is not None:  # the paper's layout of the medians
         med = robust.rename(columns={"F_q50": "F", "P_mm_q50": "P_mm"})
@@ -396,16 +404,16 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         write_csv(df, tmp / "runs.csv")
         write_csv(table, tmp / "table.csv")
         (tmp / "table.md").write_text(table_markdown(table, spec))
-        source = med if robust is not None else df
-        group = ["system", *(listed if robust is not None else params)]
+        source, group, held = _plottable(med if robust is not None else df,
+                                         ["system", *(listed if robust is not None else params)])
         plot_versus_frequency(source, "F", tmp / "merit.png", "Figure of merit F (%)",
                               f"{spec.name}: figure of merit" + (" (median over the samples)" if spec.samples
-                                                                 else ""),
+                                                                 else "") + held,
                               threshold=THRESHOLD, paper=paper if not params else None, group=group)
         nested = source[source["system"] != "standard"]
         if not nested.empty:
             plot_versus_frequency(nested, "P_mm", tmp / "peak_error.png", "Peak tracking error P (mm)",
-                                  f"{spec.name}: peak tracking error", paper=paper if not params else None,
+                                  f"{spec.name}: peak tracking error" + held, paper=paper if not params else None,
                                   group=group)
         if robust is not None:
             write_csv(robust, tmp / "robustness.csv")
@@ -417,6 +425,32 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
                 plot_parameter(bw, params[0], "bandwidth_hz", tmp / "bandwidth.png",
                                "Usable bandwidth (Hz), F >= 95 %",
                                f"{spec.name}: usable bandwidth against {params[0]}")
+        if studies.PERIOD in listed and robust is None:
+            samp = studies.sampling_frame(df, listed)
+            write_csv(samp, tmp / "sampling.csv")
+            summary = studies.sampling_summary(samp)
+            write_csv(summary, tmp / "sampling_summary.csv")
+            (tmp / "sampling.md").write_text(
+                studies.table_md(summary, f"{spec.name}: the first sample period at which any system loses F",
+                                 "Over the systems and frequencies of the spec; inf: not within the swept periods.")
+                + "\n" + studies.sampling_markdown(samp, spec.name).replace("# ", "## ", 1))
+            studies.sampling_plots(df, listed, tmp, spec.name)
+        if any(r.hardware.belt is not None for r in runs) and robust is None:
+            modes = studies.belt_modes(runs, df, params)
+            write_csv(modes, tmp / "belt_modes.csv")
+            belt = studies.belt_summary(modes, bandwidth_frame(df, params) if params else None)
+            if not belt.empty:
+                write_csv(belt, tmp / "belt_summary.csv")
+                (tmp / "belt_summary.md").write_text(studies.table_md(
+                    belt, f"{spec.name}: the fastest stable inner loop on each belt",
+                    "fastest_stable_tsv: the smallest swept design.tsv whose linearized loop is stable; the "
+                    "least damping ratio of that loop and its usable bandwidth (F >= 95 %)."))
+            numeric = [p for p in params if pd.api.types.is_numeric_dtype(modes[p])]
+            if 1 <= len(numeric) <= 2:  # against the parameter with the most values, styled by the other
+                x = max(numeric, key=lambda p: modes[p].nunique())
+                other = next((p for p in numeric if p != x), None)
+                studies.plot_belt_modes(modes, x, tmp / "belt_modes.png",
+                                        f"{spec.name}: the least damped mode of each loop", other)
         if comp is not None:
             write_csv(comp, tmp / "comparison.csv")
             (tmp / "comparison.md").write_text(comparison_markdown(comp, claims, spec))
@@ -430,6 +464,23 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         (tmp / "manifest.json").write_text(json.dumps(manifest(spec, len(runs), extra), indent=2) + "\n")
         (tmp / "run.json").write_text(json.dumps(run_record(spec, started, finished), indent=2) + "\n")
     return SweepOutcome(out, df, table, comp, claims, int((~df["steady"]).sum()))
+
+
+#: The most lines a plot against frequency shows (one colour each, never recycled).
+MAX_LINES = 10
+
+
+def _plottable(df: pd.DataFrame, group: list[str]) -> tuple[pd.DataFrame, list[str], str]:
+    """At most :data:`MAX_LINES` lines: the last swept parameters are held at their first value until the
+    groups fit; returns the rows to plot, the grouping and a note for the title (the full table is in the CSV)."""
+    held: list[str] = []
+    group = list(group)
+    while len(group) > 1 and df.groupby(group, sort=False).ngroups > MAX_LINES:
+        p = group.pop()
+        v = df[p].iloc[0]
+        df = df[df[p] == v]
+        held.append(f"{p} = {v:g}" if isinstance(v, (int, float, np.number)) else f"{p} = {v}")
+    return df, group, (f" ({', '.join(reversed(held))}; all in runs.csv)" if held else "")
 
 
 def _md(df: pd.DataFrame, floatfmt: str = ".2f") -> str:

@@ -230,7 +230,7 @@ def sweepable(v: Any, kind: Kind, nullable: bool = False) -> Any:
     if isinstance(v, list):
         if not v:
             raise _fail("an empty list; give a value or a list of values")
-        out = [scalar(x, kind, nullable) for x in v]
+        out = [scalar(x, kind) for x in v]  # a list holds numbers (null is not a value to sweep)
         _distinct(out)
         return out
     return scalar(v, kind, nullable)
@@ -647,6 +647,9 @@ class Simulation(_Strict):
     duration: SweepableOrNone = Field(None, description=(
         "Simulated time per run (s). Default max(8, 3 Ts + 2/f) per frequency; F and P are taken over the "
         "last period."))
+    on_unstable: Literal["error", "skip"] = Field("error", description=(
+        "An unstable loop or a diverging run: error (stop with its message) or skip (record it with NaN "
+        "figures and a status, for studies that map a stability boundary). Default error."))
     record_every: int = Field(10, description=(
         "Time-series decimation for simulate and sweep --timeseries (steps between samples). Default 10."))
 
@@ -659,6 +662,11 @@ class Simulation(_Strict):
     @classmethod
     def _duration(cls, v: Any) -> Any:
         return sweepable(v, "pos", nullable=True)
+
+    @field_validator("on_unstable", mode="before")
+    @classmethod
+    def _on_unstable(cls, v: Any) -> Any:
+        return _name(v, ("error", "skip"), "")
 
     @field_validator("record_every", mode="before")
     @classmethod
@@ -1088,7 +1096,7 @@ class Spec(_Strict):
         for sec in ("plant", "model", "design", "reference", "simulation", "controller", "actuator", "sensors"):
             section = getattr(self, sec)
             for k in type(section).model_fields:
-                if k in ("friction", "belt", "poles", "freqs", "record_every", "noise_seed"):
+                if k in ("friction", "belt", "poles", "freqs", "record_every", "noise_seed", "on_unstable"):
                     continue
                 out[f"{sec}.{k}"] = getattr(section, k)
         if self.plant.belt is not None:

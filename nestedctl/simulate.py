@@ -14,6 +14,7 @@ interrupt is seen within a fraction of a second however long the runs.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import sys
@@ -81,6 +82,8 @@ class Run:
     label : the run's parameter values, for tables and messages.
     hardware : what the rig adds (:class:`nestedctl.blocks.Hardware`: belt, sampled controller,
         actuator and sensors); the default is the ideal loop.
+    on_unstable : ``error`` (an unstable loop or a diverging run stops the batch with its message) or
+        ``skip`` (the run gets NaN figures and its status says why; for studies that map a boundary).
     """
 
     system: str
@@ -95,6 +98,7 @@ class Run:
     settling: float
     label: tuple[tuple[str, Any], ...] = ()
     hardware: Hardware = IDEAL
+    on_unstable: str = "error"
 
     def describe(self) -> str:
         parts = [self.system, f"f = {self.freq:g} Hz"] + [f"{k} = {v}" for k, v in self.label
@@ -135,6 +139,7 @@ class RunResult:
     P_prev_mm: float
     u_peak: float
     series: Series | None = field(default=None, repr=False)
+    status: str = "ok"  # or why the run has no figures (an unstable loop, with on_unstable = "skip")
 
     @property
     def steady(self) -> bool:
@@ -169,7 +174,10 @@ def _linear_checks(m: Array, viscous: Array, steepest: Array, h: Array | None = 
     return worst, fastest
 
 
-def _check_run(i: int, run: Run, linear: tuple[complex, float]) -> None:
+def _check_run(i: int, run: Run, linear: tuple[complex, float],
+               unstable: Callable[[str], None] | None = None) -> None:
+    """Raise :class:`SimulationError` naming run ``i`` for a bad step, frequency or duration, a step too
+    large for the model, or an unstable loop (``unstable(note)``, when given, is told of that instead)."""
     where = f"run {i} ({run.describe()})"
     if not (math.isfinite(run.step) and run.step > 0):
         raise SimulationError(f"{where}: step {run.step!r} must be a positive number of seconds")
@@ -184,8 +192,12 @@ def _check_run(i: int, run: Run, linear: tuple[complex, float]) -> None:
                               f"plus one period ({need:g} s)")
     worst, lam = linear
     if worst.real > UNSTABLE_TOL:
-        raise SimulationError(f"{where}: the closed loop is unstable with this plant (linearized pole "
-                              f"{worst.real:.4g}{worst.imag:+.4g}j); check the plant and model parameters")
+        note = (f"the closed loop is unstable with this plant (linearized pole {worst.real:.4g}{worst.imag:+.4g}j); "
+                "check the plant and model parameters")
+        if unstable is None:
+            raise SimulationError(f"{where}: {note}")
+        unstable(note)
+        return
     if run.step * lam > MAX_H_LAMBDA:
         raise SimulationError(
             f"{where}: step {run.step:g} s is too large for this model (fastest dynamics "
@@ -226,6 +238,7 @@ class _Hardware:
         self.seed = np.zeros(n, dtype=np.uint64)
         self.linear: dict[int, tuple[complex, float]] = {}
         self.problems: dict[int, str] = {}
+        self.unstable: set[int] = set()  # the runs whose problem is an unstable sampled loop
         self._ctrl: dict[tuple[Any, ...], blocks.ControllerBlock] = {}
         self._checks: dict[tuple[Any, ...], tuple[tuple[complex, float], str | None]] = {}
 
@@ -301,6 +314,8 @@ class _Hardware:
         self.linear[i] = got[0]
         if got[1] is not None and i not in self.problems:
             self.problems[i] = got[1]
+            if got[1].startswith("the sampled loop is unstable"):
+                self.unstable.add(i)
 
     @staticmethod
     def _check(run: Run, plant: blocks.PlantBlock, ctrl: blocks.ControllerBlock, viscous: float,
@@ -468,15 +483,26 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         first[inverse[::-1]] = ideal_idx[::-1]
         worst_u, lam_u = _linear_checks(M[first, :6, :6], viscous[first], steepest[first], h[first])
         worst[ideal_idx], lam[ideal_idx] = worst_u[inverse], lam_u[inverse]
+    skipped: dict[int, str] = {}  # runs found unstable whose spec asks to record them rather than stop
+
+    def unstable(i: int, note: str) -> None:
+        if runs[i].on_unstable != "skip":
+            raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {note}")
+        skipped[i] = note
+
     for bad in np.flatnonzero(_failing(h, freq, duration, settling, worst, lam) & ideal).tolist():
         # the fastest dynamics exactly (not only bounded), for the message
         _, fastest = _linear_checks(M[bad:bad + 1, :6, :6], viscous[bad:bad + 1], steepest[bad:bad + 1])
-        _check_run(offset + bad, runs[bad], (complex(worst[bad]), float(fastest[0])))  # raises, naming the run
+        _check_run(offset + bad, runs[bad], (0j, float(fastest[0])))  # raises, naming the run
+        _check_run(offset + bad, runs[bad], (complex(worst[bad]), float(fastest[0])), functools.partial(unstable, bad))
     if hwp is not None:
         for i in np.flatnonzero(~ideal).tolist():
-            _check_run(offset + i, runs[i], hwp.linear[i])
-            if i in hwp.problems:
+            _check_run(offset + i, runs[i], (0j, hwp.linear[i][1]))
+            if i in hwp.problems and i not in hwp.unstable:
                 raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {hwp.problems[i]}")
+            _check_run(offset + i, runs[i], hwp.linear[i], functools.partial(unstable, i))
+            if i in hwp.problems and i not in skipped:
+                unstable(i, hwp.problems[i])
     omega = 2.0 * math.pi * freq
     phi = np.zeros((B, NY, NY))
     steps: dict[tuple[int, bool, float, float, float], list[int]] = {}
@@ -507,6 +533,8 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     batch = engine.Batch(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps, wprev,
                          wlast, rec_every, n_rec, bump, bump_meta, bump_idx, **extra)
     status, fail, rec, acc = batch.status, batch.fail_step, batch.rec, batch.acc
+    for i in skipped:
+        status[i] = engine.STATUS_SKIPPED
     # the batch in slices of about SLICE_RUN_STEPS run-steps (a fraction of a second): Python
     # sees Ctrl-C and SIGTERM between them; the state carried over makes the slicing invisible
     total = int(nsteps.sum())
@@ -523,20 +551,25 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         k0 = k1
         if progress is not None and k0 < last:
             progress(int(np.minimum(nsteps, k0).sum()) / total)
-    for bad in np.flatnonzero(status != engine.STATUS_OK)[:1].tolist():
+    for bad in np.flatnonzero((status != engine.STATUS_OK) & (status != engine.STATUS_SKIPPED)).tolist():
         run = runs[bad]
         what = "a non-finite state" if status[bad] == engine.STATUS_NONFINITE else \
             f"a state beyond {engine.EXPLODE_LIMIT:g}"
-        raise SimulationError(f"run {offset + bad} ({run.describe()}): the simulation diverged at "
-                              f"t = {fail[bad] * run.step:.4g} s ({what}); the closed loop is unstable "
-                              f"for this plant, or the step is too large")
+        note = (f"the simulation diverged at t = {fail[bad] * run.step:.4g} s ({what}); the closed loop is "
+                "unstable for this plant, or the step is too large")
+        if run.on_unstable != "skip":
+            raise SimulationError(f"run {offset + bad} ({run.describe()}): {note}")
+        skipped[bad] = note
+    for i in skipped:
+        acc[i] = np.nan
     # the metrics of every run at once (merit_from_integrals on arrays: the same operations)
     with np.errstate(invalid="ignore", divide="ignore"):
         F = np.where(acc[:, 1] <= 0.0, np.nan, 100.0 * (1.0 - acc[:, 0] / acc[:, 1])).tolist()
         F_prev = np.where(acc[:, 5] <= 0.0, np.nan, 100.0 * (1.0 - acc[:, 4] / acc[:, 5])).tolist()
     P, P_prev, u_peak = (1000.0 * acc[:, 2]).tolist(), (1000.0 * acc[:, 6]).tolist(), acc[:, 3].tolist()
     if not record_every:
-        return [RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i]) for i, run in enumerate(runs)]
+        return [RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], status=skipped.get(i, "ok"))
+                for i, run in enumerate(runs)]
     results = []
     for i, run in enumerate(runs):
         k = int(nsteps[i]) // rec_every + 1
@@ -544,7 +577,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         series = Series(t, *(np.array(rec[i, c, :k], dtype=float) for c in (engine.CH_R, engine.CH_Y, engine.CH_YR,
                                                                             engine.CH_U, engine.CH_X3,
                                                                             engine.CH_X3FB, engine.CH_YM)))
-        results.append(RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], series))
+        results.append(RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], series, skipped.get(i, "ok")))
     return results
 
 

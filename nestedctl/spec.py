@@ -115,6 +115,7 @@ class Experiment:
     random: tuple[str, ...] = ()
     executor: dict[str, Any] = field(default_factory=dict)
     noise_seed: int = 0
+    on_unstable: str = "error"
 
     @property
     def varied(self) -> list[str]:
@@ -203,7 +204,8 @@ class Experiment:
             "reference": {"amplitude": val("reference.amplitude"), "freqs": list(self.freqs)},
             "systems": list(self.systems),
             "simulation": {"step": val("simulation.step"), "duration": val("simulation.duration"),
-                           "record_every": self.record_every},
+                           "record_every": self.record_every,
+                           **({"on_unstable": self.on_unstable} if self.on_unstable != "error" else {})},
             **self._hardware_sections(val),
             "outputs": {"dir": str(self.out_dir), "compare": self.compare, "timeseries": self.timeseries},
             "samples": self.samples, "seed": self.seed, "executor": self.executor,
@@ -497,7 +499,7 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
                      tuple(doc.reference.freqs), tuple(doc.systems), doc.simulation.record_every,
                      Path(doc.outputs.dir), doc.outputs.compare, doc.outputs.timeseries, raw, samples, doc.seed,
                      tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {},
-                     doc.sensors.noise_seed)
+                     doc.sensors.noise_seed, doc.simulation.on_unstable)
     errors.extend(_alpha_checks(exp))
     errors.extend(_design_checks(exp))
     if not errors:
@@ -722,7 +724,8 @@ def build_runs(spec: Experiment) -> list[Run]:
             design = std if system == "standard" else nested
             for f in spec.freqs:
                 dur = duration or default_duration(f, ts, step)
-                runs.append(Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw))
+                runs.append(Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
+                                spec.on_unstable))
     return runs
 
 

@@ -1,0 +1,305 @@
+"""What the rig does to a design: the analyses a sweep adds when it sweeps the rig's keys.
+
+- **Sample period** (``controller.sample_period`` swept): each run's F beside the same loop with
+  the continuous controller (run alongside, not listed in runs.csv), the loss in points, and the
+  sample period at which each system loses 0.1 and 1 point of F (:func:`sampling_frame`), with the
+  figure of F against T (:func:`plot_sampling`).
+- **Belt** (``plant.belt`` given): the least damped mode of each linearized loop, its damping
+  ratio and frequency, at every design point (:func:`belt_modes`), so that a study sees where the
+  inner loop starts to excite the resonance, and the figure of that damping against the swept
+  parameter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from nestedctl import blocks
+from nestedctl.friction import viscous_slope
+from nestedctl.simulate import Run, RunResult
+
+PERIOD = "controller.sample_period"
+#: Losses of F (points) whose sample period the sampling table reports.
+LOSSES = (0.1, 1.0)
+SYSTEM_COLOURS = {"standard": "C0", "nested-measured": "C1", "nested-observer": "C2", "nested-reduced": "C3"}
+STYLES = ("-", "--", ":", "-.")
+
+
+def continuous_twins(runs: Sequence[Run]) -> tuple[list[Run], list[int]]:
+    """The continuous-controller twin of every sampled run (the same plant, belt and saturation), each
+    distinct twin once; returns the twins and, per run, its twin's index (-1 for a continuous run)."""
+    twins: list[Run] = []
+    index: dict[tuple[Any, ...], int] = {}
+    of: list[int] = []
+    for run in runs:
+        hw = run.hardware
+        if hw.sample_period is None:
+            of.append(-1)
+            continue
+        cont = dataclasses.replace(hw, sample_period=None, method="zoh", delay=0, dac=None,
+                                   position_resolution=None, velocity="ideal", velocity_tau=None,
+                                   noise_position=0.0, noise_velocity=0.0)
+        twin = dataclasses.replace(run, hardware=blocks.IDEAL if cont == blocks.IDEAL else cont,
+                                   label=tuple((k, v) for k, v in run.label if not k.startswith(("controller.",
+                                                                                                "sensors.",
+                                                                                                "actuator.dac"))))
+        key = (id(run.design), run.system, run.plant_alpha, run.plant_beta, id(run.friction), run.freq,
+               run.amplitude, run.step, run.duration, twin.hardware, twin.label)
+        if key not in index:
+            index[key] = len(twins)
+            twins.append(twin)
+        of.append(index[key])
+    return twins, of
+
+
+def with_continuous(df: pd.DataFrame, twins: Sequence[RunResult], of: Sequence[int]) -> pd.DataFrame:
+    """``df`` (one row per run, in run order) with the continuous twin's F and the loss ``F_cont - F``."""
+    out = df.copy()
+    f_cont = np.array([twins[i].F if i >= 0 else np.nan for i in of])
+    out["F_continuous"] = np.round(f_cont, 4)
+    out["F_loss"] = np.round(f_cont - out["F"].to_numpy(), 4)
+    return out
+
+
+def _threshold(periods: np.ndarray, loss: np.ndarray, level: float) -> float:
+    """The sample period (s) at which the loss first reaches ``level``: linear between the grid points,
+    from a loss of 0 at T = 0 (the continuous controller); ``inf`` when the grid never reaches it."""
+    t_prev, l_prev = 0.0, 0.0
+    for t, v in zip(periods, loss, strict=True):
+        if math.isnan(v):  # unstable: every loss is reached by then
+            return float(t)
+        if v >= level:
+            return float(t_prev + (t - t_prev) * (level - l_prev) / (v - l_prev)) if v > l_prev else float(t)
+        t_prev, l_prev = float(t), float(v)
+    return math.inf
+
+
+def sampling_frame(df: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
+    """Per system, frequency and the other swept values: the continuous F, the loss at the largest T,
+    and the sample period (ms) at which F has lost each of :data:`LOSSES` points (inf: not in the grid)."""
+    others = [p for p in params if p != PERIOD]
+    rows = []
+    for key, sub in df.groupby([*others, "system", "freq_hz"], sort=False):
+        sub = sub.sort_values(PERIOD)
+        periods, loss = sub[PERIOD].to_numpy(float), sub["F_loss"].to_numpy(float)
+        row = dict(zip([*others, "system", "freq_hz"], key if isinstance(key, tuple) else (key,), strict=True))
+        row["F_continuous"] = float(sub["F_continuous"].iloc[0])
+        stable = ~np.isnan(loss)
+        row["worst_loss"] = float(np.max(loss[stable])) if stable.any() else math.nan
+        for level in LOSSES:
+            row[f"T_loss_{level:g}_ms"] = round(1000.0 * _threshold(periods, loss, level), 3)
+        row["T_unstable_ms"] = round(1000.0 * float(periods[~stable][0]), 3) if (~stable).any() else math.inf
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def sampling_markdown(table: pd.DataFrame, name: str) -> str:
+    cols = list(table.columns)
+    lines = [f"# {name}: the sample period at which F loses {' and '.join(f'{x:g}' for x in LOSSES)} point",
+             "", "F_continuous: the same loop under the continuous controller; worst_loss: the largest loss "
+             "over the stable swept periods (negative: sampling raised F); inf: not reached in the grid; "
+             "T_unstable_ms: the first swept period at which the loop is unstable.", "",
+             "| " + " | ".join(cols) + " |", "|" + "|".join("---:" for _ in cols) + "|"]
+    for _, row in table.iterrows():
+        cells = [f"{v:g}" if isinstance(v, (float, np.floating)) and str(k).startswith("T_") else
+                 f"{v:.2f}" if isinstance(v, (float, np.floating)) and k not in ("freq_hz",) else
+                 f"{v:g}" if isinstance(v, (float, np.floating)) else str(v) for k, v in row.items()]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _figure(n_panels: int, width: float = 5.2, height: float = 4.2) -> tuple[Any, Any]:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width * n_panels, height))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, n_panels, squeeze=False, sharey=False)[0]
+    return fig, axes
+
+
+def plot_sampling(df: pd.DataFrame, params: Sequence[str], path: Path, title: str, styled_by: str | None,
+                  fixed: dict[str, Any]) -> None:
+    """F against the sample period, as the change from the continuous controller's F (points, a symlog
+    axis: the 0.1- and 1-point losses are the dotted lines): a panel per frequency, a colour per system, a
+    line style per value of ``styled_by`` (the other swept parameters held at ``fixed``); an unstable
+    loop is a cross on the bottom edge."""
+    sub = df
+    for k, v in fixed.items():
+        sub = sub[sub[k] == v]
+    freqs = sorted(set(sub["freq_hz"]))
+    fig, axes = _figure(len(freqs))
+    styles = list(dict.fromkeys(sub[styled_by])) if styled_by else [None]
+    for ax, f in zip(axes, freqs, strict=True):
+        at = sub[sub["freq_hz"] == f]
+        for system, colour in SYSTEM_COLOURS.items():
+            rows = at[at["system"] == system]
+            if rows.empty:
+                continue
+            for i, value in enumerate(styles[:len(STYLES)]):
+                line = rows if value is None else rows[rows[str(styled_by)] == value]
+                line = line.sort_values(PERIOD)
+                label = system if value is None else f"{system}, {str(styled_by).split('.')[-1]} {value}"
+                ax.plot(1000 * line[PERIOD], -line["F_loss"], STYLES[i], color=colour, marker="o", ms=3, lw=1.2,
+                        label=label)
+                bad = line[line["F"].isna()]
+                if not bad.empty:
+                    ax.plot(1000 * bad[PERIOD], np.full(len(bad), -30.0), "x", color=colour, ms=8, mew=2,
+                            clip_on=False)
+        ax.set_xscale("log")
+        ax.set_yscale("symlog", linthresh=0.01)
+        ax.set_ylim(-30.0, 30.0)
+        for level in LOSSES:
+            ax.axhline(-level, color="k", ls=":", lw=0.8)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xlabel("sample period T (ms)")
+        ax.set_ylabel("F − F(continuous controller) (points)")
+        ax.set_title(f"{f:g} Hz", fontsize=10)
+        ax.grid(True, lw=0.3, which="major")
+    axes[-1].legend(fontsize=7, loc="lower left", ncol=1 if len(styles) == 1 else 2)
+    fixed_text = ", ".join(f"{k.split('.')[-1]} {v}" for k, v in fixed.items())
+    fig.suptitle(f"{title}{' (' + fixed_text + ')' if fixed_text else ''}; dotted: a loss of 0.1 and 1 point; "
+                 "x: unstable", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def sampling_plots(df: pd.DataFrame, params: Sequence[str], folder: Path, name: str) -> list[str]:
+    """``sampling.png`` (the first method, styled by the delay or the next swept parameter) and, when the
+    method is swept, ``sampling_methods.png`` (styled by method at the first value of the others)."""
+    others = [p for p in params if p != PERIOD]
+    first = {p: df[p].iloc[0] for p in others}
+    written = []
+    styled = next((p for p in others if p != "controller.method"), None)
+    plot_sampling(df, params, folder / "sampling.png", f"{name}: F against the sample period", styled,
+                  {k: v for k, v in first.items() if k != styled})
+    written.append("sampling.png")
+    if "controller.method" in others:
+        plot_sampling(df, params, folder / "sampling_methods.png", f"{name}: the discretization methods",
+                      "controller.method", {k: v for k, v in first.items() if k != "controller.method"})
+        written.append("sampling_methods.png")
+    return written
+
+
+def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
+    """The least damped mode of each run's linearized loop (friction at its viscous slope): damping
+    ratio and frequency (Hz) for a continuous controller, |z| for a sampled one; one row per distinct
+    parameter point and system (frequencies apart)."""
+    rows = []
+    seen: set[tuple[Any, ...]] = set()
+    for run, (_, row) in zip(runs, df.iterrows(), strict=True):
+        key = (*(row[p] for p in params), run.system)
+        if key in seen:
+            continue
+        seen.add(key)
+        hw = run.hardware
+        plant = blocks.plant_block(run.plant_beta, hw.belt)
+        ctrl = blocks.controller_block(run.system, run.design)
+        slope = np.full(len(plant.sites), viscous_slope(run.friction, run.plant_alpha))
+        out: dict[str, Any] = {p: row[p] for p in params}
+        out["system"] = run.system
+        if hw.sample_period is None:
+            z = blocks.loop_eigenvalues(plant, slope, ctrl)
+            zeta = -z.real / np.abs(z)
+            i = int(np.argmin(zeta))
+            out.update(least_damping=round(float(zeta[i]), 4), mode_hz=round(float(abs(z[i]) / (2 * math.pi)), 3),
+                       max_abs_z=np.nan)
+        else:
+            ctrl = blocks.sampled_controller(ctrl, hw.sample_period, hw.method)
+            z = blocks.loop_eigenvalues(plant, slope, ctrl, hw.velocity, hw.velocity_tau, hw.delay)
+            s = np.log(z.astype(complex)) / hw.sample_period  # the equivalent continuous poles
+            zeta = -s.real / np.maximum(np.abs(s), 1e-300)
+            i = int(np.argmin(zeta))
+            out.update(least_damping=round(float(zeta[i]), 4), mode_hz=round(float(abs(s[i]) / (2 * math.pi)), 3),
+                       max_abs_z=round(float(np.max(np.abs(z))), 6))
+        rows.append(out)
+    return pd.DataFrame(rows)
+
+
+def plot_belt_modes(modes: pd.DataFrame, param: str, path: Path, title: str, styled_by: str | None = None) -> None:
+    """The least damping ratio of each system's loop against a swept parameter (a line style per value of
+    ``styled_by``, up to four)."""
+    fig, axes = _figure(1, 7.0, 4.4)
+    ax = axes[0]
+    values = list(dict.fromkeys(modes[styled_by]))[:len(STYLES)] if styled_by else [None]
+    for system, colour in SYSTEM_COLOURS.items():
+        for i, value in enumerate(values):
+            sub = modes[modes["system"] == system]
+            if value is not None:
+                sub = sub[sub[str(styled_by)] == value]
+            sub = sub.sort_values(param)
+            if sub.empty:
+                continue
+            label = system if value is None else f"{system}, {str(styled_by).split('.')[-1]} {value:g}"
+            ax.plot(sub[param], sub["least_damping"], STYLES[i], marker="o", color=colour, ms=3, lw=1.2, label=label)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.axhline(0.1, color="k", ls=":", lw=0.8)
+    ax.set_xlabel(param)
+    ax.set_ylabel("least damping ratio of the loop")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7, ncol=2 if len(values) > 1 else 1)
+    fig.suptitle(title + " (dotted: 0.1; below 0: unstable)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def sampling_summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Per method and delay (the other swept values as they come): the first sample period (ms) at which
+    any system loses 0.1 and 1 point at any frequency, which system that is, and the first unstable one."""
+    keys = [c for c in ("controller.method", "controller.delay") if c in table.columns]
+    rows = []
+    groups: Any = table.groupby(keys, sort=False) if keys else [((), table)]
+    for key, sub in groups:
+        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
+        for level in LOSSES:
+            col = f"T_loss_{level:g}_ms"
+            values = sub[col].to_numpy(float)
+            j = int(np.argmin(values))
+            row[col] = float(values[j])
+            row[f"first_{level:g}"] = (f"{sub['system'].iloc[j]} at {float(sub['freq_hz'].iloc[j]):g} Hz"
+                                       if math.isfinite(row[col]) else "none")
+        unstable = sub[np.isfinite(sub["T_unstable_ms"].astype(float))]
+        row["T_unstable_ms"] = float(unstable["T_unstable_ms"].min()) if not unstable.empty else math.inf
+        row["unstable"] = ", ".join(dict.fromkeys(unstable.sort_values("T_unstable_ms")["system"])) or "none"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def belt_summary(modes: pd.DataFrame, bandwidth: pd.DataFrame | None) -> pd.DataFrame:
+    """Per belt resonance and system: the fastest inner loop (smallest design.tsv) whose loop is stable,
+    its least damping ratio and the usable bandwidth there (when the spec sweeps design.tsv)."""
+    if "design.tsv" not in modes.columns:
+        return pd.DataFrame()
+    keys = [c for c in modes.columns if c.startswith("plant.belt.")] + ["system"]
+    rows = []
+    for key, sub in modes.groupby(keys, sort=False):
+        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
+        stable = sub[sub["least_damping"] > 0].sort_values("design.tsv")
+        row["fastest_stable_tsv"] = float(stable["design.tsv"].iloc[0]) if not stable.empty else math.nan
+        row["least_damping_there"] = float(stable["least_damping"].iloc[0]) if not stable.empty else math.nan
+        if bandwidth is not None and not stable.empty:
+            at = bandwidth
+            for k, v in row.items():
+                if k in at.columns:
+                    at = at[at[k] == v]
+            at = at[at["design.tsv"] == row["fastest_stable_tsv"]]
+            row["bandwidth_hz_there"] = float(at["bandwidth_hz"].iloc[0]) if not at.empty else math.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def table_md(df: pd.DataFrame, title: str, note: str = "") -> str:
+    cols = list(df.columns)
+    lines = [f"# {title}", "", *([note, ""] if note else []), "| " + " | ".join(cols) + " |",
+             "|" + "|".join("---:" for _ in cols) + "|"]
+    for _, row in df.iterrows():
+        lines.append("| " + " | ".join(f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
+                                       for v in row.to_numpy()) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,96 @@
+"""The hardware studies: configs/sampling.yaml and configs/belt-resonance.yaml through the CLI.
+
+Their headline statements (README "What the rig does") are checked on the CSVs the sweeps write, and
+the fresh runs equal the committed results to their printed digits.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from tests.conftest import run_cli
+
+ROOT = Path(__file__).resolve().parent.parent
+PRINTED = 1e-4
+NESTED = ("nested-measured", "nested-observer", "nested-reduced")
+
+
+def _sweep(tmp_path_factory: pytest.TempPathFactory, name: str) -> Path:
+    out = tmp_path_factory.mktemp(name)
+    code, _, err = run_cli("sweep", str(ROOT / "configs" / f"{name}.yaml"), "--out", str(out), "-q")
+    assert code == 0, err
+    return out
+
+
+@pytest.fixture(scope="module")
+def sampling(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _sweep(tmp_path_factory, "sampling")
+
+
+@pytest.fixture(scope="module")
+def belt(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _sweep(tmp_path_factory, "belt-resonance")
+
+
+def test_zoh_without_delay_costs_the_nested_systems_nothing(sampling: Path) -> None:
+    """ZOH at once: every nested variant within 0.1 point of its continuous F at every T up to 20 ms; no
+    system loses a whole point."""
+    table = pd.read_csv(sampling / "sampling.csv")
+    zoh = table[(table["controller.method"] == "zoh") & (table["controller.delay"] == 0)]
+    assert (zoh[zoh["system"].isin(NESTED)]["worst_loss"] < 0.1).all()
+    assert (zoh["worst_loss"] < 1.0).all()
+    assert not math.isfinite(float(zoh["T_unstable_ms"].min()))
+
+
+def test_the_standard_system_is_the_first_to_lose(sampling: Path) -> None:
+    summary = pd.read_csv(sampling / "sampling_summary.csv")
+    row = summary[(summary["controller.method"] == "zoh") & (summary["controller.delay"] == 0)].iloc[0]
+    assert row["first_0.1"] == "standard at 0.5 Hz"
+    assert 1.0 < row["T_loss_0.1_ms"] < 5.0
+
+
+def test_forward_euler_is_the_worst_method(sampling: Path) -> None:
+    summary = pd.read_csv(sampling / "sampling_summary.csv")
+    at_once = summary[summary["controller.delay"] == 0].set_index("controller.method")
+    euler = at_once.loc["euler", "T_loss_1_ms"]
+    assert euler < 10.0
+    assert all(euler < at_once.loc[m, "T_loss_1_ms"] for m in ("zoh", "foh", "tustin", "backward_diff"))
+
+
+def test_a_one_sample_delay_destabilizes_the_reduced_observer_at_20_ms(sampling: Path) -> None:
+    table = pd.read_csv(sampling / "sampling.csv")
+    row = table[(table["controller.method"] == "zoh") & (table["controller.delay"] == 1)
+                & (table["system"] == "nested-reduced")]
+    assert (row["T_unstable_ms"] == 20.0).all()
+    runs = pd.read_csv(sampling / "runs.csv")
+    bad = runs[runs["F"].isna()]
+    assert not bad.empty and bad["status"].str.startswith("the sampled loop is unstable").all()
+
+
+def test_a_30_hz_belt_allows_tsv_down_to_the_papers_quarter_second(belt: Path) -> None:
+    """The paper's Sec. IV: Tsv below 0.25 s excited the belt. With a 30 Hz belt measured on the cart the
+    fastest stable inner loop is Tsv = 0.25 s for every nested variant, with a 1.5 Hz usable bandwidth
+    there (Table III's); a stiffer belt allows a faster loop, a softer one a slower."""
+    summary = pd.read_csv(belt / "belt_summary.csv")
+    at30 = summary[summary["plant.belt.f_res"] == 30]
+    assert (at30["fastest_stable_tsv"] == 0.25).all()
+    assert (at30["bandwidth_hz_there"] == 1.5).all()
+    fastest = summary.groupby("plant.belt.f_res")["fastest_stable_tsv"].max()
+    assert list(fastest.index) == [20, 30, 40]
+    assert fastest.is_monotonic_decreasing and fastest.iloc[0] > fastest.iloc[-1]
+
+
+@pytest.mark.parametrize("name", ["sampling", "belt-resonance"])
+def test_fresh_runs_equal_the_committed_results(name: str, sampling: Path, belt: Path) -> None:
+    fresh = pd.read_csv((sampling if name == "sampling" else belt) / "runs.csv")
+    committed = pd.read_csv(ROOT / "results" / name / "runs.csv")
+    assert list(fresh.columns) == list(committed.columns)
+    for col in ("F", "P_mm", "F_continuous"):
+        if col in fresh:
+            both = fresh[col].notna() & committed[col].notna()
+            assert (fresh[col].isna() == committed[col].isna()).all()
+            assert ((fresh[col][both] - committed[col][both]).abs() <= PRINTED).all(), col
