@@ -406,11 +406,32 @@ class Design(_Strict):
 
 
 class Reference(_Strict):
-    """The reference r(t) = amplitude sin(2 pi f t), one run per frequency."""
+    """The reference r(t): the paper's sine (one run per frequency), a step, a trapezoidal move or a
+    trajectory file (see :mod:`nestedctl.references`)."""
 
-    amplitude: Sweepable = Field(PAPER_AMPLITUDE, description="Amplitude A of the reference (m). Default 0.05.")
+    signal: Literal["sine", "step", "trapezoid", "file"] = Field("sine", description=(
+        "The reference signal: sine (amplitude sin(2 pi f t), one run per frequency), step (amplitude from "
+        "start on), trapezoid (a move of distance at most speed and acceleration from start, then at rest) or "
+        "file (a CSV trajectory t, r, linear between samples). Default sine."))
+    amplitude: Sweepable = Field(PAPER_AMPLITUDE, description=(
+        "Amplitude A of the sine, or the size of the step (m). Default 0.05."))
     freqs: list[float] = Field(list(PAPER_FREQS), description=(
         "Reference frequencies f (Hz), each a run. Default the paper's 0.2, 0.5, 0.8, 1, 1.5, 2."))
+    start: float = Field(0.0, description="When the step or the move starts (s). Default 0.")
+    distance: float | None = Field(None, description="trapezoid: the move's distance (m, signed).")
+    speed: float | None = Field(None, description="trapezoid: the move's largest speed (m/s).")
+    acceleration: float | None = Field(None, description="trapezoid: the move's acceleration and deceleration (m/s^2).")
+    file: str | None = Field(None, description=(
+        "file: a CSV trajectory with columns t (s, increasing, from 0) and r (m), linear between samples "
+        "and held after the last; a relative path is read from the spec's folder."))
+    window: tuple[float, float] | None = Field(None, description=(
+        "[start, end] (s): the window of F and P. Default the last whole period of a sine, from the signal's "
+        "start to the end of the run otherwise."))
+
+    #: The parameters that belong to each signal (beyond amplitude, which every signal but file uses).
+    PARAMETERS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "sine": (), "step": ("start",), "trapezoid": ("start", "distance", "speed", "acceleration"),
+        "file": ("file",)}
 
     @field_validator("amplitude", mode="before")
     @classmethod
@@ -440,6 +461,81 @@ class Reference(_Strict):
         if len(set(out)) != len(out):
             raise _fail(f"{show(raw)} lists a frequency twice")
         return out
+
+    @field_validator("start", mode="before")
+    @classmethod
+    def _start(cls, v: Any) -> Any:
+        x = finite(v)
+        if x < 0:
+            raise _fail(f"{show(v)} must be a time >= 0 s (a run starts at t = 0)")
+        return x
+
+    @field_validator("distance", "speed", "acceleration", mode="before")
+    @classmethod
+    def _move(cls, v: Any, info: ValidationInfo) -> Any:
+        if v is None:
+            return v
+        x = finite(v)
+        if info.field_name == "distance":
+            if x == 0 or abs(x) > MAX_AMPLITUDE:
+                raise _fail(f"{show(v)} must be a distance other than 0, at most {MAX_AMPLITUDE:g} m either way")
+        elif x <= 0:
+            raise _fail(f"{show(v)} must be > 0")
+        return x
+
+    @field_validator("file", mode="before")
+    @classmethod
+    def _file(cls, v: Any) -> Any:
+        if v is None:
+            return v
+        if not isinstance(v, str) or not v:
+            raise _fail(f"{show(v)} must be the path of a CSV file")
+        problem = path_problem(v)
+        if problem:
+            raise _fail(problem)
+        return v
+
+    @field_validator("window", mode="before")
+    @classmethod
+    def _window(cls, v: Any) -> Any:
+        if v is None:
+            return v
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise _fail(f"{show(v)} must be a list [start, end] of two times (s)")
+        a, b = (finite(x) for x in v)
+        if a < 0:
+            raise _fail(f"{show(v)}: the start {a:g} s must be >= 0")
+        if not b > a:
+            raise _fail(f"{show(v)}: the end {b:g} s must come after the start {a:g} s")
+        return (a, b)
+
+    @model_validator(mode="after")
+    def _signal(self, info: ValidationInfo) -> Reference:
+        """The parameters the signal needs, none it does not use, and a readable trajectory file."""
+        kind = self.signal
+        lines = []
+        for key in ("start", "distance", "speed", "acceleration", "file"):
+            if key in self.model_fields_set and key not in self.PARAMETERS[kind]:
+                users = [s for s, keys in self.PARAMETERS.items() if key in keys]
+                lines.append(f"reference.{key}: only for signal: {' or '.join(users)} (reference.signal is {kind})")
+        for key in ("distance", "speed", "acceleration") if kind == "trapezoid" else ("file",) if kind == "file" \
+                else ():
+            if getattr(self, key) is None:
+                lines.append(f"reference.{key}: required for signal: {kind}")
+        if kind == "file" and self.file is not None and not lines:
+            from nestedctl.references import Samples
+
+            path = Path(self.file)
+            base = (info.context or {}).get("base")
+            if not path.is_absolute() and base is not None:
+                path = Path(base) / path
+            try:
+                Samples.from_csv(path)
+            except ConfigError as exc:
+                lines.extend(exc.errors)
+        if lines:
+            raise _fail_lines(lines)
+        return self
 
 
 def timing_errors(ts: float, step: float, duration: float | None, freqs: Sequence[float]) -> list[tuple[str, str]]:
@@ -753,7 +849,8 @@ class Spec(_Strict):
     plant: Plant = Field(Plant(), description="The simulated plant.")
     model: Model = Field(Model(), description="The linear design model (default: the plant's).")
     design: Design = Field(Design(), description="The controllers' settling times and poles.")
-    reference: Reference = Field(Reference(), description="The sine reference and its frequencies.")
+    reference: Reference = Field(Reference(), description=(
+        "The reference signal (the paper's sine and its frequencies, a step, a move or a file)."))
     simulation: Simulation = Field(Simulation(), description="The fixed-step integration.")
     outputs: Outputs = Field(Outputs(), description="Where results go, and the comparison table.")
     systems: list[Literal[SYSTEMS]] = Field(list(SYSTEMS), description=(  # type: ignore[valid-type]
