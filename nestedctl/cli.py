@@ -153,7 +153,7 @@ def _note_jobs_cap(jobs: int | None, executor: dict[str, Any]) -> None:
 
 #: Where each command writes by default, under the spec's outputs.dir (each its own place).
 DEFAULT_TARGETS = {"sweep": "{name}", "simulate": "{name}-simulate", "fit-friction": "{name}-fit",
-                   "friction": "{name}-friction.png"}
+                   "friction": "{name}-friction.png", "evaluate": "{name}-evaluate"}
 
 
 def _out_folder(spec: Any, out: Path | None, command: str = "sweep") -> Path:
@@ -270,6 +270,142 @@ def simulate(
             typer.echo(f"{res.run.describe()}: F = {res.F:.4f} %, P = {res.P_mm:.4f} mm, "
                        f"peak plant input {res.u_peak:.3f} V{flag}  -> {folder / name}.png")
         typer.echo(f"wrote {folder}/")
+
+
+class Units(StrEnum):
+    m = "m"
+    counts = "counts"
+
+
+class HoldChoice(StrEnum):
+    auto = "auto"
+    foh = "foh"
+
+
+@app.command()
+@handles_errors
+def evaluate(
+    ctx: typer.Context,
+    logs: Annotated[list[Path], typer.Argument(help="Logged runs (CSV): time, reference r, position y and "
+                                                    "optionally the plant input u, one run each.")],
+    config: Annotated[Path, typer.Option(help="Experiment spec (YAML): the design whose reference model the "
+                                              "logs are scored against, and the reference signal.")],
+    system: Annotated[str | None, typer.Option(help="The system that ran (standard, nested-measured, "
+                                                    "nested-observer, nested-reduced). [default: from the log's "
+                                                    "name as simulate writes it, or the spec's single system]")] = None,
+    freq: Annotated[float | None, typer.Option(help="Reference frequency (Hz) of a sine. [default: the spec's single "
+                                                    "frequency, else recovered from r]")] = None,
+    window: Annotated[str | None, typer.Option(help="t0,t1: the window of F and P (s from the log's first time). "
+                                                    "[default: the last whole period of a sine, the spec's "
+                                                    "reference.window, or from the signal's start to the end]")] = None,
+    columns: Annotated[str | None, typer.Option(help="The log's column names, e.g. t=time,r=ref,y=pos,u=volt. "
+                                                     "[default: t_s, r_m, y_m, u_V as simulate writes; then t, r, "
+                                                     "y, u]")] = None,
+    units: Annotated[Units, typer.Option(help="Units of r and y in the log: m, or encoder counts (give "
+                                              "--resolution).")] = Units.m,
+    resolution: Annotated[float | None, typer.Option(help="Encoder resolution (m per count) of a log in "
+                                                          "counts.")] = None,
+    compare: Annotated[str | None, typer.Option(help="Compare the table cell by cell with table2, table3 (the "
+                                                     "paper's hardware) or a CSV table. [default: the spec's "
+                                                     "outputs.compare]")] = None,
+    hold: Annotated[HoldChoice, typer.Option(help="What drives the reference model: auto (the spec's signal where "
+                                                  "the logged r is it, else r linear between samples) or foh "
+                                                  "(always r linear between samples).")] = HoldChoice.auto,
+    out: Annotated[Path | None, typer.Option(help="Output folder: new, empty or one that evaluate wrote before. "
+                                                  "[default: <outputs.dir>/<name>-evaluate]")] = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Score logged runs (a rig's, or simulate's CSVs) against the spec's reference model, as the paper
+    scored its hardware (Sec. IV).
+
+    yr is the reference model (eq. 7 or 11) driven by the logged r from rest at the log's first
+    time, computed exactly at the log's times (any spacing). Prints F (%, eq. 8) and P (mm) over
+    the last whole period (or --window) of each log; writes <out>/scores.csv and, per log, the
+    three-panel plot of Figs. 10 and 11 (<log>.png) and its series with yr (<log>.csv); given one
+    log per system and frequency, table.csv/.md in the layout of Table III, and with --compare (or
+    the spec's outputs.compare) comparison.csv/.md.
+    """
+    import dataclasses
+
+    from nestedctl.evaluate import (
+        Columns,
+        LogError,
+        evaluate_log,
+        parse_window,
+        plot_log,
+        read_log,
+        scores_frame,
+        setting_from_spec,
+        table_problem,
+        unique_names,
+    )
+    from nestedctl.experiment import comparison, comparison_markdown, load_paper_table, paper_layout, table_markdown
+    from nestedctl.outputs import staged_dir, write_csv
+    from nestedctl.spec import load_spec
+
+    try:
+        cols = Columns.parse(columns)
+        span = parse_window(window)
+        if units is Units.counts and resolution is None:
+            raise LogError("--resolution: required with --units counts (the encoder's m per count)")
+        if units is Units.m and resolution is not None:
+            raise LogError("--resolution: only with --units counts")
+        if resolution is not None and not (resolution > 0 and resolution < float("inf")):
+            raise LogError(f"--resolution: {resolution:g} must be > 0 m per count")
+    except LogError as exc:
+        raise fail(str(exc)) from None
+    spec = load_spec(config, force=True)  # nothing is simulated: the work budget does not apply
+    setting = setting_from_spec(spec, system, freq, span, "foh" if hold is HoldChoice.foh else "auto")
+    against = compare if compare is not None else spec.compare
+    paper = None
+    if against is not None:
+        try:
+            paper = load_paper_table(against, None if compare is not None or spec.path is None else spec.path.parent)
+        except ConfigError as exc:
+            raise fail([e.replace("outputs.compare", "--compare") if compare is not None else e
+                        for e in exc.errors]) from None
+    folder = _out_folder(spec, out, "evaluate")
+    _reserve(ctx, folder, "evaluate", out)
+    names = unique_names(logs)
+    slack = 0.5 * resolution * (1 + 1e-9) if resolution is not None else 0.0
+    evals = []
+    for path, name in zip(logs, names, strict=True):
+        _signals.check()
+        log = read_log(path, cols, "counts" if units is Units.counts else "m", resolution)
+        evals.append(evaluate_log(log, setting, name, slack))
+    scores = scores_frame(evals)
+    problem = table_problem(evals)
+    table = comp = None
+    if problem is None:
+        table = paper_layout(scores[["system", "freq_hz", "F", "P_mm", "steady"]])
+        if paper is not None:
+            comp = comparison(table, paper)
+    with staged_dir(folder, command="evaluate") as tmp:
+        write_csv(scores, tmp / "scores.csv")
+        for ev in evals:
+            write_csv(ev.series(), tmp / f"{ev.name}.csv")
+            plot_log(ev, tmp / f"{ev.name}.png", f"{spec.name}: {ev.log.path.name} ({ev.system})")
+        if table is not None:
+            write_csv(table, tmp / "table.csv")
+            (tmp / "table.md").write_text(table_markdown(table, spec))
+        if comp is not None and not comp.empty:
+            write_csv(comp, tmp / "comparison.csv")
+            (tmp / "comparison.md").write_text(comparison_markdown(comp, [], dataclasses.replace(spec,
+                                                                                                  compare=against)))
+    if quiet:
+        return
+    for ev in evals:
+        where = f"f = {ev.freq:g} Hz ({ev.freq_source})" if ev.freq is not None else \
+            f"window {ev.window[0]:g}..{ev.window[1]:g} s"
+        flag = "" if ev.steady else f"  (not periodic: F over the period before is {ev.F_prev:.4f})"
+        peak = f", peak plant input {ev.u_peak:.3f} V" if ev.log.u is not None else ""
+        typer.echo(f"{ev.log.path}: {ev.system}, {where}: F = {ev.F:.4f} %, P = {ev.P_mm:.4f} mm{peak}{flag}"
+                   f"  -> {folder / ev.name}.png")
+    if problem is not None and len(evals) > 1:
+        typer.echo(f"no table: {problem}")
+    elif comp is not None and comp.empty:
+        typer.echo(f"no comparison: the table and {against} share no cell")
+    typer.echo(f"wrote {folder}/")
 
 
 @app.command()

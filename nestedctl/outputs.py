@@ -495,6 +495,33 @@ def plot_timeseries(result: RunResult, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np.ndarray,
+                      window: tuple[float, float], path: Path, title: str) -> None:
+    """The layout of the paper's Figs. 10 and 11 for a logged run: plant input (when logged); yr
+    (dashed) vs y (solid); the error yr - y. ``window`` (shaded) is the metric window."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    if u is not None:
+        axes[0].plot(t, u, color="C0", lw=1)
+    else:
+        axes[0].text(0.5, 0.5, "plant input not logged", ha="center", va="center", transform=axes[0].transAxes)
+    axes[0].set_title("Plant Input (V)")
+    axes[1].plot(t, yr, "--", color="C1", lw=1.2, label="reference model $y_r$")
+    axes[1].plot(t, y, "-", color="C0", lw=1, label="position $y$")
+    axes[1].set_title("Reference Model Output (dashed) vs. Actual Position (solid) (m)")
+    axes[1].legend(loc="upper right", fontsize=8)
+    axes[2].plot(t, yr - y, color="C3", lw=1)
+    axes[2].set_title("Error Between Reference Model Output and Actual Position (m)")
+    axes[2].set_xlabel("Time (sec.) from the log's first sample")
+    for ax in axes:
+        ax.axvspan(window[0], window[1], color="0.92", zorder=0)
+        ax.grid(True, lw=0.3)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_versus_frequency(df: pd.DataFrame, value: str, path: Path, ylabel: str, title: str,
                           threshold: float | None = None, paper: pd.DataFrame | None = None,
                           group: Sequence[str] = ("system",)) -> None:
