@@ -39,12 +39,11 @@ from nestedctl.errors import ConfigError
 Array = NDArray[np.float64]
 
 SIGNALS = ("sine", "step", "trapezoid", "file")
-#: Taylor degree and the norm each matrix is scaled to before squaring (:func:`expm_batch`):
-#: the truncation error is below THETA**(DEGREE+1) / (DEGREE+1)! ~ 3e-22 of the norm.
-TAYLOR_DEGREE = 12
-TAYLOR_THETA = 0.125
-#: Largest trajectory file (bytes) and number of samples.
-MAX_FILE_BYTES = 10_000_000
+#: Taylor degree and the 1-norm each matrix is scaled to before squaring (:func:`expm_batch`).
+TAYLOR_DEGREE = 18
+TAYLOR_THETA = 1.0
+#: Intervals propagated at a time by :func:`exact_output` (memory: about 1 kB each).
+BLOCK = 1 << 16
 
 
 @runtime_checkable
@@ -300,9 +299,11 @@ class Samples(_Piecewise):
 def expm_batch(m: Array) -> Array:
     """``expm`` of each matrix of the stack ``m`` (``(N, n, n)``), vectorized over the stack.
 
-    Scaling and squaring with a Taylor polynomial of degree :data:`TAYLOR_DEGREE` on
-    ``m / 2**s``, ``||m / 2**s||_1 <= TAYLOR_THETA`` (each matrix its own ``s``): accurate to
-    rounding for the small, stable generators used here (the tests compare with scipy's expm).
+    Scaling and squaring: each matrix is scaled by its own ``2**-s`` to a 1-norm of at most
+    :data:`TAYLOR_THETA`, its Taylor polynomial of degree :data:`TAYLOR_DEGREE` is evaluated by
+    Paterson-Stockmeyer (seven batched products, no solve), then squared ``s`` times. The
+    truncation error is below ``1 / 19!`` (8e-18) of the norm. The tests compare it with scipy's
+    expm (which takes a stack one matrix at a time, some 100 times slower here).
     """
     m = np.asarray(m, dtype=float)
     n = m.shape[-1]
@@ -311,10 +312,17 @@ def expm_batch(m: Array) -> Array:
         s = np.where(norm > TAYLOR_THETA, np.ceil(np.log2(np.maximum(norm, 1e-300) / TAYLOR_THETA)), 0.0)
     s = s.astype(np.int64)
     x = m / np.ldexp(1.0, s)[:, None, None]
-    eye = np.broadcast_to(np.eye(n), m.shape)
-    out = eye + x / TAYLOR_DEGREE
-    for k in range(TAYLOR_DEGREE - 1, 0, -1):  # Horner: I + X/1 (I + X/2 (I + ...))
-        out = eye + (x @ out) / k
+    x2 = x @ x
+    powers = np.stack([np.broadcast_to(np.eye(n), x.shape), x, x2, x2 @ x]).reshape(4, -1)
+    y = x2 @ x2  # x^4
+    nblocks = TAYLOR_DEGREE // 4 + 1
+    coef = np.zeros((nblocks, 4))  # block j holds the terms 4j .. 4j + 3, as multiples of x^0 .. x^3
+    for k in range(TAYLOR_DEGREE + 1):
+        coef[k // 4, k % 4] = 1.0 / math.factorial(k)
+    blocks = (coef @ powers).reshape(nblocks, *x.shape)  # every block in one product
+    out = blocks[-1]
+    for j in range(nblocks - 2, -1, -1):
+        out = blocks[j] + y @ out
     for i in range(int(s.max(initial=0))):
         more = s > i
         out[more] = out[more] @ out[more]
@@ -348,14 +356,14 @@ def _scan(phi: Array, g: Array, z0: Array) -> Array:
     prod[:, 0], local[:, 0] = p, v
     for i in range(1, size):
         p = phi_c[:, i] @ p
-        v = np.einsum("cij,cj->ci", phi_c[:, i], v) + g_c[:, i]
+        v = (phi_c[:, i] @ v[:, :, None])[:, :, 0] + g_c[:, i]
         prod[:, i], local[:, i] = p, v
     starts = np.empty((chunks, dim))  # the state at each chunk's start
     z = np.asarray(z0, dtype=float)
     for c in range(chunks):
         starts[c] = z
         z = prod[c, -1] @ z + local[c, -1]
-    states = np.einsum("csij,cj->csi", prod, starts) + local
+    states = (prod @ starts[:, None, :, None])[..., 0] + local
     out[1:] = states.reshape(chunks * size, dim)[:n_steps]
     return out
 
@@ -401,33 +409,44 @@ def exact_output(Ar: ArrayLike, br: ArrayLike, cr: ArrayLike, signal: Signal, t:
         gen[n, n + 1] = w  # s' = w c
         gen[n + 1, n] = -w  # c' = -w s
         grid = np.concatenate([[0.0], times])
-        dt = np.diff(grid)
-        z0 = np.zeros(n + 2)
-        z0[n + 1] = 1.0
-        z = _scan(_transitions(gen, dt), np.zeros((len(dt), n + 2)), z0)
-        return np.asarray(z[1:, :n] @ c)
+        z = np.zeros(n + 2)
+        z[n + 1] = 1.0
+        y = np.empty(len(times))
+        for k0 in range(0, len(times), BLOCK):  # blocks of intervals: bounded memory for long logs
+            dt = np.diff(grid[k0:k0 + BLOCK + 1])
+            states = _scan(_transitions(gen, dt), np.zeros((len(dt), n + 2)), z)
+            y[k0:k0 + len(dt)] = states[1:, :n] @ c
+            z = states[-1]
+        return y
     if not isinstance(signal, _Piecewise):
         raise TypeError(f"exact_output: unsupported signal {signal!r}")
     bp = signal.breakpoints
     bp = bp[(bp > 0) & (bp < times[-1])]
     grid, where = np.unique(np.concatenate([[0.0], times, bp]), return_inverse=True)
     where = where.reshape(-1)[1:len(times) + 1]
-    dt = np.diff(grid)
     # x' = A x + b r with r, r', r'' a chain: [x; r; r'; r''] has generator [[A, b e1'], [0, J]]
     gen = np.zeros((n + 3, n + 3))
     gen[:n, :n] = A
     gen[:n, n] = b
     gen[n, n + 1] = gen[n + 1, n + 2] = 1.0
-    big = _transitions(gen, dt)
-    # each interval's polynomial, taken at its midpoint (robust where a breakpoint is rounded) and
-    # shifted to its left end: r(a) = r(m) - r'(m) h/2 + r'' h^2/8, r'(a) = r'(m) - r'' h/2
-    half = 0.5 * dt
-    rm, dm, r2 = signal.derivatives(grid[:-1] + half)
-    r0 = rm - dm * half + 0.5 * r2 * half * half
-    r1 = dm - r2 * half
-    forcing = np.einsum("kij,kj->ki", big[:, :n, n:], np.stack([r0, r1, r2], axis=1))
-    x = _scan(np.ascontiguousarray(big[:, :n, :n]), forcing, np.zeros(n))
-    return np.asarray(x[where] @ c)
+    x = np.zeros(n)
+    out = np.empty(len(grid))
+    out[0] = 0.0
+    for k0 in range(0, len(grid) - 1, BLOCK):
+        left = grid[k0:k0 + BLOCK + 1]
+        dt = np.diff(left)
+        big = _transitions(gen, dt)
+        # each interval's polynomial, taken at its midpoint (robust where a breakpoint is rounded)
+        # and shifted to its left end: r(a) = r(m) - r'(m) h/2 + r'' h^2/8, r'(a) = r'(m) - r'' h/2
+        half = 0.5 * dt
+        rm, dm, r2 = signal.derivatives(left[:-1] + half)
+        r0 = rm - dm * half + 0.5 * r2 * half * half
+        r1 = dm - r2 * half
+        forcing = (big[:, :n, n:] @ np.stack([r0, r1, r2], axis=1)[:, :, None])[:, :, 0]
+        states = _scan(np.ascontiguousarray(big[:, :n, :n]), forcing, x)
+        out[k0 + 1:k0 + 1 + len(dt)] = states[1:] @ c
+        x = states[-1]
+    return np.asarray(out[where])
 
 
 def stage_samples(signal: Signal, h: float, nsteps: int) -> Array:
