@@ -286,7 +286,8 @@ class HoldChoice(StrEnum):
 @handles_errors
 def evaluate(
     ctx: typer.Context,
-    logs: Annotated[list[Path], typer.Argument(help="Logged runs (CSV): time, reference r, position y and "
+    logs: Annotated[list[Path], typer.Argument(metavar="LOG.csv...", help="Logged runs (CSV): time, reference r, "
+                                                                            "position y and "
                                                     "optionally the plant input u, one run each.")],
     config: Annotated[Path, typer.Option(help="Experiment spec (YAML): the design whose reference model the "
                                               "logs are scored against, and the reference signal.")],
@@ -296,8 +297,8 @@ def evaluate(
     freq: Annotated[float | None, typer.Option(help="Reference frequency (Hz) of a sine. [default: the spec's single "
                                                     "frequency, else recovered from r]")] = None,
     window: Annotated[str | None, typer.Option(help="t0,t1: the window of F and P (s from the log's first time). "
-                                                    "[default: the last whole period of a sine, the spec's "
-                                                    "reference.window, or from the signal's start to the end]")] = None,
+                                                    "[default: the spec's reference.window, else the last whole "
+                                                    "period of a sine, else from the signal's start on]")] = None,
     columns: Annotated[str | None, typer.Option(help="The log's column names, e.g. t=time,r=ref,y=pos,u=volt. "
                                                      "[default: t_s, r_m, y_m, u_V as simulate writes; then t, r, "
                                                      "y, u]")] = None,

@@ -254,3 +254,19 @@ def test_bad_reference_keys_get_one_line(tmp_path: Path, ref: str) -> None:
     assert BAD_REFERENCES[ref].replace("'ramp'", "ramp") in lines[0]
     with pytest.raises(ConfigError):
         Spec.validate_document(__import__("yaml").safe_load(path.read_text()), base=tmp_path)
+
+
+@pytest.mark.parametrize("name", ["sine", "trajectory"], ids=str)
+def test_long_grids_are_propagated_in_blocks(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    import nestedctl.references as references
+
+    t = np.sort(np.random.default_rng(2).uniform(0, 4, 1000))
+    whole = exact_output(*MODELS["nested"], SIGNALS[name], t)  # type: ignore[arg-type]
+    monkeypatch.setattr(references, "BLOCK", 97)
+    np.testing.assert_allclose(exact_output(*MODELS["nested"], SIGNALS[name], t), whole,  # type: ignore[arg-type]
+                               rtol=0, atol=1e-15)
+
+
+def test_exact_output_refuses_a_grid_that_goes_back() -> None:
+    with pytest.raises(ValueError, match="nondecreasing"):
+        exact_output(*MODELS["standard"], Step(0.05), np.array([0.0, 2.0, 1.0]))
