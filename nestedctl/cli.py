@@ -286,9 +286,8 @@ class HoldChoice(StrEnum):
 @handles_errors
 def evaluate(
     ctx: typer.Context,
-    logs: Annotated[list[Path], typer.Argument(metavar="LOG.csv...", help="Logged runs (CSV): time, reference r, "
-                                                                            "position y and "
-                                                    "optionally the plant input u, one run each.")],
+    logs: Annotated[list[Path], typer.Argument(metavar="LOG", help="Logged runs (CSV): time, reference r, position y "
+                                                                   "and optionally the plant input u, one run each.")],
     config: Annotated[Path, typer.Option(help="Experiment spec (YAML): the design whose reference model the "
                                               "logs are scored against, and the reference signal.")],
     system: Annotated[str | None, typer.Option(help="The system that ran (standard, nested-measured, "
