@@ -152,8 +152,8 @@ def _note_jobs_cap(jobs: int | None, executor: dict[str, Any]) -> None:
 
 
 #: Where each command writes by default, under the spec's outputs.dir (each its own place).
-DEFAULT_TARGETS = {"sweep": "{name}", "simulate": "{name}-simulate", "fit-friction": "{name}-fit",
-                   "friction": "{name}-friction.png"}
+DEFAULT_TARGETS = {"sweep": "{name}", "simulate": "{name}-simulate", "fit": "{name}-fit",
+                   "fit-friction": "{name}-fit", "friction": "{name}-friction.png"}
 
 
 def _out_folder(spec: Any, out: Path | None, command: str = "sweep") -> Path:
@@ -384,6 +384,179 @@ def friction(
     typer.echo(f"wrote {target}")
 
 
+FScaleOption = Annotated[float, typer.Option(help="F residual scale: a difference of min(f_scale + f_rel "
+                                                   "(100 - F), f_max) points counts 1.")]
+FRelOption = Annotated[float, typer.Option(help="Relative part of the F scale (of the shortfall 100 - F).")]
+FMaxOption = Annotated[float, typer.Option(help="Largest F scale (points), for the cells far below 100 %.")]
+PScaleOption = Annotated[float, typer.Option(help="P residual scale: a difference of this many mm counts 1.")]
+MinFOption = Annotated[float, typer.Option(help="Leave out the cells (F and P) where the table's F is below this "
+                                                "(%). [default: 0, every cell]")]
+MaxEvalsOption = Annotated[int, typer.Option(help="Most least-squares iterations (each is one batched "
+                                                  "simulation).")]
+FitOutOption = Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>-fit]")]
+FitQuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Print only the fitted parameters.")]
+
+
+def _check_fit_options(f_scale: float, p_scale: float, f_rel: float, f_max: float, min_f: float,
+                       max_evals: int) -> None:
+    """The weights and limits shared by fit and fit-friction, one line for the first bad one."""
+    import numpy as np
+
+    for name, scale in (("--f-scale", f_scale), ("--p-scale", p_scale), ("--f-rel", f_rel), ("--f-max", f_max)):
+        if not (scale > 0 and np.isfinite(scale)):
+            raise fail(f"{name}: {scale:g} must be > 0")
+    if not (np.isfinite(min_f) and 0 <= min_f <= 100):
+        raise fail(f"--min-f: {min_f:g} must be between 0 and 100")
+    if max_evals < 1:
+        raise fail(f"--max-evals: {max_evals} must be >= 1")
+
+
+def _load_table(name: str, option: str, base: Path | None = None) -> Any:
+    """A table to fit to, its errors naming ``option`` (--against, --compare or outputs.compare)."""
+    from nestedctl.experiment import load_paper_table
+
+    try:
+        return load_paper_table(name, base)
+    except ConfigError as exc:
+        raise fail([e.replace("outputs.compare", option) for e in exc.errors]) from None
+
+
+def _fit_progress(quiet: bool) -> Callable[[int, float], None]:
+    def report(i: int, cost: float) -> None:
+        if not quiet:
+            typer.echo(f"evaluation {i}: cost {cost:.6g} (soft-L1)", err=True)
+
+    return report
+
+
+def _worst_line(worst: Any) -> str:
+    return "worst cell per column: " + "; ".join(
+        f"{r.quantity} {r.system} {r.difference:+.3f} at {r.freq_hz:g} Hz" for r in worst.itertuples())
+
+
+def _json_bound(x: float) -> float | None:
+    import math
+
+    return x if math.isfinite(x) else None
+
+
+@app.command("fit")
+@handles_errors
+def fit_cmd(
+    ctx: typer.Context,
+    config: Annotated[Path, typer.Argument(help="Experiment spec (YAML) holding the starting values.")],
+    params: Annotated[str, typer.Option(help="Comma-separated dotted paths of the numeric spec keys to fit, e.g. "
+                                             "plant.friction.Fs,plant.alpha,model.beta,design.tsv (any key whose "
+                                             "value is a number; each with a single value in the spec, its "
+                                             "start).")],
+    compare: Annotated[str | None, typer.Option(help="Table of F (%) and P (mm) per system and frequency to fit "
+                                                     "to, in the paper's layout (freq_hz, F_<system>, "
+                                                     "P_<system>_mm): table2, table3 or a CSV file. [default: the "
+                                                     "spec's outputs.compare]")] = None,
+    bounds: Annotated[str | None, typer.Option(help="Bounds per parameter, PATH=LOW:HIGH,... (an empty side is "
+                                                    "unbounded), e.g. plant.friction.Fs=0.1:1. [default: x0/10 "
+                                                    "to 10 x0 around the start x0]")] = None,
+    f_scale: FScaleOption = 0.01,
+    f_rel: FRelOption = 0.2,
+    f_max: FMaxOption = 1.0,
+    p_scale: PScaleOption = 0.2,
+    min_f: MinFOption = 0.0,
+    max_evals: MaxEvalsOption = 60,
+    out: FitOutOption = None,
+    quiet: FitQuietOption = False,
+    force: ForceOption = False,
+) -> None:
+    """Fit any numeric spec parameters so that simulated F and P match a table (scipy least squares).
+
+    Each evaluation resolves the spec with the parameters' values, as a sweep point is resolved,
+    so parameters of the design model and the settling times re-design the controllers. A
+    positive parameter is fitted on the logarithm of its value. Prints and writes the fitted
+    values with their bounds (fit.json, and a spec snippet), the cells at the start and at the
+    end against the table (residuals.csv, fit.png), the worst cell per column and the soft-L1
+    cost, sum(sqrt(1 + r^2) - 1) over the scaled residuals r; with friction parameters also
+    the fitted against the starting curve (friction.png).
+    """
+    import numpy as np
+
+    from nestedctl.fit import fit_spec, parse_bounds, spec_parameters
+    from nestedctl.friction import make_model
+    from nestedctl.outputs import plot_fit, plot_friction, staged_dir, write_csv
+    from nestedctl.spec import load_spec
+
+    _check_fit_options(f_scale, p_scale, f_rel, f_max, min_f, max_evals)
+    names = [p.strip() for p in params.split(",") if p.strip()]
+    limits = parse_bounds(bounds) if bounds is not None else None
+    spec = load_spec(config, force=force)
+    _, said = spec_parameters(spec, names, limits)  # every parameter checked before anything is reserved or run
+    for note in said:  # where the starts come from, before the fit starts
+        typer.echo(f"note: {note}", err=True)
+    if compare is not None:
+        table, against, what = _load_table(compare, "--compare"), compare, "--compare"
+    elif spec.compare is not None:
+        table, against, what = _load_table(spec.compare, "outputs.compare", config.parent), spec.compare, \
+            "outputs.compare"
+    else:
+        raise fail("--compare: nothing to compare with; give --compare table2, table3 or a CSV file, or "
+                   "outputs.compare in the spec")
+    folder = _out_folder(spec, out, "fit")
+    _reserve(ctx, folder, "fit", out)
+    result = fit_spec(spec, table, names, limits, f_scale, p_scale, f_rel, min_f, max_evals, f_max,
+                      progress=_fit_progress(quiet), what=what)
+    for note in result.notes:
+        if note not in said:
+            typer.echo(f"note: {note}", err=True)
+    worst = result.worst()
+    with staged_dir(folder, command="fit") as tmp:
+        write_csv(result.cells, tmp / "residuals.csv")
+        (tmp / "fit.json").write_text(json.dumps({
+            "params": names, "fitted": result.params, "initial": result.initial,
+            "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
+            "scale": result.scales, "compare": against, "f_scale": f_scale, "f_rel": f_rel, "f_max": f_max,
+            "p_scale": p_scale, "min_f": min_f, "cells": len(result.cells), "cost": result.cost,
+            "start_cost": result.start_cost,
+            "cost_definition": "soft-L1: sum(sqrt(1 + r^2) - 1) over the scaled residuals r",
+            "worst": [{"quantity": r.quantity, "system": r.system, "freq_hz": r.freq_hz,
+                       "difference": r.difference} for r in worst.itertuples()],
+            "residuals": result.cells.to_dict(orient="records"),
+            "iterations": result.evaluations, "success": result.success, "message": result.message,
+            "notes": list(result.notes),
+        }, indent=2) + "\n")
+        plot_fit(result.cells, tmp / "fit.png", f"{spec.name}: fit of {', '.join(names)} to {against}\n"
+                 f"soft-L1 cost {result.start_cost:.4g} at the start, {result.cost:.4g} fitted")
+        if result.curve:
+            point = next(spec.points())
+            base = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
+            v = np.linspace(-0.5, 0.5, 2001)
+            alpha = [result.params.get("plant.alpha", point["plant.alpha"]), point["plant.alpha"]]
+            start = make_model(spec.friction_model, base | result.start, "plant.friction")
+            fitted = make_model(spec.friction_model, base | result.curve, "plant.friction")
+            plot_friction([("start", v, start.force(v, alpha[1])), ("fitted", v, fitted.force(v, alpha[0]))],
+                          tmp / "friction.png", f"{spec.name}: fitted friction curve ({spec.friction_model})")
+    typer.echo("fitted: " + ", ".join(f"{k} = {val:.6g}" for k, val in result.params.items()))
+    if quiet:
+        return
+    tree: dict[str, Any] = {}
+    for path, val in result.params.items():
+        node = tree
+        *parents, leaf = path.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = val
+
+    def flow(d: dict[str, Any]) -> str:
+        return "{" + ", ".join(f"{k}: {flow(x) if isinstance(x, dict) else f'{x:.6g}'}" for k, x in d.items()) + "}"
+
+    typer.echo(f"as a spec: {flow(tree)}")
+    bounds_text = ", ".join(f"{k} {lo:g}..{hi:g}" for k, (lo, hi) in result.bounds.items())
+    typer.echo(f"bounds: {bounds_text}")
+    typer.echo(result.cells.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
+    typer.echo(_worst_line(worst))
+    typer.echo(f"cost {result.cost:.6g} (soft-L1, over {len(result.cells)} cells; as in fit.json; "
+               f"{result.start_cost:.6g} at the start)")
+    typer.echo(f"{result.message} ({result.evaluations} iterations)")
+    typer.echo(f"wrote {folder}/")
+
+
 @app.command("fit-friction")
 @handles_errors
 def fit_friction_cmd(
@@ -399,55 +572,40 @@ def fit_friction_cmd(
                                                     "table's velocity points). A parameter given as 0 starts "
                                                     "from 0.001. [default: every numeric parameter of the "
                                                     "model but those]")] = None,
-    f_scale: Annotated[float, typer.Option(help="F residual scale: a difference of min(f_scale + f_rel (100 - F), "
-                                                "f_max) points counts 1.")] = 0.01,
-    f_rel: Annotated[float, typer.Option(help="Relative part of the F scale (of the shortfall 100 - F).")] = 0.2,
-    f_max: Annotated[float, typer.Option(help="Largest F scale (points), for the cells far below 100 %.")] = 1.0,
-    p_scale: Annotated[float, typer.Option(help="P residual scale: a difference of this many mm counts 1.")] = 0.2,
-    min_f: Annotated[float, typer.Option(help="Leave out the cells (F and P) where the table's F is below this "
-                                              "(%). [default: 0, every cell]")] = 0.0,
-    max_evals: Annotated[int, typer.Option(help="Most least-squares iterations (each is one batched "
-                                                "simulation).")] = 60,
-    out: Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>-fit]")] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the fitted parameters.")] = False,
+    f_scale: FScaleOption = 0.01,
+    f_rel: FRelOption = 0.2,
+    f_max: FMaxOption = 1.0,
+    p_scale: PScaleOption = 0.2,
+    min_f: MinFOption = 0.0,
+    max_evals: MaxEvalsOption = 60,
+    out: FitOutOption = None,
+    quiet: FitQuietOption = False,
     force: ForceOption = False,
 ) -> None:
     """Fit the friction curve's parameters so that simulated F and P match a table (scipy least squares).
 
-    Prints and writes the fitted parameters (fit.json, and a spec snippet), the residual cell by
-    cell (residuals.csv), the worst cell per column, and the fitted against the starting curve
-    (friction.png). The cost printed while fitting and written to fit.json is the same soft-L1
-    cost, sum(sqrt(1 + r^2) - 1) over the scaled residuals r.
+    The special case of 'nestedctl fit' for the friction curve: parameters by their short names,
+    unbounded, and a friction table's forces as well. Prints and writes the fitted parameters
+    (fit.json, and a spec snippet), the residual cell by cell (residuals.csv), the worst cell per
+    column, and the fitted against the starting curve (friction.png). The cost printed while
+    fitting and written to fit.json is the same soft-L1 cost, sum(sqrt(1 + r^2) - 1) over the
+    scaled residuals r.
     """
     import numpy as np
 
-    from nestedctl.experiment import load_paper_table
     from nestedctl.fit import fit_friction
     from nestedctl.friction import make_model
     from nestedctl.outputs import plot_friction, staged_dir, write_csv
     from nestedctl.spec import load_spec
 
-    for name, scale in (("--f-scale", f_scale), ("--p-scale", p_scale), ("--f-rel", f_rel), ("--f-max", f_max)):
-        if not (scale > 0 and np.isfinite(scale)):
-            raise fail(f"{name}: {scale:g} must be > 0")
-    if not (np.isfinite(min_f) and 0 <= min_f <= 100):
-        raise fail(f"--min-f: {min_f:g} must be between 0 and 100")
-    if max_evals < 1:
-        raise fail(f"--max-evals: {max_evals} must be >= 1")
+    _check_fit_options(f_scale, p_scale, f_rel, f_max, min_f, max_evals)
     spec = load_spec(config, force=force)
-    try:
-        table = load_paper_table(against)
-    except ConfigError as exc:
-        raise fail([e.replace("outputs.compare", "--against") for e in exc.errors]) from None
+    table = _load_table(against, "--against")
     folder = _out_folder(spec, out, "fit-friction")
     _reserve(ctx, folder, "fit-friction", out)
-
-    def report(i: int, cost: float) -> None:
-        if not quiet:
-            typer.echo(f"evaluation {i}: cost {cost:.6g} (soft-L1)", err=True)
-
     names = [p.strip() for p in params.split(",") if p.strip()] if params is not None else None
-    result = fit_friction(spec, table, names, f_scale, p_scale, f_rel, min_f, max_evals, f_max, progress=report)
+    result = fit_friction(spec, table, names, f_scale, p_scale, f_rel, min_f, max_evals, f_max,
+                          progress=_fit_progress(quiet))
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
     point = next(spec.points())
@@ -455,13 +613,14 @@ def fit_friction_cmd(
     v = np.linspace(-0.5, 0.5, 2001)
     start = make_model(spec.friction_model, base | result.start, "plant.friction")
     fitted = make_model(spec.friction_model, base | result.curve, "plant.friction")
-    worst = result.worst()
+    worst = result.worst().drop(columns="start")
+    cells = result.cells.drop(columns="start")
     with staged_dir(folder, command="fit-friction") as tmp:
-        write_csv(result.cells, tmp / "residuals.csv")
+        write_csv(cells, tmp / "residuals.csv")
         (tmp / "fit.json").write_text(json.dumps({
             "model": spec.friction_model, "fitted": result.params, "initial": result.initial,
             "against": against, "f_scale": f_scale, "f_rel": f_rel, "f_max": f_max, "p_scale": p_scale,
-            "min_f": min_f, "cells": len(result.cells),
+            "min_f": min_f, "cells": len(cells),
             "cost": result.cost, "cost_definition": "soft-L1: sum(sqrt(1 + r^2) - 1) over the scaled residuals r",
             "worst": [{"quantity": r.quantity, "system": r.system, "freq_hz": r.freq_hz,
                        "difference": r.difference} for r in worst.itertuples()],
@@ -476,11 +635,9 @@ def fit_friction_cmd(
         snippet = ", ".join(f"{k}: [{', '.join(f'{x:.4g}' for x in val)}]" if isinstance(val, tuple)
                             else f"{k}: {val:.4g}" for k, val in result.curve.items())
         typer.echo(f"as a spec: plant: {{friction: {{model: {spec.friction_model}, {snippet}}}}}")
-        cells = result.cells.copy()
         typer.echo(cells.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
-        typer.echo("worst cell per column: " + "; ".join(
-            f"{r.quantity} {r.system} {r.difference:+.3f} at {r.freq_hz:g} Hz" for r in worst.itertuples()))
-        typer.echo(f"cost {result.cost:.6g} (soft-L1, over {len(result.cells)} cells; as in fit.json)")
+        typer.echo(_worst_line(worst))
+        typer.echo(f"cost {result.cost:.6g} (soft-L1, over {len(cells)} cells; as in fit.json)")
         typer.echo(f"{result.message} ({result.evaluations} iterations)")
         typer.echo(f"wrote {folder}/")
 

@@ -1,4 +1,4 @@
-"""Fit friction-model parameters to a table of measured or published F and P values.
+"""Fit spec parameters to a table of measured or published F and P values.
 
 The table has the paper's layout: ``freq_hz`` and, per system, ``F_<system>`` (%) and
 ``P_<system>_mm`` (``F_standard``, ``F_nested_reduced``, ``P_nested_reduced_mm``, ...).
@@ -16,37 +16,57 @@ cells the model cannot reach do not dominate; its cost -- reported by the progre
 and in :class:`FitResult` alike -- is ``sum(sqrt(1 + r_i^2) - 1)`` over the residuals
 ``r_i`` above (scipy's ``0.5 sum rho(r_i^2)`` with ``rho(z) = 2 (sqrt(1 + z) - 1)``).
 
-What is fitted, and on which scale:
+Two entry points share one fit:
 
-* the positive scalar parameters on the logarithm of their value, so they stay positive; a
-  parameter whose start is 0 (``Fc: 0``, say) starts from :data:`ZERO_START` instead, on the
-  same log scale (the fit can then drive it towards 0 again; :attr:`FitResult.notes` says so);
-* the crossing width of the sign, when asked for: ``v_eps`` with ``sign: tanh``, ``dv`` with
-  ``sign: sat``;
-* for ``table`` friction, ``F``: the forces at the table's own velocity points (the grid is
-  the spec's ``v``), on a linear scale in units of the largest starting ``|F|``. A table that
-  starts odd (a grid symmetric about 0, ``F(-v) = -F(v)``) stays odd: only the forces at
-  ``v > 0`` are fitted, each mirrored.
+* :func:`fit_spec` fits any numeric keys of the spec, named by their dotted paths
+  (``plant.friction.Fs``, ``plant.alpha``, ``model.beta``, ``design.tsv``, ...). What is numeric
+  is read from the pydantic models of :mod:`nestedctl.schema` (:func:`spec_keys`), so a key
+  added there can be fitted without a change here. Each evaluation writes the values into the
+  spec's document and resolves it as a sweep point is resolved (``parse_spec``, then
+  ``build_runs``), so a parameter that changes the design (``model.*``, ``design.*``, the
+  plant's ``alpha``/``beta`` when the model follows the plant) re-designs the controllers.
+  Each parameter has bounds, by default ``[x0/10, 10 x0]`` for a start ``x0 > 0``.
+* :func:`fit_friction` is the special case of the friction curve's parameters, by their short
+  names (``Fs``), unbounded, with a table's forces as well.
+
+What is fitted, and on which scale (:class:`Parameter`):
+
+* a value whose start and lower bound are >= 0 on the logarithm of its value, so it stays
+  positive (a negative one on the logarithm of minus its value); any other on a linear scale
+  in units of its start (or of its bounds' width). In ``fit_friction`` a parameter whose start
+  is 0 (``Fc: 0``, say) starts from :data:`ZERO_START` instead, on the same log scale (the fit
+  can then drive it towards 0 again; :attr:`FitResult.notes` says so);
+* ``fit_friction`` fits the crossing width of the sign only when asked for: ``v_eps`` with
+  ``sign: tanh``, ``dv`` with ``sign: sat``;
+* for ``table`` friction, ``F`` (``fit_friction`` only): the forces at the table's own velocity
+  points (the grid is the spec's ``v``), on a linear scale in units of the largest starting
+  ``|F|``. A table that starts odd (a grid symmetric about 0, ``F(-v) = -F(v)``) stays odd:
+  only the forces at ``v > 0`` are fitted, each mirrored.
 
 Each Jacobian is one batched simulation of all the perturbed parameter sets together
-(forward differences of :data:`FD_STEP`).
+(forward differences of :data:`FD_STEP`, backward at an upper bound).
 """
 
 from __future__ import annotations
 
+import copy
+import difflib
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any
+import types
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import numpy as np
 import pandas as pd
+from pydantic import BaseModel
 from scipy import optimize
 
-from nestedctl.errors import ConfigError, SimulationError
+from nestedctl.errors import ConfigError, DesignError, SimulationError
 from nestedctl.friction import PARAMETERS, Stribeck, Table, make_model
+from nestedctl.schema import DISTRIBUTION_TYPES, Spec, show
 from nestedctl.simulate import Run, simulate
-from nestedctl.spec import Experiment, build_runs
+from nestedctl.spec import VISCOUS_PARAMETER, Experiment, build_runs, design_point, parse_spec
 
 #: Parameters never fitted (switches and file names) ...
 NOT_FITTED = ("sign", "file", "v")
@@ -58,20 +78,91 @@ WIDTH_OF_SIGN = {"tanh": "v_eps", "sat": "dv"}
 FD_STEP = 1e-3  # forward-difference step, in the fitted coordinates
 #: Start of a parameter given as 0 (a log scale cannot start at 0), in the parameter's units.
 ZERO_START = 1e-3
+#: Default bounds of a parameter starting at x0: [x0 / DEFAULT_RANGE, x0 * DEFAULT_RANGE].
+DEFAULT_RANGE = 10.0
+#: A fitted coordinate this close to a finite bound (in the fitted coordinates) is "at the bound".
+AT_BOUND = 1e-6
+#: A parameter whose step moves no cell by more than this (relative) changes nothing the table shows.
+NO_EFFECT = 1e-9
+#: Largest exponent of a log-scale coordinate (beyond it exp overflows).
+_MAX_EXP = 700.0
+Scale = Literal["log", "-log", "linear"]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One fitted coordinate: a numeric key of the spec, or one force of a friction table.
+
+    ``path`` is the dotted key (``plant.alpha``); a table force is ``plant.friction.F[i]`` with
+    ``index`` i, and ``mirror`` the index set to minus it in an odd table. The fit works on
+    ``log(value)`` when the start and the lower bound are >= 0 (``log(-value)`` when the start
+    and the upper bound are <= 0), else on ``value / unit`` (``unit``: given, else ``|start|``,
+    else the bounds' width, else 1).
+    """
+
+    path: str
+    start: float
+    low: float = -math.inf
+    high: float = math.inf
+    index: int = -1
+    mirror: int = -1
+    unit: float = 0.0
+
+    @property
+    def scale(self) -> Scale:
+        if self.index < 0 and self.start > 0 and self.low >= 0:
+            return "log"
+        if self.index < 0 and self.start < 0 and self.high <= 0:
+            return "-log"
+        return "linear"
+
+    @property
+    def linear_unit(self) -> float:
+        if self.unit > 0:
+            return self.unit
+        if self.start != 0:
+            return abs(self.start)
+        width = self.high - self.low
+        return width if math.isfinite(width) and width > 0 else 1.0
+
+    def to_x(self, value: float) -> float:
+        """The fitted coordinate of ``value`` (-inf for 0 on a log scale)."""
+        if self.scale == "log":
+            return math.log(value) if value > 0 else -math.inf
+        if self.scale == "-log":
+            return math.log(-value) if value < 0 else -math.inf
+        return value / self.linear_unit
+
+    def from_x(self, x: float) -> float:
+        """The value at the fitted coordinate ``x``."""
+        if self.scale == "log":
+            return math.exp(min(x, _MAX_EXP))
+        if self.scale == "-log":
+            return -math.exp(min(x, _MAX_EXP))
+        return x * self.linear_unit
+
+    def x_bounds(self) -> tuple[float, float]:
+        """The bounds in the fitted coordinates."""
+        if self.scale == "-log":
+            return self.to_x(self.high), self.to_x(self.low)
+        return self.to_x(self.low), self.to_x(self.high)
 
 
 @dataclass(frozen=True)
 class FitResult:
     params: dict[str, float]  # fitted values; a table's forces as F[0], F[1], ...
     initial: dict[str, float]
-    cells: pd.DataFrame  # quantity, system, freq_hz, ours, target, difference, weight_scale
+    cells: pd.DataFrame  # quantity, system, freq_hz, start, ours, target, difference, weight_scale
     cost: float  # soft-L1 cost of the final residuals (see the module docstring)
     evaluations: int
     success: bool
     message: str
     notes: tuple[str, ...] = field(default=())
-    curve: dict[str, Any] = field(default_factory=dict)  # the fitted parameters as make_model takes them
+    curve: dict[str, Any] = field(default_factory=dict)  # the fitted friction parameters as make_model takes them
     start: dict[str, Any] = field(default_factory=dict)  # the starting values, likewise
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)  # per parameter (+-inf: none)
+    scales: dict[str, str] = field(default_factory=dict)  # per parameter: log, -log or linear
+    start_cost: float = math.nan  # soft-L1 cost at the start
 
     def worst(self) -> pd.DataFrame:
         """Per quantity and system, the cell with the largest |difference|."""
@@ -85,6 +176,225 @@ def soft_l1_cost(residuals: np.ndarray) -> float:
     return float(np.sum(np.sqrt(1.0 + residuals**2) - 1.0))
 
 
+# ----------------------------------------------------------------------------- the spec's keys
+
+@dataclass(frozen=True)
+class Key:
+    """A key of the spec document, found by walking the schema's models.
+
+    ``numeric``: a number field (its annotation holds ``float``: ``Sweepable``, ``float``, ...),
+    what can be fitted. ``section``: a mapping of keys (a sub-model). ``absent``: the section,
+    not given in the spec, that the key lies under (``plant.friction`` without a friction model).
+    """
+
+    path: str
+    value: Any
+    numeric: bool
+    section: bool
+    absent: str | None = None
+
+
+def _members(annotation: Any) -> list[Any]:
+    """The types an annotation allows (unions and Annotated unwrapped)."""
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _members(get_args(annotation)[0])
+    if origin in (Union, types.UnionType):
+        return [m for a in get_args(annotation) for m in _members(a)]
+    return [annotation]
+
+
+def spec_keys(doc: Spec) -> dict[str, Key]:
+    """Every key of a validated spec document by dotted path, with its value, from the models.
+
+    A present sub-model (``plant.friction: {model: stribeck}``) is walked through its own
+    class; an absent one through every class it may be, its keys marked ``absent``.
+    """
+    keys: dict[str, Key] = {}
+
+    def walk(model: type[BaseModel], value: BaseModel | None, prefix: str, absent: str | None) -> None:
+        for name, info in model.model_fields.items():
+            path = f"{prefix}{name}"
+            members = _members(info.annotation)
+            numeric = float in members
+            subs = [] if numeric else [m for m in members if isinstance(m, type) and issubclass(m, BaseModel)]
+            current = getattr(value, name) if value is not None else None
+            keys.setdefault(path, Key(path, current, numeric, bool(subs), absent))
+            if isinstance(current, BaseModel):
+                walk(type(current), current, f"{path}.", absent)
+            else:
+                for sub in subs:
+                    walk(sub, None, f"{path}.", absent or path)
+
+    walk(Spec, doc, "", None)
+    return keys
+
+
+def _document(spec: Experiment) -> dict[str, Any]:
+    """The spec's document as the fit rewrites it: without outputs (nothing to compare or write
+    per evaluation), a friction table's file replaced by its points (so no file is read again)."""
+    raw = copy.deepcopy(spec.raw)
+    raw.pop("outputs", None)
+    fr = (raw.get("plant") or {}).get("friction")
+    if isinstance(fr, dict) and "file" in fr:
+        del fr["file"]
+        fr["v"] = list(spec.values["plant.friction.v"][0])
+        fr["F"] = list(spec.values["plant.friction.F"][0])
+    return raw
+
+
+def _validated(spec: Experiment) -> Spec:
+    return Spec.validate_document(_document(spec))
+
+
+def fittable(spec: Experiment) -> list[str]:
+    """The dotted paths of the spec's numeric keys: what :func:`fit_spec` can fit."""
+    return [k.path for k in spec_keys(_validated(spec)).values() if k.numeric and k.absent is None]
+
+
+def _set(doc: dict[str, Any], path: str, value: Any) -> None:
+    *parents, leaf = path.split(".")
+    node = doc
+    for part in parents:
+        child = node.get(part)
+        if not isinstance(child, dict):
+            child = {}
+            node[part] = child
+        node = child
+    node[leaf] = value
+
+
+def _derived_start(spec: Experiment, path: str) -> tuple[float, str] | None:
+    """The value an empty key takes from elsewhere, and from where (None: no single value)."""
+    point = next(spec.points())
+    section, _, name = path.partition(".")
+    if path == f"plant.friction.{VISCOUS_PARAMETER.get(spec.friction_model)}":
+        return float(point["plant.alpha"]), "plant.alpha"
+    if section == "model" and f"plant.{name}" in point:
+        return float(point[f"plant.{name}"]), f"plant.{name}"
+    if section == "design":
+        d = design_point(spec)
+        resolved = {"tsv": d["tsv"], "tso": d["tso"], "tsv_ratio": d["tsv"] / d["ts"], "tso_ratio": d["tso"] / d["tsv"]}
+        if name in resolved:
+            return float(resolved[name]), "the design's resolution"
+    return None
+
+
+def _suggestion(path: str, keys: dict[str, Key]) -> str:
+    numeric = [k.path for k in keys.values() if k.numeric and k.absent is None]
+    close = difflib.get_close_matches(path, numeric, n=1, cutoff=0.6) or \
+        difflib.get_close_matches(path, list(keys), n=1, cutoff=0.6)
+    if close:
+        return f"; did you mean {close[0]}?"
+    return f" (numeric keys: {', '.join(numeric)})"
+
+
+def parse_bounds(text: str) -> dict[str, tuple[float, float]]:
+    """``--bounds`` text, ``PATH=LOW:HIGH[,PATH=LOW:HIGH...]`` (an empty side: unbounded), as a mapping."""
+    out: dict[str, tuple[float, float]] = {}
+    for item in (s.strip() for s in text.split(",")):
+        if not item:
+            continue
+        path, eq, rng = item.partition("=")
+        low_text, colon, high_text = rng.partition(":")
+        path = path.strip()
+        if not eq or not colon or not path:
+            raise ConfigError(f"--bounds: {item!r} must be PATH=LOW:HIGH, e.g. plant.friction.Fs=0.1:1")
+        sides = []
+        for side, default in ((low_text.strip(), -math.inf), (high_text.strip(), math.inf)):
+            try:
+                x = float(side) if side else default
+            except ValueError:
+                x = math.nan
+            if math.isnan(x):
+                raise ConfigError(f"--bounds: {item!r}: {side!r} is not a number")
+            sides.append(x)
+        low, high = sides
+        if not low < high:
+            raise ConfigError(f"--bounds: {item!r}: the low bound {low:g} must be smaller than the high bound {high:g}")
+        if path in out:
+            raise ConfigError(f"--bounds: {path!r} is given twice")
+        out[path] = (low, high)
+    if not out:
+        raise ConfigError("--bounds: no bound given")
+    return out
+
+
+def spec_parameters(spec: Experiment, paths: Sequence[str],
+                    bounds: Mapping[str, tuple[float, float]] | None = None) -> tuple[list[Parameter], list[str]]:
+    """The :class:`Parameter` of each dotted path, with its start and bounds, and notes on the starts.
+
+    Every path must be a numeric key of the spec with a single value; the start is that value
+    (an empty key: the value it takes from elsewhere, e.g. ``model.beta`` from ``plant.beta``).
+    ``bounds`` (path -> (low, high)) must hold the start; a path without bounds gets
+    ``[x0/10, 10 x0]`` (``[10 x0, x0/10]`` for x0 < 0); a start of 0 needs bounds.
+    Raises :class:`ConfigError` with one line naming the path or option.
+    """
+    if not paths:
+        raise ConfigError("--params: no parameter given")
+    dup = next((p for i, p in enumerate(paths) if p in paths[:i]), None)
+    if dup is not None:
+        raise ConfigError(f"--params: {dup!r} is given twice")
+    keys = spec_keys(_validated(spec))
+    notes: list[str] = []
+    parameters: list[Parameter] = []
+    bounds = dict(bounds or {})
+    extra = [p for p in bounds if p not in paths]
+    if extra:
+        raise ConfigError(f"--bounds: {extra[0]!r} is not among --params ({', '.join(paths)})")
+    for path in paths:
+        key = keys.get(path)
+        if key is None:
+            raise ConfigError(f"--params: {path!r} is not a key of the spec{_suggestion(path, keys)}")
+        if key.section:
+            inner = [k.path for k in keys.values() if k.path.startswith(f"{path}.") and k.numeric]
+            raise ConfigError(f"--params: {path} is a section, not a number; name one of its keys, e.g. "
+                              f"{', '.join(inner[:3]) or path + '.<key>'}")
+        if key.absent is not None:
+            raise ConfigError(f"--params: {path}: the spec has no {key.absent}; give it (with a starting value "
+                              f"for {path.rsplit('.', 1)[-1]}) to fit {path}")
+        if not key.numeric:
+            if isinstance(key.value, int) and not isinstance(key.value, bool):
+                raise ConfigError(f"--params: {path} is a whole number ({key.value}), which a fit cannot vary "
+                                  "continuously; only numeric keys can be fitted")
+            hint = " (fit-friction --params F fits a friction table's forces)" if path == "plant.friction.F" else ""
+            raise ConfigError(f"--params: {path} is {show(key.value)}, not a number; only numeric keys can be "
+                              f"fitted{hint}")
+        value = key.value
+        if isinstance(value, DISTRIBUTION_TYPES):
+            raise ConfigError(f"{path}: drawn from a {value.distribution} distribution in the spec; a fitted "
+                              "parameter needs a single value, its start")
+        if isinstance(value, list):
+            if len(value) > 1:
+                raise ConfigError(f"{path}: swept in the spec ({', '.join(f'{v:g}' for v in value)}); a fitted "
+                                  "parameter needs a single value, its start")
+            value = value[0]
+        if value is None:
+            derived = _derived_start(spec, path)
+            if derived is None:
+                raise ConfigError(f"{path}: empty in the spec, so the fit has no start; give it a starting value "
+                                  "in the spec")
+            value, source = derived
+            notes.append(f"{path}: empty in the spec; the fit starts from {value:.6g} (from {source})")
+        x0 = float(value)
+        if path in bounds:
+            low, high = bounds[path]
+            if not low <= x0 <= high:
+                raise ConfigError(f"--bounds: {path}={low:g}:{high:g} does not hold the start {x0:g} (the spec's "
+                                  f"{path})")
+        elif x0 > 0:
+            low, high = x0 / DEFAULT_RANGE, x0 * DEFAULT_RANGE
+        elif x0 < 0:
+            low, high = x0 * DEFAULT_RANGE, x0 / DEFAULT_RANGE
+        else:
+            raise ConfigError(f"{path}: starts at 0, so it has no default bounds (x0/{DEFAULT_RANGE:g} to "
+                              f"{DEFAULT_RANGE:g} x0); give them with --bounds {path}=LOW:HIGH")
+        parameters.append(Parameter(path, x0, low, high))
+    return parameters, notes
+
+
+# ----------------------------------------------------------------------------- the friction curve's parameters
+
 def _sign_of(spec: Experiment, base: dict[str, Any]) -> str | None:
     if "sign" not in PARAMETERS[spec.friction_model]:
         return None
@@ -93,7 +403,7 @@ def _sign_of(spec: Experiment, base: dict[str, Any]) -> str | None:
 
 
 def fit_parameters(spec: Experiment, params: Sequence[str] | None = None) -> list[str]:
-    """The parameters to fit: those asked for, or every numeric parameter of the model.
+    """The friction parameters to fit: those asked for, or every numeric parameter of the model.
 
     The sign's crossing width (``v_eps`` for tanh, ``dv`` for sat), the shape exponent ``delta``
     and a table's ``F`` are fitted only when asked for.
@@ -126,6 +436,46 @@ def fit_parameters(spec: Experiment, params: Sequence[str] | None = None) -> lis
     return list(params)
 
 
+def _is_odd(v: Sequence[float], f: Sequence[float]) -> bool:
+    """Whether a table's grid is symmetric about 0 and its forces odd (to within 1e-12)."""
+    n = len(v)
+    tol = 1e-12 * max(max(abs(x) for x in v), max(abs(x) for x in f), 1e-300)
+    return all(abs(v[i] + v[n - 1 - i]) <= tol and abs(f[i] + f[n - 1 - i]) <= tol for i in range(n))
+
+
+def _friction_parameters(spec: Experiment, names: Sequence[str]) -> tuple[list[Parameter], list[str]]:
+    """fit-friction's parameters: unbounded, log scale (a zero start moved to ZERO_START); a table's forces."""
+    point = next(spec.points())
+    base = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
+    default = make_model(spec.friction_model, base, "plant.friction")
+    notes: list[str] = []
+    parameters: list[Parameter] = []
+    for n in names:
+        v = getattr(default, n)
+        if n == "F" and isinstance(default, Table):
+            forces = [float(x) for x in v]
+            unit = max((abs(x) for x in forces), default=0.0) or 1.0
+            odd = _is_odd(default.v, forces)
+            if odd:
+                notes.append(f"plant.friction.F: the table is odd (F(-v) = -F(v) on a symmetric grid), so only "
+                             f"its {sum(x > 0 for x in default.v)} forces at v > 0 are fitted "
+                             f"and the curve stays odd")
+            for i, fi in enumerate(forces):
+                if not odd or default.v[i] > 0:
+                    parameters.append(Parameter(f"plant.friction.F[{i}]", fi, index=i,
+                                                mirror=len(forces) - 1 - i if odd else -1, unit=unit))
+            continue
+        start = float(point["plant.alpha"] if v is None else v)
+        if start <= 0:
+            notes.append(f"plant.friction.{n}: starting from {ZERO_START:g} instead of {start:g} "
+                         f"(the fit works on the logarithm of a positive value)")
+            start = ZERO_START
+        parameters.append(Parameter(f"plant.friction.{n}", start, low=0.0))
+    return parameters, notes
+
+
+# ----------------------------------------------------------------------------- the fit
+
 def _simulate_batches(batches: Sequence[list[Run] | None], values: Callable[[Sequence[Any]], np.ndarray],
                       n: int) -> list[np.ndarray]:
     """The cell values of each batch of runs, in one simulation; NaN for a batch that cannot run.
@@ -154,14 +504,8 @@ def _simulate_batches(batches: Sequence[list[Run] | None], values: Callable[[Seq
     return out
 
 
-def _is_odd(v: Sequence[float], f: Sequence[float]) -> bool:
-    """Whether a table's grid is symmetric about 0 and its forces odd (to within 1e-12)."""
-    n = len(v)
-    tol = 1e-12 * max(max(abs(x) for x in v), max(abs(x) for x in f), 1e-300)
-    return all(abs(v[i] + v[n - 1 - i]) <= tol and abs(f[i] + f[n - 1 - i]) <= tol for i in range(n))
-
-
-def _targets(spec: Experiment, table: pd.DataFrame, min_f: float) -> list[tuple[str, str, float, float]]:
+def _targets(spec: Experiment, table: pd.DataFrame, min_f: float,
+             what: str = "--against") -> list[tuple[str, str, float, float]]:
     cells = []
     for system in spec.systems:
         col = system.replace("-", "_")
@@ -175,117 +519,208 @@ def _targets(spec: Experiment, table: pd.DataFrame, min_f: float) -> list[tuple[
                 if any(math.isclose(f, g) for g in spec.freqs) and np.isfinite(v):
                     cells.append((qty, system, float(f), float(v)))
     if not cells:
-        raise ConfigError("--against: the table has no F_<system> / P_<system>_mm cell at the spec's systems "
+        raise ConfigError(f"{what}: the table has no F_<system> / P_<system>_mm cell at the spec's systems "
                           "and frequencies" + (f" with F >= --min-f ({min_f:g})" if min_f > 0 else ""))
     return cells
 
 
-def fit_friction(spec: Experiment, table: pd.DataFrame, params: Sequence[str] | None = None,
-                 f_scale: float = 0.01, p_scale: float = 0.2, f_rel: float = 0.2, min_f: float = 0.0,
-                 max_evals: int = 60, f_max: float = 1.0,
-                 progress: Callable[[int, float], None] | None = None) -> FitResult:
-    """Fit the spec's friction parameters so that the simulated F and P match ``table``."""
-    if spec.varied:
-        raise ConfigError(f"{spec.varied[0]}: fit-friction needs a spec without swept parameters")
-    names = fit_parameters(spec, params)
-    point = next(spec.points())
-    base = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
-    default = make_model(spec.friction_model, base, "plant.friction")
-    notes: list[str] = []
-    odd = False
-    # the fitted coordinates: (label, parameter, index in a table or -1, log scale?, unit)
-    coords: list[tuple[str, str, int, bool, float]] = []
-    initial: dict[str, float] = {}
-    for n in names:
-        v = getattr(default, n)
-        if n == "F" and isinstance(default, Table):
-            forces = [float(x) for x in v]
-            unit = max((abs(x) for x in forces), default=0.0) or 1.0
-            odd = _is_odd(default.v, forces)
-            if odd:
-                notes.append(f"plant.friction.F: the table is odd (F(-v) = -F(v) on a symmetric grid), so only "
-                             f"its {sum(x > 0 for x in default.v)} forces at v > 0 are fitted "
-                             f"and the curve stays odd")
-            for i, fi in enumerate(forces):
-                if not odd or default.v[i] > 0:
-                    coords.append((f"F[{i}]", "F", i, False, unit))
-                    initial[f"F[{i}]"] = fi
-            continue
-        start = float(point["plant.alpha"] if v is None else v)
-        if start <= 0:
-            notes.append(f"plant.friction.{n}: starting from {ZERO_START:g} instead of {start:g} "
-                         f"(the fit works on the logarithm of a positive value)")
-            start = ZERO_START
-        coords.append((n, n, -1, True, 1.0))
-        initial[n] = start
-    template = build_runs(spec)
-    cells = _targets(spec, table, min_f)
-    index = {(r.system, r.freq): i for i, r in enumerate(template)}
+@dataclass(frozen=True)
+class _Outcome:
+    values: list[float]  # the fitted value of each parameter
+    forces: tuple[float, ...]  # a friction table's forces at the end (() without a table force)
+    start_forces: tuple[float, ...]
+    cells: pd.DataFrame
+    cost: float
+    start_cost: float
+    evaluations: int
+    success: bool
+    message: str
+    dead: list[str]  # parameters that change no cell at the start
+    at_bound: list[tuple[str, str, float]]  # (path, lower/upper, bound)
+
+
+def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter], f_scale: float, p_scale: float,
+         f_rel: float, min_f: float, max_evals: int, f_max: float,
+         progress: Callable[[int, float], None] | None, what: str) -> _Outcome:
+    """Least squares over ``parameters``: each evaluation resolves the spec with their values."""
+    doc = _document(spec)
+    table_forces: tuple[float, ...] = ()
+    if any(p.index >= 0 for p in parameters):
+        table_forces = tuple(float(x) for x in spec.values["plant.friction.F"][0])
+
+    def forces_at(values: Sequence[float]) -> tuple[float, ...]:
+        forces = list(table_forces)
+        for p, v in zip(parameters, values, strict=True):
+            if p.index >= 0:
+                forces[p.index] = float(v)
+                if p.mirror >= 0:
+                    forces[p.mirror] = -float(v)
+        return tuple(forces)
+
+    def runs_at(values: Sequence[float]) -> list[Run] | ConfigError | DesignError:
+        d = copy.deepcopy(doc)
+        for p, v in zip(parameters, values, strict=True):
+            if p.index < 0:
+                _set(d, p.path, float(v))
+        if table_forces:
+            _set(d, "plant.friction.F", list(forces_at(values)))
+        try:
+            return build_runs(parse_spec(d, name=spec.name, path=spec.path, force=True))
+        except (ConfigError, DesignError) as exc:
+            return exc
+
+    cells = _targets(spec, table, min_f, what)
     target = np.array([c[3] for c in cells])
     scale = np.array([min(f_scale + f_rel * (100.0 - c[3]), f_max) if c[0] == "F" else p_scale for c in cells])
-
-    def curve_for(x: np.ndarray) -> dict[str, Any]:
-        kw: dict[str, Any] = dict(base)
-        forces = list(kw.get("F", ()))
-        for (_, n, i, log, unit), xi in zip(coords, x, strict=True):
-            if i >= 0:
-                forces[i] = float(xi * unit)
-                if odd:
-                    forces[len(forces) - 1 - i] = -forces[i]
-            else:
-                kw[n] = float(math.exp(xi)) if log else float(xi * unit)
-        if "F" in names:
-            kw["F"] = tuple(forces)
-        return kw
-
-    def runs_for(x: np.ndarray) -> list[Run] | None:
-        try:
-            model = make_model(spec.friction_model, curve_for(x), "plant.friction")
-        except ConfigError:
-            return None
-        return [replace(r, friction=model) for r in template]
+    start = [p.start for p in parameters]
+    start_runs = runs_at(start)
+    if not isinstance(start_runs, list):
+        raise start_runs  # the start itself is not a valid spec: say why
+    index = {(r.system, r.freq): i for i, r in enumerate(start_runs)}
+    at_freq = {c[2]: next(g for g in spec.freqs if math.isclose(g, c[2])) for c in cells}
 
     def values(results: Sequence[Any]) -> np.ndarray:
-        out = []
-        for qty, system, f, _ in cells:
-            res = results[index[(system, next(g for g in spec.freqs if math.isclose(g, f)))]]
-            out.append(res.F if qty == "F" else res.P_mm)
-        return np.array(out)
+        return np.array([(lambda r: r.F if qty == "F" else r.P_mm)(results[index[(system, at_freq[f])]])
+                         for qty, system, f, _ in cells])
 
+    start_ours = values(simulate(start_runs))  # a start that cannot run (too stiff for the step, say) says why, first
+
+    def value_of(x: np.ndarray) -> list[float]:
+        return [p.from_x(float(xi)) for p, xi in zip(parameters, x, strict=True)]
+
+    lb = np.array([p.x_bounds()[0] for p in parameters])
+    ub = np.array([p.x_bounds()[1] for p in parameters])
     evals = [0]
+    dead: list[str] = []
     cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     def both(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         key = x.tobytes()
         if key in cache:
             return cache[key]
-        xs = [x] + [x + FD_STEP * np.eye(len(x))[i] for i in range(len(x))]
-        batches = [runs_for(xi) for xi in xs]
+        steps = np.where(x + FD_STEP <= ub, FD_STEP, -FD_STEP)  # backward at an upper bound
+        xs = [x] + [x + steps[i] * np.eye(len(x))[i] for i in range(len(x))]
+        batches = []
+        for xi in xs:
+            runs = runs_at(value_of(xi))
+            batches.append(runs if isinstance(runs, list) else None)
         vals = _simulate_batches(batches, values, len(cells))
         r0 = (vals[0] - target) / scale
         if not np.all(np.isfinite(r0)):
             r0 = np.full(len(cells), 1e3)
-        jac = np.column_stack([((v - target) / scale - r0) / FD_STEP if np.all(np.isfinite(v)) else
-                               np.zeros(len(cells)) for v in vals[1:]])
+        jac = np.column_stack([((v - target) / scale - r0) / s if np.all(np.isfinite(v)) else
+                               np.zeros(len(cells)) for v, s in zip(vals[1:], steps, strict=True)])
         evals[0] += 1
+        if evals[0] == 1:  # a parameter that moves no cell (beyond round-off) cannot be fitted from the table
+            dead.extend(p.path for p, v in zip(parameters, vals[1:], strict=True)
+                        if np.all(np.isfinite(v)) and np.allclose(v, vals[0], rtol=NO_EFFECT, atol=0.0))
         if progress is not None:
             progress(evals[0], soft_l1_cost(r0))
         cache.clear()
         cache[key] = (r0, jac)
         return r0, jac
 
-    x0 = np.array([math.log(initial[c[0]]) if c[3] else initial[c[0]] / c[4] for c in coords])
-    simulate(runs_for(x0) or [])  # a start that cannot run (too stiff for the step, say) says why, first
+    x0 = np.array([p.to_x(p.start) for p in parameters])
     sol = optimize.least_squares(lambda x: both(x)[0], x0, jac=lambda x: both(x)[1], loss="soft_l1",
-                                 method="trf", max_nfev=max_evals, x_scale=1.0)
-    curve, first = curve_for(sol.x), curve_for(x0)
-    fitted = {c[0]: (float(curve[c[1]][c[2]]) if c[2] >= 0 else float(curve[c[1]])) for c in coords}
-    final_runs = runs_for(sol.x)
-    assert final_runs is not None
+                                 method="trf", max_nfev=max_evals, x_scale=1.0, bounds=(lb, ub))
+    fitted = value_of(sol.x)
+    final_runs = runs_at(fitted)
+    if not isinstance(final_runs, list):  # pragma: no cover - the optimizer keeps to evaluated, valid points
+        raise final_runs
     ours = values(simulate(final_runs))
     frame = pd.DataFrame({"quantity": [c[0] for c in cells], "system": [c[1] for c in cells],
-                          "freq_hz": [c[2] for c in cells], "ours": ours, "target": target,
+                          "freq_hz": [c[2] for c in cells], "start": start_ours, "ours": ours, "target": target,
                           "difference": ours - target, "weight_scale": scale})
-    cost = soft_l1_cost((ours - target) / scale)
-    return FitResult(fitted, initial, frame, cost, evals[0], bool(sol.success), str(sol.message), tuple(notes),
-                     {k: curve[k] for k in names}, {k: first[k] for k in names})
+    at_bound = []
+    for p, xi, lo, hi in zip(parameters, sol.x, lb, ub, strict=True):
+        for side, b in (("lower", lo), ("upper", hi)):
+            if math.isfinite(b) and abs(xi - b) <= AT_BOUND * max(1.0, abs(b)):
+                at_bound.append((p.path, side, p.from_x(float(b))))
+    return _Outcome(fitted, forces_at(fitted) if table_forces else (), table_forces, frame,
+                    soft_l1_cost((ours - target) / scale), soft_l1_cost((start_ours - target) / scale), evals[0],
+                    bool(sol.success), str(sol.message), dead, at_bound)
+
+
+def _bounds_of(parameters: Sequence[Parameter], label: Callable[[str], str]) -> dict[str, tuple[float, float]]:
+    return {label(p.path): (p.low, p.high) for p in parameters}
+
+
+def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
+             bounds: Mapping[str, tuple[float, float]] | None = None, f_scale: float = 0.01, p_scale: float = 0.2,
+             f_rel: float = 0.2, min_f: float = 0.0, max_evals: int = 60, f_max: float = 1.0,
+             progress: Callable[[int, float], None] | None = None, what: str = "--compare") -> FitResult:
+    """Fit numeric keys of the spec, by dotted path, so that the simulated F and P match ``table``.
+
+    Parameters
+    ----------
+    spec : a resolved spec without swept or drawn values.
+    table : the table to match (the paper's layout; see the module docstring).
+    params : dotted paths of numeric keys (:func:`fittable`), e.g. ``plant.friction.Fs``, ``model.beta``.
+    bounds : path -> (low, high) in the parameter's units; default ``[x0/10, 10 x0]``.
+    f_scale, p_scale, f_rel, min_f, f_max : the residuals' weights and the cells used.
+    max_evals : most least-squares iterations (each one batched simulation).
+    progress : called with (iteration, cost) after each.
+    what : how messages name the table (``--compare`` or ``outputs.compare``).
+
+    Returns
+    -------
+    FitResult
+        ``params`` and ``initial`` by path; ``curve`` / ``start`` the fitted friction parameters
+        by short name (empty when none is fitted); ``notes`` on the starts, on parameters that
+        change no cell and on those that end at a bound.
+    """
+    parameters, notes = spec_parameters(spec, list(params), bounds)
+    others = [k for k in spec.varied if k != "sample"]
+    if others:
+        raise ConfigError(f"{others[0]}: fit needs a spec without swept parameters; give it a single value")
+    if "plant.alpha" in params:
+        own = VISCOUS_PARAMETER.get(spec.friction_model)
+        point = next(spec.points())
+        if own is not None and own != "alpha":
+            viscous = getattr(make_model(spec.friction_model, {k.split(".")[-1]: v for k, v in point.items()
+                                                               if k.startswith("plant.friction.")},
+                                         "plant.friction"), own)
+            if viscous is not None:
+                notes.append(f"plant.alpha: under friction model {spec.friction_model!r} the plant's viscous term "
+                             f"is plant.friction.{own} ({viscous:g}), so plant.alpha changes the plant only where "
+                             "the design model follows it")
+    out = _fit(spec, table, parameters, f_scale, p_scale, f_rel, min_f, max_evals, f_max, progress, what)
+    notes += [f"{p}: changes no cell of the table at the start, so the table cannot fit it" for p in out.dead]
+    notes += [f"{p}: ended at its {side} bound {b:.6g}; widen --bounds if the optimum may lie beyond"
+              for p, side, b in out.at_bound]
+    fitted = {p.path: v for p, v in zip(parameters, out.values, strict=True)}
+    friction = {p.path.removeprefix("plant.friction."): (v, p.start) for p, v in zip(parameters, out.values,
+                                                                                      strict=True)
+                if p.path.startswith("plant.friction.")}
+    return FitResult(fitted, {p.path: p.start for p in parameters}, out.cells, out.cost, out.evaluations,
+                     out.success, out.message, tuple(notes), {k: v[0] for k, v in friction.items()},
+                     {k: v[1] for k, v in friction.items()}, _bounds_of(parameters, lambda s: s),
+                     {p.path: p.scale for p in parameters}, out.start_cost)
+
+
+def fit_friction(spec: Experiment, table: pd.DataFrame, params: Sequence[str] | None = None,
+                 f_scale: float = 0.01, p_scale: float = 0.2, f_rel: float = 0.2, min_f: float = 0.0,
+                 max_evals: int = 60, f_max: float = 1.0,
+                 progress: Callable[[int, float], None] | None = None) -> FitResult:
+    """Fit the spec's friction parameters (short names: ``Fs``, ``F`` for a table's forces) so that
+    the simulated F and P match ``table``: :func:`fit_spec`'s fit, unbounded, on log scales."""
+    if spec.varied:
+        raise ConfigError(f"{spec.varied[0]}: fit-friction needs a spec without swept parameters")
+    names = fit_parameters(spec, params)
+    parameters, notes = _friction_parameters(spec, names)
+    out = _fit(spec, table, parameters, f_scale, p_scale, f_rel, min_f, max_evals, f_max, progress, "--against")
+
+    def label(path: str) -> str:
+        return path.removeprefix("plant.friction.")
+
+    fitted = {label(p.path): v for p, v in zip(parameters, out.values, strict=True)}
+    curve: dict[str, Any] = {}
+    first: dict[str, Any] = {}
+    for n in names:
+        if n == "F":
+            curve["F"], first["F"] = out.forces, out.start_forces
+        else:
+            curve[n], first[n] = fitted[n], next(p.start for p in parameters if label(p.path) == n)
+    return FitResult(fitted, {label(p.path): p.start for p in parameters}, out.cells, out.cost, out.evaluations,
+                     out.success, out.message, tuple(notes), curve, first, _bounds_of(parameters, label),
+                     {label(p.path): p.scale for p in parameters}, out.start_cost)

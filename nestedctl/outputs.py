@@ -559,3 +559,44 @@ def plot_friction(curves: Sequence[tuple[str, np.ndarray, np.ndarray]], path: Pa
     ax.axhline(0, color="k", lw=0.5)
     ax.axvline(0, color="k", lw=0.5)
     _finish(fig, ax, "Velocity (m/s)", "Force (N)", title, path, legend=len(curves) > 1)
+
+
+def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
+    """A fit's cells against frequency, one colour per system: the table (crosses), the start
+    (dotted) and the fit (solid). F as its shortfall 100 - F on a log axis (so 99.9 and 57 %
+    are both readable), P in mm."""
+    from matplotlib.lines import Line2D
+
+    plt = _pyplot()
+    quantities = [q for q in ("F", "P_mm") if q in set(cells["quantity"])]
+    systems = list(dict.fromkeys(cells["system"]))
+    colour = {s: f"C{i % 10}" for i, s in enumerate(systems)}
+    fig, axes = plt.subplots(1, len(quantities), figsize=(5.4 * len(quantities) + 0.4, 4.6), squeeze=False)
+    for ax, q in zip(axes[0], quantities, strict=True):
+        sub = cells[cells["quantity"] == q]
+
+        def shown(column: pd.Series, q: str = q) -> np.ndarray:
+            y = column.to_numpy(dtype=float)
+            return np.maximum(100.0 - y, 1e-3) if q == "F" else y
+
+        for s in systems:
+            c = sub[sub["system"] == s].sort_values("freq_hz")
+            if c.empty:
+                continue
+            ax.plot(c["freq_hz"], shown(c["start"]), ":", color=colour[s], lw=1.3)
+            ax.plot(c["freq_hz"], shown(c["ours"]), "o-", color=colour[s], lw=1.4, ms=4, label=s)
+            ax.plot(c["freq_hz"], shown(c["target"]), "x", color=colour[s], ms=8, mew=1.6)
+        if q == "F":
+            ax.set_yscale("log")
+        ax.set_xlabel("Reference frequency (Hz)")
+        ax.set_ylabel("Shortfall 100 - F (%), log scale" if q == "F" else "Peak error P (mm)")
+        ax.grid(True, lw=0.3, which="both" if q == "F" else "major")
+    axes[0][0].legend(fontsize=8, loc="best")  # the systems' colours, the same in every panel
+    key = [Line2D([], [], color="k", ls="", marker="x", ms=7, mew=1.5, label="table"),
+           Line2D([], [], color="k", ls=":", lw=1.3, label="start"),
+           Line2D([], [], color="k", ls="-", marker="o", ms=4, lw=1.4, label="fitted")]
+    fig.legend(handles=key, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

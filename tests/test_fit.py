@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -171,3 +172,221 @@ def test_a_start_that_cannot_run_is_refused_before_fitting(tmp_path: Path) -> No
     assert len(err.strip().splitlines()) == 1 and "evaluation" not in err
     assert err.startswith("error: run 0 (standard, f = 0.5 Hz): step 0.001 s is too large for this model")
     assert not (tmp_path / "o").exists()
+
+
+# --- nestedctl fit: any numeric key of the spec, by its dotted path ------------------------------
+
+GENERAL = """
+plant: {alpha: %s, friction: {model: stribeck, Fc: 0.1, Fs: %s, vs: 0.15, sigma: null, delta: 2.0}}
+model: {alpha: 1.3}
+reference: {freqs: [0.5, 1.0]}
+systems: [standard, nested-measured]
+"""
+#: How close a fit must come to the parameters that made its target table (the starts are 30-40 % off).
+RECOVERED = 2e-3
+
+
+def _target_of(tmp_path: Path, text: str) -> Path:
+    truth = parse_spec(__import__("yaml").safe_load(text))
+    paper_layout(results_frame(simulate(build_runs(truth)))).to_csv(tmp_path / "target.csv", index=False)
+    return tmp_path / "target.csv"
+
+
+def test_fit_recovers_a_friction_level_and_the_plants_viscous_coefficient(tmp_path: Path) -> None:
+    # the target is our own simulation with Fs = 0.5 and plant.alpha = 1.5 (the design model keeps
+    # alpha 1.3, so plant.alpha is a model mismatch the cells show); the fit starts from 0.3 and 1.0
+    target = _target_of(tmp_path, GENERAL % (1.5, 0.5))
+    (tmp_path / "start.yaml").write_text(GENERAL % (1.0, 0.3))
+    out = tmp_path / "fit"
+    code, stdout, err = run_cli("fit", str(tmp_path / "start.yaml"), "--params", "plant.friction.Fs,plant.alpha",
+                                "--compare", str(target), "--out", str(out))
+    assert code == 0, err
+    assert err.startswith("evaluation 1: cost ")
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["fitted"]["plant.friction.Fs"] == pytest.approx(0.5, rel=RECOVERED)
+    assert fit["fitted"]["plant.alpha"] == pytest.approx(1.5, rel=RECOVERED)
+    assert fit["initial"] == {"plant.friction.Fs": 0.3, "plant.alpha": 1.0}
+    assert fit["bounds"] == {"plant.friction.Fs": [pytest.approx(0.03), pytest.approx(3.0)],
+                             "plant.alpha": [pytest.approx(0.1), pytest.approx(10.0)]}
+    assert fit["cost"] < 1e-4 * fit["start_cost"]
+    res = pd.read_csv(out / "residuals.csv")
+    assert list(res.columns) == ["quantity", "system", "freq_hz", "start", "ours", "target", "difference",
+                                 "weight_scale"]
+    assert len(res) == 6 and res["difference"].abs().max() < 0.01
+    assert (res["start"] - res["target"]).abs().max() > 1.0  # the start was far off
+    assert {"fit.json", "residuals.csv", "fit.png", "friction.png"} <= {p.name for p in out.iterdir()}
+    assert stdout.startswith("fitted: plant.friction.Fs = 0.5")
+    assert "as a spec: {plant: {friction: {Fs: 0.5" in stdout
+
+
+def test_fit_of_a_design_parameter_redesigns_the_controllers(tmp_path: Path) -> None:
+    # model.beta only changes the design; the target was designed with 1.1 (the plant's beta is 1.3)
+    target = _target_of(tmp_path, GENERAL.replace("model: {alpha: 1.3}", "model: {beta: 1.1}") % (1.3, 0.5))
+    (tmp_path / "start.yaml").write_text(GENERAL.replace("model: {alpha: 1.3}\n", "") % (1.3, 0.5))
+    out = tmp_path / "fit"
+    code, _, err = run_cli("fit", str(tmp_path / "start.yaml"), "--params", "model.beta", "--compare", str(target),
+                           "--out", str(out), "-q")
+    assert code == 0, err
+    assert "note: model.beta: empty in the spec; the fit starts from 1.3 (from plant.beta)" in err
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["initial"] == {"model.beta": 1.3}
+    assert fit["fitted"]["model.beta"] == pytest.approx(1.1, rel=RECOVERED)
+
+
+def test_a_parameter_that_changes_no_cell_is_said_so(tmp_path: Path) -> None:
+    # with the design model following the plant, pole placement cancels plant.alpha from F and P
+    (tmp_path / "s.yaml").write_text(GENERAL.replace("model: {alpha: 1.3}\n", "") % (1.3, 0.5))
+    code, _, err = run_cli("fit", str(tmp_path / "s.yaml"), "--params", "plant.friction.Fs,plant.alpha",
+                           "--compare", "table2", "--max-evals", "1", "--out", str(tmp_path / "o"))
+    assert code == 0, err
+    assert "note: plant.alpha: changes no cell of the table at the start, so the table cannot fit it" in err
+    assert "plant.friction.Fs: changes no cell" not in err
+
+
+def test_a_fit_stays_within_its_bounds_and_says_when_it_ends_at_one(tmp_path: Path) -> None:
+    target = _target_of(tmp_path, GENERAL % (1.3, 0.55))
+    (tmp_path / "s.yaml").write_text(GENERAL % (1.3, 0.4))
+    out = tmp_path / "fit"
+    code, stdout, err = run_cli("fit", str(tmp_path / "s.yaml"), "--params", "plant.friction.Fs", "--compare",
+                                str(target), "--bounds", "plant.friction.Fs=0.3:0.45", "--out", str(out))
+    assert code == 0, err
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["bounds"] == {"plant.friction.Fs": [0.3, 0.45]}
+    assert fit["fitted"]["plant.friction.Fs"] == pytest.approx(0.45, rel=1e-5)
+    assert "note: plant.friction.Fs: ended at its upper bound 0.45; widen --bounds if the optimum may lie beyond" \
+        in err
+    assert "bounds: plant.friction.Fs 0.3..0.45" in stdout
+
+
+def test_the_spec_compare_table_is_the_default(tmp_path: Path) -> None:
+    target = _target_of(tmp_path, GENERAL % (1.3, 0.5))
+    (tmp_path / "s.yaml").write_text(GENERAL % (1.3, 0.5) + "outputs: {compare: target.csv}\n")
+    code, _, err = run_cli("fit", str(tmp_path / "s.yaml"), "--params", "plant.friction.Fs", "--max-evals", "1",
+                           "--out", str(tmp_path / "o"), "-q")
+    assert code == 0, err
+    fit = json.loads((tmp_path / "o" / "fit.json").read_text())
+    assert fit["compare"] == "target.csv" and target.exists()
+    assert fit["cost"] < 1e-5  # the start is the truth; the table holds its cells rounded to 4 decimals
+
+
+def test_every_number_key_of_the_schema_is_fittable_and_nothing_else() -> None:
+    from nestedctl.fit import fittable
+    from nestedctl.schema import Spec
+
+    spec = parse_spec(__import__("yaml").safe_load(GENERAL % (1.3, 0.5)))
+    paths = fittable(spec)
+    doc = Spec.validate_document(__import__("yaml").safe_load(GENERAL % (1.3, 0.5)))
+    assert set(doc.sweepables()) <= set(paths)  # every sweepable key (another walk over the same models)
+    assert {"plant.friction.v_eps", "plant.friction.dv", "design.tso_ratio", "reference.amplitude"} <= set(paths)
+    assert not {"plant.friction.model", "plant.friction.sign", "reference.freqs", "simulation.record_every",
+                "seed", "name", "plant.friction.sigma0"} & set(paths)
+
+
+BAD_FIT_SPEC = GENERAL % (1.3, 0.5)
+
+
+@pytest.mark.parametrize(
+    ("spec", "args", "message"),
+    [
+        (BAD_FIT_SPEC, ["--params", "plant.friction.Fq"],
+         "error: --params: 'plant.friction.Fq' is not a key of the spec; did you mean plant.friction.Fs?"),
+        (BAD_FIT_SPEC, ["--params", "plnt.alpha"],
+         "error: --params: 'plnt.alpha' is not a key of the spec; did you mean plant.alpha?"),
+        (BAD_FIT_SPEC, ["--params", "plant.friction.model"],
+         "error: --params: plant.friction.model is 'stribeck', not a number; only numeric keys can be fitted"),
+        (BAD_FIT_SPEC, ["--params", "reference.freqs"],
+         "error: --params: reference.freqs is [0.5, 1.0], not a number; only numeric keys can be fitted"),
+        (BAD_FIT_SPEC, ["--params", "simulation.record_every"],
+         "error: --params: simulation.record_every is a whole number (10), which a fit cannot vary continuously; "
+         "only numeric keys can be fitted"),
+        (BAD_FIT_SPEC, ["--params", "plant.friction"],
+         "error: --params: plant.friction is a section, not a number; name one of its keys, e.g. "
+         "plant.friction.Fc, plant.friction.Fs, plant.friction.vs"),
+        ("reference: {freqs: [0.5]}\n", ["--params", "plant.friction.Fs"],
+         "error: --params: plant.friction.Fs: the spec has no plant.friction; give it (with a starting value for "
+         "Fs) to fit plant.friction.Fs"),
+        (BAD_FIT_SPEC.replace("Fs: 0.5", "Fs: [0.4, 0.5]"), ["--params", "plant.friction.Fs"],
+         "error: plant.friction.Fs: swept in the spec (0.4, 0.5); a fitted parameter needs a single value, its "
+         "start"),
+        (BAD_FIT_SPEC.replace("Fs: 0.5", "Fs: {distribution: uniform, low: 0.4, high: 0.6}") + "samples: 2\n",
+         ["--params", "plant.friction.Fs"],
+         "error: plant.friction.Fs: drawn from a uniform distribution in the spec; a fitted parameter needs a "
+         "single value, its start"),
+        (BAD_FIT_SPEC + "design: {tsv: [0.2, 0.25]}\n", ["--params", "plant.friction.Fs"],
+         "error: design.tsv: fit needs a spec without swept parameters; give it a single value"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha,plant.alpha"], "error: --params: 'plant.alpha' is given twice"),
+        (BAD_FIT_SPEC, ["--params", " , "], "error: --params: no parameter given"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha", "--bounds", "plant.alpha=2:1"],
+         "error: --bounds: 'plant.alpha=2:1': the low bound 2 must be smaller than the high bound 1"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha", "--bounds", "plant.alpha=a:2"],
+         "error: --bounds: 'plant.alpha=a:2': 'a' is not a number"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha", "--bounds", "plant.alpha"],
+         "error: --bounds: 'plant.alpha' must be PATH=LOW:HIGH, e.g. plant.friction.Fs=0.1:1"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha", "--bounds", "plant.alpha=2:3"],
+         "error: --bounds: plant.alpha=2:3 does not hold the start 1.3 (the spec's plant.alpha)"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha", "--bounds", "model.beta=1:2"],
+         "error: --bounds: 'model.beta' is not among --params (plant.alpha)"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha", "--bounds", "plant.alpha=1:2,plant.alpha=1:3"],
+         "error: --bounds: 'plant.alpha' is given twice"),
+        (BAD_FIT_SPEC.replace("Fc: 0.1", "Fc: 0.0"), ["--params", "plant.friction.Fc"],
+         "error: plant.friction.Fc: starts at 0, so it has no default bounds (x0/10 to 10 x0); give them with "
+         "--bounds plant.friction.Fc=LOW:HIGH"),
+        (BAD_FIT_SPEC, ["--params", "simulation.duration"],
+         "error: simulation.duration: empty in the spec, so the fit has no start; give it a starting value in the "
+         "spec"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha", "--compare", "missing.csv"],
+         "error: --compare: 'missing.csv' is neither table2, table3 nor an existing CSV file"),
+        (BAD_FIT_SPEC, ["--params", "plant.alpha", "--compare", "table2", "--f-scale", "0"],
+         "error: --f-scale: 0 must be > 0"),
+        (BAD_FIT_SPEC.replace("[0.5, 1.0]", "[0.3]"), ["--params", "plant.alpha", "--compare", "table2"],
+         "error: --compare: the table has no F_<system> / P_<system>_mm cell at the spec's systems and "
+         "frequencies"),
+    ],
+    ids=["unknown", "unknown-section", "not-numeric", "list", "whole-number", "section", "absent", "swept",
+         "drawn", "other-swept", "twice", "empty", "low-high", "non-numeric-bound", "bound-form", "start-outside",
+         "bound-not-fitted", "bound-twice", "zero-start", "no-start", "compare-missing", "scale", "no-cells"],
+)
+def test_bad_fit_input_gets_one_line(tmp_path: Path, spec: str, args: list[str], message: str) -> None:
+    (tmp_path / "s.yaml").write_text(spec)
+    base = ["fit", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "o")]
+    if "--compare" not in args:
+        base += ["--compare", "table2"]
+    code, stdout, err = run_cli(*base, *args)
+    assert (code, err.strip()) == (1, message)
+    assert stdout == ""
+    assert not (tmp_path / "o").exists()
+
+
+def test_nothing_to_compare_with_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "s.yaml").write_text(BAD_FIT_SPEC)
+    code, _, err = run_cli("fit", str(tmp_path / "s.yaml"), "--params", "plant.alpha", "--out", str(tmp_path / "o"))
+    assert code == 1
+    assert err.strip() == ("error: --compare: nothing to compare with; give --compare table2, table3 or a CSV file, "
+                           "or outputs.compare in the spec")
+    assert not (tmp_path / "o").exists()
+
+
+def test_ctrl_c_stops_a_fit_at_once_and_writes_nothing(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    # one run of 10^9 steps: only the interrupt ends it (the engine checks for it between slices)
+    (tmp_path / "long.yaml").write_text("plant: {friction: {model: stribeck}}\nreference: {freqs: [0.5]}\n"
+                                        "systems: [nested-observer]\nsimulation: {duration: 1.0e+6}\n")
+    proc = subprocess.Popen([sys.executable, "-m", "nestedctl", "fit", str(tmp_path / "long.yaml"), "--params",
+                             "plant.friction.Fs", "--compare", "table2", "--out", str(tmp_path / "o")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        time.sleep(4.0)  # imports done, the engine running the start
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=10.0)  # a generous bound on "within about 2 s"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130
+    assert err.strip() == "error: interrupted (SIGINT); nothing was written (earlier results are untouched)"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.yaml"]
