@@ -342,6 +342,7 @@ def spec_parameters(spec: Experiment, paths: Sequence[str],
     extra = [p for p in bounds if p not in paths]
     if extra:
         raise ConfigError(f"--bounds: {extra[0]!r} is not among --params ({', '.join(paths)})")
+    given: dict[str, Any] = {}
     for path in paths:
         key = keys.get(path)
         if key is None:
@@ -369,19 +370,25 @@ def spec_parameters(spec: Experiment, paths: Sequence[str],
                 raise ConfigError(f"{path}: swept in the spec ({', '.join(f'{v:g}' for v in value)}); a fitted "
                                   "parameter needs a single value, its start")
             value = value[0]
+        given[path] = value
+    others = [k for k in spec.varied if k != "sample" and k not in paths]
+    if others:
+        raise ConfigError(f"{others[0]}: fit needs a spec without swept parameters; give it a single value")
+    for path, value in given.items():
+        origin = f"the spec's {path}"
         if value is None:
             derived = _derived_start(spec, path)
             if derived is None:
                 raise ConfigError(f"{path}: empty in the spec, so the fit has no start; give it a starting value "
                                   "in the spec")
             value, source = derived
+            origin = f"from {source}"
             notes.append(f"{path}: empty in the spec; the fit starts from {value:.6g} (from {source})")
         x0 = float(value)
         if path in bounds:
             low, high = bounds[path]
             if not low <= x0 <= high:
-                raise ConfigError(f"--bounds: {path}={low:g}:{high:g} does not hold the start {x0:g} (the spec's "
-                                  f"{path})")
+                raise ConfigError(f"--bounds: {path}={low:g}:{high:g} does not hold the start {x0:g} ({origin})")
         elif x0 > 0:
             low, high = x0 / DEFAULT_RANGE, x0 * DEFAULT_RANGE
         elif x0 < 0:
@@ -670,9 +677,6 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
         change no cell and on those that end at a bound.
     """
     parameters, notes = spec_parameters(spec, list(params), bounds)
-    others = [k for k in spec.varied if k != "sample"]
-    if others:
-        raise ConfigError(f"{others[0]}: fit needs a spec without swept parameters; give it a single value")
     if "plant.alpha" in params:
         own = VISCOUS_PARAMETER.get(spec.friction_model)
         point = next(spec.points())

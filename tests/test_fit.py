@@ -314,6 +314,8 @@ BAD_FIT_SPEC = GENERAL % (1.3, 0.5)
          "single value, its start"),
         (BAD_FIT_SPEC + "design: {tsv: [0.2, 0.25]}\n", ["--params", "plant.friction.Fs"],
          "error: design.tsv: fit needs a spec without swept parameters; give it a single value"),
+        (BAD_FIT_SPEC + "design: {tsv: [0.2, 0.25]}\n", ["--params", "design.tso"],
+         "error: design.tsv: fit needs a spec without swept parameters; give it a single value"),
         (BAD_FIT_SPEC, ["--params", "plant.alpha,plant.alpha"], "error: --params: 'plant.alpha' is given twice"),
         (BAD_FIT_SPEC, ["--params", " , "], "error: --params: no parameter given"),
         (BAD_FIT_SPEC, ["--params", "plant.alpha", "--bounds", "plant.alpha=2:1"],
@@ -343,8 +345,9 @@ BAD_FIT_SPEC = GENERAL % (1.3, 0.5)
          "frequencies"),
     ],
     ids=["unknown", "unknown-section", "not-numeric", "list", "whole-number", "section", "absent", "swept",
-         "drawn", "other-swept", "twice", "empty", "low-high", "non-numeric-bound", "bound-form", "start-outside",
-         "bound-not-fitted", "bound-twice", "zero-start", "no-start", "compare-missing", "scale", "no-cells"],
+         "drawn", "other-swept", "other-swept-empty-start", "twice", "empty", "low-high", "non-numeric-bound",
+         "bound-form", "start-outside", "bound-not-fitted", "bound-twice", "zero-start", "no-start",
+         "compare-missing", "scale", "no-cells"],
 )
 def test_bad_fit_input_gets_one_line(tmp_path: Path, spec: str, args: list[str], message: str) -> None:
     (tmp_path / "s.yaml").write_text(spec)
@@ -379,7 +382,10 @@ def test_ctrl_c_stops_a_fit_at_once_and_writes_nothing(tmp_path: Path) -> None:
                              "plant.friction.Fs", "--compare", "table2", "--out", str(tmp_path / "o")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        time.sleep(4.0)  # imports done, the engine running the start
+        deadline = time.monotonic() + 60.0  # the output folder is reserved (locked) just before the fit starts
+        while not (tmp_path / ".o.lock").exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)  # the engine running the start
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=10.0)  # a generous bound on "within about 2 s"
