@@ -396,3 +396,18 @@ def test_ctrl_c_stops_a_fit_at_once_and_writes_nothing(tmp_path: Path) -> None:
     assert proc.returncode == 130
     assert err.strip() == "error: interrupted (SIGINT); nothing was written (earlier results are untouched)"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.yaml"]
+
+
+def test_fit_does_not_replace_what_fit_friction_wrote(tmp_path: Path) -> None:
+    (tmp_path / "s.yaml").write_text(SPEC % 0.5)
+    out = tmp_path / "o"
+    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--against", "table2", "--params", "Fs",
+                           "--max-evals", "1", "--out", str(out), "-q")
+    assert code == 0, err
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    code, _, err = run_cli("fit", str(tmp_path / "s.yaml"), "--compare", "table2", "--params", "plant.friction.Fs",
+                           "--out", str(out))
+    assert code == 1
+    assert err.strip() == (f"error: --out: {str(out)!r} holds the results of 'nestedctl fit-friction', which "
+                           "'nestedctl fit' does not replace; choose another folder")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
