@@ -144,7 +144,7 @@ typedef struct {
     const double *bump;      /* (n_delta, 2, BUMP_N + 1) */
     const double *bump_meta; /* (n_delta, 2) */
     const int64_t *bump_idx; /* (B,) */
-    const double *rtab;      /* (n_rt, rt_len): r at the RK4 stage times k h / 2 (LY_REF 1) */
+    const double *rtab;      /* (n_rt, rt_len): r at the start, middle and end of each step, 3 k + 0, 1, 2 (LY_REF 1) */
     const int64_t *rt_idx;   /* (B,) */
     int64_t rt_len;
     const double *yrtab;     /* (n_yt, yt_len): yr at the steps k h */
@@ -734,10 +734,10 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
                 c0[l] = c1[l];
             }
         } else {
-            for (int l = 0; l < L; l++) {
-                r0[l] = rt[l][2 * k];
-                rh[l] = rt[l][2 * k + 1];
-                r1[l] = rt[l][2 * k + 2];
+            for (int l = 0; l < L; l++) { /* the step's start, midpoint and end (the end's left limit at a jump) */
+                r0[l] = rt[l][3 * k];
+                rh[l] = rt[l][3 * k + 1];
+                r1[l] = rt[l][3 * k + 2];
             }
         }
         if (ns > 0 && k % ns == 0) { /* a sample: measure, run the controller, hold its output */

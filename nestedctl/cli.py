@@ -227,7 +227,9 @@ def simulate(
     """Simulate a spec's runs with time series: a CSV and a three-panel plot (like Figs. 4, 5, 8) per run.
 
     Prints F (%) and P (mm) of each run; writes <out>/summary.csv, <out>/<run>.csv and <out>/<run>.png
-    (default <out>: <outputs.dir>/<name>-simulate). At most 500 runs (choose them with --system and --freq).
+    (default <out>: <outputs.dir>/<name>-simulate), and for a step, move or trajectory reference
+    <out>/responses.png (every system's position against its reference model). At most 500 runs
+    (choose them with --system and --freq).
     """
     from nestedctl.experiment import MAX_TIMESERIES_RUNS, results_frame, write_series
     from nestedctl.outputs import staged_dir, write_csv
@@ -264,6 +266,10 @@ def simulate(
     with staged_dir(folder, command="simulate") as tmp:
         write_csv(results_frame(results), tmp / "summary.csv")
         names = write_series(results, tmp, spec.name)
+        if len(results) > 1 and any(r.run.signal is not None for r in results):
+            from nestedctl.studies import plot_responses
+
+            plot_responses(results, tmp / "responses.png", f"{spec.name}: the systems' responses")
     if not quiet:
         for res, name in zip(results, names, strict=True):
             flag = "" if res.steady else f"  (not periodic: F over the period before is {res.F_prev:.4f})"

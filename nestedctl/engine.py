@@ -223,7 +223,9 @@ class Batch:
     ``cC[b]`` (3, NC), ``cD[b]`` (3, 3) with outputs (u, x3, x3fb) and inputs (r, y_m, v_m).
     Friction ``fcode[b]``, ``fpar[b]``, table ``tv[b, :tn[b]]``, ``tf[b, :tn[b]]``. Reference: the
     exact reference-model step ``phi[b]`` (NY, NY) of the sine, its amplitude and angular frequency;
-    or (layout ``ref`` 1) ``r`` at the stage times from ``rtab[rt_idx[b]]`` and ``yr`` at the steps
+    or (layout ``ref`` 1) ``r`` at each step's start, middle and end (``3 k``, ``3 k + 1``, ``3 k + 2``; the
+    end as the left limit, so that a jump at a grid point starts the next step) from ``rtab[rt_idx[b]]``
+    and ``yr`` at the steps
     from ``yrtab[yt_idx[b]]``. Step ``h[b]`` and ``nsteps[b]``; metric windows start at ``wprev[b]``
     and ``wlast[b]`` (s); Stribeck-bump table ``bump[bump_idx[b]]`` with ``bump_meta[...]``; series
     recorded every ``rec_every`` steps into ``n_rec`` samples; the noise stream's seed ``seed[b]``.
@@ -329,7 +331,7 @@ class Batch:
         assert yt_idx is not None
         tables = layout[:, LAYOUT.index("ref")] == 1
         if tables.any():
-            need_r = 2 * int(self.nsteps[tables].max()) + 1
+            need_r = 3 * int(self.nsteps[tables].max())
             need_y = int(self.nsteps[tables].max()) + 1
             if rtab.shape[1] < need_r or yrtab.shape[1] < need_y:
                 raise ValueError(f"Batch.rtab, yrtab: {rtab.shape}, {yrtab.shape} shorter than the runs")

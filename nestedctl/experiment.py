@@ -310,7 +310,8 @@ def run_record(spec: Experiment, started: float, finished: float) -> dict[str, A
 
 def run_name(run: Run) -> str:
     """The file stem of a run: system, frequency and the varied values."""
-    parts = [run.system, f"f{run.freq:g}Hz"] + [f"{k.split('.')[-1]}{v:g}" for k, v in run.label
+    what = f"f{run.freq:g}Hz" if run.signal is None else type(run.signal).__name__.lower()
+    parts = [run.system, what] + [f"{k.split('.')[-1]}{v:g}" for k, v in run.label
                                                 if isinstance(v, float)]
     return "_".join(parts)
 

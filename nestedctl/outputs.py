@@ -488,7 +488,11 @@ def plot_timeseries(result: RunResult, path: Path, title: str) -> None:
     axes[2].plot(s.t, s.e, color="C3", lw=1)
     axes[2].set_title("Error Between Reference Model Output and Actual Position (m)")
     axes[2].set_xlabel("Time (sec.)")
-    w0 = s.t[-1] - 1.0 / result.run.freq
+    run = result.run
+    if run.signal is None:
+        w0 = s.t[-1] - 1.0 / run.freq
+    else:
+        w0 = run.window[0] if run.window is not None else run.signal.default_window(run.duration)[0]
     for ax in axes:
         ax.axvspan(w0, s.t[-1], color="0.92", zorder=0)
         ax.grid(True, lw=0.3)

@@ -723,6 +723,11 @@ class Reference(_Strict):
 def timing_errors(ts: float, step: float, duration: float | None, freqs: Sequence[float]) -> list[tuple[str, str]]:
     """(path, message) for a duration too short, a step that does not divide it, or a step too coarse."""
     errs: list[tuple[str, str]] = []
+    freqs = [g for g in freqs if g > 0]  # a non-periodic reference has none
+    if not freqs:
+        if duration is not None and abs(duration / step - round(duration / step)) > 1e-6:
+            errs.append(("simulation.step", f"{step:g} s does not divide simulation.duration ({duration:g} s)"))
+        return errs
     f = min(freqs)  # the lowest frequency needs the longest run
     need = SETTLE_FACTOR * ts + 1.0 / f
     if duration is not None and duration < need - 1e-9:
@@ -1124,11 +1129,12 @@ class Spec(_Strict):
         if design is None or ref is None:
             return v
         lines: list[str] = []
+        periodic = ref.signal == "sine"
         for ts in values_of(design.ts):
             for step in values_of(v.step):
                 durations: list[float | None] = [*values_of(v.duration)] or [None]
                 for dur in durations:
-                    for path, msg in timing_errors(ts, step, dur, ref.freqs):
+                    for path, msg in timing_errors(ts, step, dur, ref.freqs if periodic else []):
                         if f"{path}: {msg}" not in lines:
                             lines.append(f"{path}: {msg}")
         if lines:
@@ -1214,7 +1220,7 @@ class Spec(_Strict):
     def n_runs(self) -> int:
         """Runs = product of the list lengths x samples x systems x frequencies (counted, nothing built)."""
         samples = self.samples if self.samples and self.drawn() else 1
-        n = len(self.systems) * len(self.reference.freqs) * samples
+        n = len(self.systems) * (len(self.reference.freqs) if self.reference.signal == "sine" else 1) * samples
         for v in self.sweepables().values():
             n *= max(1, len(v)) if isinstance(v, list) else 1
         fr = self.plant.friction

@@ -68,6 +68,13 @@ def default_duration(freq: float, ts: float, step: float) -> float:
     return math.ceil(t / step - 1e-9) * step
 
 
+def signal_duration(signal: Any, ts: float, step: float) -> float:
+    """Default length of a run with a non-periodic reference: max(8 s, its last corner + 3 Ts), whole steps."""
+    end = float(np.max(signal.breakpoints)) if len(signal.breakpoints) else 0.0
+    t = max(MIN_DURATION, end + SETTLE_FACTOR * ts)
+    return math.ceil(t / step - 1e-9) * step
+
+
 @dataclass(frozen=True, slots=True)
 class Run:
     """One closed-loop simulation.
@@ -84,6 +91,9 @@ class Run:
         actuator and sensors); the default is the ideal loop.
     on_unstable : ``error`` (an unstable loop or a diverging run stops the batch with its message) or
         ``skip`` (the run gets NaN figures and its status says why; for studies that map a boundary).
+    signal, window : a reference of :mod:`nestedctl.references` other than the sine (a step, a move,
+        a trajectory; ``freq`` is then 0), and the window (s) of F and P (default the signal's:
+        from its start to the end of the run; a window ending earlier ends the run there).
     """
 
     system: str
@@ -99,9 +109,12 @@ class Run:
     label: tuple[tuple[str, Any], ...] = ()
     hardware: Hardware = IDEAL
     on_unstable: str = "error"
+    signal: Any = None
+    window: tuple[float, float] | None = None
 
     def describe(self) -> str:
-        parts = [self.system, f"f = {self.freq:g} Hz"] + [f"{k} = {v}" for k, v in self.label
+        what = f"f = {self.freq:g} Hz" if self.signal is None else f"{type(self.signal).__name__.lower()} reference"
+        parts = [self.system, what] + [f"{k} = {v}" for k, v in self.label
                                                          if k not in ("system", "freq")]
         return ", ".join(parts)
 
@@ -181,12 +194,12 @@ def _check_run(i: int, run: Run, linear: tuple[complex, float],
     where = f"run {i} ({run.describe()})"
     if not (math.isfinite(run.step) and run.step > 0):
         raise SimulationError(f"{where}: step {run.step!r} must be a positive number of seconds")
-    if not (math.isfinite(run.freq) and run.freq > 0):
+    if run.signal is None and not (math.isfinite(run.freq) and run.freq > 0):
         raise SimulationError(f"{where}: frequency {run.freq!r} must be > 0 Hz")
     n = run.duration / run.step
     if abs(n - round(n)) > 1e-6:
         raise SimulationError(f"{where}: step {run.step:g} s does not divide the duration {run.duration:g} s")
-    need = run.settling + 1.0 / run.freq
+    need = run.settling + (1.0 / run.freq if run.signal is None else 0.0)
     if run.duration < need - 1e-9:
         raise SimulationError(f"{where}: duration {run.duration:g} s is shorter than the settling time "
                               f"plus one period ({need:g} s)")
@@ -344,6 +357,18 @@ class _Hardware:
         return (worst, max(float(np.max(np.abs(fast))), steepest)), problem
 
 
+def _stage_inputs(signal: Any, h: float, n: int) -> Array:
+    """r at the start, the middle and the end of each of ``n`` steps, interleaved (``3 k + 0, 1, 2``): the
+    end's value is the left limit (r just before ``(k + 1) h``), so that a step at a grid point acts from
+    the step that starts there, as in the exact reference-model output."""
+    k = np.arange(n, dtype=float)
+    out = np.empty((n, 3))
+    out[:, 0] = signal(k * h)
+    out[:, 1] = signal((k + 0.5) * h)
+    out[:, 2] = signal((k + 1.0) * h * (1.0 - 1e-12) - 1e-15)
+    return out.ravel()
+
+
 def _reference_generator(loop: ClosedLoop, omega: float, amp: float, h: float) -> Array:
     """``h`` times the generator of [reference model; sin; cos], padded to NY: its matrix
     exponential is the exact one-step transition (Van Loan), see :func:`_reference_steps`."""
@@ -490,7 +515,12 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
             raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {note}")
         skipped[i] = note
 
-    for bad in np.flatnonzero(_failing(h, freq, duration, settling, worst, lam) & ideal).tolist():
+    signals = [i for i, r in enumerate(runs) if r.signal is not None]
+    freq_check = freq.copy()
+    freq_check[signals] = math.inf  # no period to fit in the run
+    with np.errstate(divide="ignore"):
+        bad_runs = _failing(h, np.where(np.isinf(freq_check), 1e300, freq_check), duration, settling, worst, lam)
+    for bad in np.flatnonzero(bad_runs & ideal).tolist():
         # the fastest dynamics exactly (not only bounded), for the message
         _, fastest = _linear_checks(M[bad:bad + 1, :6, :6], viscous[bad:bad + 1], steepest[bad:bad + 1])
         _check_run(offset + bad, runs[bad], (0j, float(fastest[0])))  # raises, naming the run
@@ -517,9 +547,48 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     for members, step in zip(steps.values(), _reference_steps(np.stack(gens)), strict=True):
         phi[members] = step
     nsteps = np.round(duration / h).astype(np.int64)
-    t_end = nsteps * h
-    wlast = t_end - 1.0 / freq
-    wprev = t_end - 2.0 / freq
+    with np.errstate(divide="ignore"):
+        t_end = nsteps * h
+        wlast = t_end - 1.0 / freq
+        wprev = t_end - 2.0 / freq
+    rtab = yrtab = None
+    rt_idx = np.zeros(B, dtype=np.int64)
+    yt_idx = np.zeros(B, dtype=np.int64)
+    if signals:  # r at the stage times and the exact yr at the steps, from nestedctl.references
+        from nestedctl import references
+
+        r_rows: dict[tuple[int, float, int], int] = {}
+        y_rows: dict[tuple[int, int, str, float, int], int] = {}
+        r_list: list[Array] = []
+        y_list: list[Array] = []
+        for i in signals:
+            run = runs[i]
+            w0, w1 = run.window if run.window is not None else run.signal.default_window(run.duration)
+            if w1 < run.duration - 1e-12:  # the window ends the run
+                nsteps[i] = round(w1 / run.step)
+            wlast[i] = wprev[i] = w0
+            n = int(nsteps[i])
+            rk = (id(run.signal), run.step, n)
+            if rk not in r_rows:
+                r_rows[rk] = len(r_list)
+                r_list.append(_stage_inputs(run.signal, run.step, n))
+            rt_idx[i] = r_rows[rk]
+            yk = (id(run.signal), id(run.design), run.system, run.step, n)
+            if yk not in y_rows:
+                loop = loops[(id(run.design), run.system)]
+                y_rows[yk] = len(y_list)
+                y_list.append(references.exact_output(loop.Ar, loop.br, loop.cr, run.signal,
+                                                      np.arange(n + 1, dtype=float) * run.step))
+            yt_idx[i] = y_rows[yk]
+        rtab = np.zeros((len(r_list), max(len(r) for r in r_list)))
+        for j, r in enumerate(r_list):
+            rtab[j, :len(r)] = r
+        yrtab = np.zeros((len(y_list), max(len(y) for y in y_list)))
+        for j, y in enumerate(y_list):
+            yrtab[j, :len(y)] = y
+        if hwp is None:
+            hwp = _Hardware(B)
+        hwp.layout[signals, engine.LAYOUT.index("ref")] = 1
     # one Stribeck-bump table per exponent (friction models with a bump: Stribeck, LuGre)
     bumped = (fcode == 1) | (fcode == 3)
     deltas = [float(d) for d in np.unique(fpar[bumped, 4])] or [2.0]
@@ -530,6 +599,8 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     rec_every = record_every or 1
     n_rec = int(np.max(nsteps)) // rec_every + 1 if record_every else 0
     extra = hwp.arrays() if hwp is not None else {}
+    if rtab is not None:
+        extra.update(rtab=rtab, rt_idx=rt_idx, yrtab=yrtab, yt_idx=yt_idx)
     batch = engine.Batch(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps, wprev,
                          wlast, rec_every, n_rec, bump, bump_meta, bump_idx, **extra)
     status, fail, rec, acc = batch.status, batch.fail_step, batch.rec, batch.acc
@@ -567,6 +638,8 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         F = np.where(acc[:, 1] <= 0.0, np.nan, 100.0 * (1.0 - acc[:, 0] / acc[:, 1])).tolist()
         F_prev = np.where(acc[:, 5] <= 0.0, np.nan, 100.0 * (1.0 - acc[:, 4] / acc[:, 5])).tolist()
     P, P_prev, u_peak = (1000.0 * acc[:, 2]).tolist(), (1000.0 * acc[:, 6]).tolist(), acc[:, 3].tolist()
+    for i in signals:  # no previous period: the window is the whole measure
+        F_prev[i], P_prev[i] = F[i], P[i]
     if not record_every:
         return [RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], status=skipped.get(i, "ok"))
                 for i, run in enumerate(runs)]

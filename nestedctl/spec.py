@@ -34,6 +34,7 @@ from nestedctl.design import (
 )
 from nestedctl.errors import ConfigError, DesignError
 from nestedctl.friction import MODELS, FrictionModel, make_model
+from nestedctl.references import signal_of
 from nestedctl.schema import (
     BYTES_PER_RUN,
     DISTRIBUTION_TYPES,
@@ -55,7 +56,7 @@ from nestedctl.schema import (
     tso_error,
     tsv_error,
 )
-from nestedctl.simulate import DEFAULT_STEP, MIN_DURATION, SETTLE_FACTOR, Run, default_duration
+from nestedctl.simulate import DEFAULT_STEP, MIN_DURATION, SETTLE_FACTOR, Run, default_duration, signal_duration
 
 __all__ = ["BYTES_PER_RUN", "MAX_RUNS", "PAPER_AMPLITUDE", "PAPER_FREQS", "POLE_SOURCES", "RUN_STEP_BUDGET",
            "Experiment", "Spec", "budget_errors", "build_runs", "count_text", "design_point", "load_spec",
@@ -90,6 +91,8 @@ SERIES_BYTES_PER_SAMPLE = 6 * 8
 #: The friction parameter that gives each model's viscous term (None: the model has none of its own).
 VISCOUS_PARAMETER = {"viscous": "alpha", "coulomb-viscous": "sigma", "stribeck": "sigma", "lugre": "sigma2",
                      "table": None}
+#: The "frequency" of the runs of a non-periodic reference (a step, a move, a file): one run per system.
+NON_PERIODIC = 0.0
 _TIMES = ("design.ts", "design.tsv", "design.tsv_ratio", "design.tso", "design.tso_ratio")
 
 
@@ -496,7 +499,8 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
     if errors:
         raise ConfigError(errors)
     exp = Experiment(doc.name or name, doc.description, path, values, model, doc.design.poles,
-                     tuple(doc.reference.freqs), tuple(doc.systems), doc.simulation.record_every,
+                     tuple(doc.reference.freqs) if doc.reference.signal == "sine" else (NON_PERIODIC,),
+                     tuple(doc.systems), doc.simulation.record_every,
                      Path(doc.outputs.dir), doc.outputs.compare, doc.outputs.timeseries, raw, samples, doc.seed,
                      tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {},
                      doc.sensors.noise_seed, doc.simulation.on_unstable)
@@ -525,7 +529,8 @@ def _cross_checks(spec: Experiment) -> list[str]:
     for point, _ in spec.sub_points((*_TIMES, "simulation.step", "simulation.duration")):
         ts, tsv, _ = _resolved_times(point)
         found = [tsv_error(ts, point["design.tsv"], point["design.tsv_ratio"]), tso_error(tsv, point["design.tso"]),
-                 *timing_errors(ts, point["simulation.step"], point["simulation.duration"], spec.freqs)]
+                 *timing_errors(ts, point["simulation.step"], point["simulation.duration"],
+                                [f for f in spec.freqs if f != NON_PERIODIC])]
         for err in found:
             if err is not None and f"{err[0]}: {err[1]}" not in errors:
                 errors.append(f"{err[0]}: {err[1]}")
@@ -570,7 +575,14 @@ def _run_length(point: dict[str, Any], freq: float) -> tuple[float, float]:
     """(duration s, steps) of one run, in floats (a tiny step or frequency must not overflow)."""
     step = point["simulation.step"]
     dur = point["simulation.duration"]
-    if dur is None:
+    if dur is None and freq == NON_PERIODIC:  # about the length signal_duration gives (a file's: at least)
+        end = point.get("reference.start") or 0.0
+        if point.get("reference.signal") == "trapezoid":
+            d, a = abs(point["reference.distance"]), point["reference.acceleration"]
+            v = min(point["reference.speed"], math.sqrt(d * a))
+            end += 2 * v / a + max(d / v - v / a, 0.0)
+        dur = max(MIN_DURATION, SETTLE_FACTOR * point["design.ts"] + end)
+    elif dur is None:
         dur = max(MIN_DURATION, SETTLE_FACTOR * point["design.ts"] + 2.0 / freq)
     return dur, dur / step
 
@@ -723,9 +735,14 @@ def build_runs(spec: Experiment) -> list[Run]:
         for system in spec.systems:
             design = std if system == "standard" else nested
             for f in spec.freqs:
-                dur = duration or default_duration(f, ts, step)
+                signal, window = None, None
+                if f == NON_PERIODIC:
+                    signal = signal_of(point, None, spec.path.parent if spec.path else None)
+                    window = point.get("reference.window")
+                dur = duration or (default_duration(f, ts, step) if signal is None else
+                                   signal_duration(signal, ts, step))
                 runs.append(Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
-                                spec.on_unstable))
+                                spec.on_unstable, signal, None if window is None else tuple(window)))
     return runs
 
 

@@ -303,3 +303,32 @@ def table_md(df: pd.DataFrame, title: str, note: str = "") -> str:
         lines.append("| " + " | ".join(f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
                                        for v in row.to_numpy()) + " |")
     return "\n".join(lines) + "\n"
+
+
+def plot_responses(results: Sequence[RunResult], path: Path, title: str) -> None:
+    """Position and reference-model output of each run on one set of axes (a step response of the four
+    systems), with the error below; a colour per system."""
+    fig, _ = _figure(1, 7.5, 6.0)
+    fig.clear()
+    top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    for res in results:
+        s = res.series
+        if s is None:
+            continue
+        colour = SYSTEM_COLOURS.get(res.run.system, "k")
+        top.plot(s.t, s.yr, "--", color=colour, lw=1.0)
+        top.plot(s.t, s.y, "-", color=colour, lw=1.3, label=f"{res.run.system}: F = {res.F:.2f} %, "
+                                                             f"P = {res.P_mm:.2f} mm")
+        bottom.plot(s.t, 1000.0 * s.e, "-", color=colour, lw=1.1)
+    first = next(r for r in results if r.series is not None).series
+    assert first is not None
+    top.plot(first.t, first.r, color="0.5", lw=0.8, label="reference r")
+    top.set_ylabel("position (m)")
+    top.legend(fontsize=8, loc="lower right")
+    top.grid(True, lw=0.3)
+    bottom.set_ylabel("error yr − y (mm)")
+    bottom.set_xlabel("time (s)")
+    bottom.grid(True, lw=0.3)
+    fig.suptitle(title + " (solid: position; dashed: its reference model)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)

@@ -335,3 +335,41 @@ def test_unstable_sampled_loop_from_the_cli(tmp_path: Path) -> None:
     assert "the sampled loop is unstable (largest |z| = 1.10" in lines[0], err
     assert lines[1:] == [f"error: nothing was written to {tmp_path / 'out'}"]
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("system", ARCHITECTURES)
+def test_linear_plant_tracks_a_step_and_a_move_exactly(system: str) -> None:
+    """Beyond sines: r and yr from nestedctl.references; the linear cart is its reference model to ~1e-10."""
+    from nestedctl.references import Step, Trapezoid
+
+    for signal in (Step(0.05, 0.5), Trapezoid(0.1, 0.2, 1.0, 0.3)):
+        run = dataclasses.replace(_run(system, Viscous(), duration=5.0), freq=0.0, signal=signal)
+        (res,) = simulate([run], record_every=1)
+        assert res.series is not None
+        assert np.max(np.abs(res.series.e)) < 1e-9
+        assert res.F > 100 - 1e-9
+        # the recorded r at t_k is the end of the step before (its left limit at the jump)
+        assert np.allclose(res.series.r[1:], signal(res.series.t[1:] - 1e-9))
+
+
+def test_a_step_spec_runs_one_run_per_system_with_a_window() -> None:
+    doc = {"reference": {"signal": "step", "amplitude": 0.05, "start": 0.5, "window": [0.5, 3.0]},
+           "simulation": {"duration": 5.0}, "plant": {"friction": {"model": "stribeck"}}}
+    from nestedctl.spec import build_runs
+
+    runs = build_runs(parse_spec(doc))
+    assert len(runs) == 4 and all(r.freq == 0.0 and r.window == (0.5, 3.0) for r in runs)
+    res = simulate(runs, record_every=10)
+    for r in res:
+        assert r.series is not None and abs(r.series.t[-1] - 3.0) < 1e-9  # the window ends the run
+        assert 90 < r.F <= 100
+
+
+def test_a_step_spec_without_a_duration_runs_past_its_last_corner() -> None:
+    from nestedctl.spec import build_runs
+
+    move = {"signal": "trapezoid", "distance": 0.6, "speed": 0.1, "acceleration": 0.5, "start": 1.0}
+    (run,) = build_runs(parse_spec({"reference": move, "systems": ["standard"]}))
+    assert run.duration == pytest.approx(1.0 + 6.2 + 3.0)  # the move ends at 7.2 s, then 3 Ts
+    (step,) = build_runs(parse_spec({"reference": {"signal": "step", "amplitude": 0.05}, "systems": ["standard"]}))
+    assert step.duration == pytest.approx(8.0)

@@ -136,7 +136,7 @@ def test_all_errors_one_per_line(tmp_path: Path) -> None:
     assert code == 1
     assert err.strip().splitlines() == [
         "error: system: unknown key (allowed: name, description, plant, model, design, reference, simulation, "
-        "outputs, systems, samples, seed, executor)",
+        "controller, actuator, sensors, outputs, systems, samples, seed, executor)",
         "error: design.tsv: 1.5 must be smaller than design.ts (1)",  # cross-field rules run beside other errors
         "error: reference.freqs: an empty list; give at least one frequency (Hz)",
     ]

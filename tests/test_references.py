@@ -219,7 +219,7 @@ def test_spec_signals(tmp_path: Path) -> None:
     spec = load_spec(_spec(tmp_path, "{signal: file, file: traj.csv}"))
     got = signal_of(next(spec.points()), base=tmp_path)
     assert isinstance(got, Samples) and got.r.tolist() == [0, 0.05, 0.05]
-    assert spec.n_runs == 6 and spec.varied == []  # the new keys are not sweeps
+    assert spec.n_runs == 1 and spec.varied == []  # one run per system, the new keys are not sweeps
 
 
 BAD_REFERENCES = {
