@@ -276,7 +276,12 @@ def test_every_number_key_of_the_schema_is_fittable_and_nothing_else() -> None:
     spec = parse_spec(__import__("yaml").safe_load(GENERAL % (1.3, 0.5)))
     paths = fittable(spec)
     doc = Spec.validate_document(__import__("yaml").safe_load(GENERAL % (1.3, 0.5)))
-    assert set(doc.sweepables()) <= set(paths)  # every sweepable key (another walk over the same models)
+    # every sweepable number (another walk over the same models); choices, whole numbers, a file and a
+    # window are sweepable or plain keys but no continuous parameter
+    discrete = {"reference.file", "reference.signal", "controller.method", "sensors.velocity", "controller.delay",
+                "reference.window", "plant.belt.friction_on", "plant.belt.measure"}
+    assert set(doc.sweepables()) - discrete <= set(paths)
+    assert not discrete & set(paths)
     assert {"plant.friction.v_eps", "plant.friction.dv", "design.tso_ratio", "reference.amplitude"} <= set(paths)
     assert not {"plant.friction.model", "plant.friction.sign", "reference.freqs", "simulation.record_every",
                 "seed", "name", "plant.friction.sigma0"} & set(paths)

@@ -94,3 +94,47 @@ def test_fresh_runs_equal_the_committed_results(name: str, sampling: Path, belt:
             both = fresh[col].notna() & committed[col].notna()
             assert (fresh[col].isna() == committed[col].isna()).all()
             assert ((fresh[col][both] - committed[col][both]).abs() <= PRINTED).all(), col
+
+
+@pytest.fixture(scope="module")
+def table3(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _sweep(tmp_path_factory, "table3")
+
+
+def _hardware_table(table3: Path) -> pd.DataFrame:
+    return pd.read_csv(table3 / "table.csv").set_index("freq_hz")
+
+
+def test_table3_headline_figures_at_half_a_hertz(table3: Path) -> None:
+    """Sec. IV: F = 96.67 % (standard) and 99.97 % (nested reduced) at 0.5 Hz on the hardware."""
+    t = _hardware_table(table3)
+    assert abs(t.loc[0.5, "F_standard"] - 96.67) <= 0.5
+    assert abs(t.loc[0.5, "F_nested_reduced"] - 99.97) <= 0.05
+
+
+def test_table3_usable_bandwidths_and_ranking(table3: Path) -> None:
+    """Table III's usable bandwidths (95 %): 0.5 Hz standard, 1.5 Hz every nested variant; up to 1.5 Hz
+    F(reduced) >= F(observer) >= F(measured) > F(standard), and P(reduced) < P(observer) everywhere."""
+    t = _hardware_table(table3)
+    freqs = sorted(t.index)
+
+    def bandwidth(col: str) -> float:
+        bw = 0.0
+        for f in freqs:
+            if not t.loc[f, col] >= 95.0:
+                break
+            bw = f
+        return bw
+
+    assert bandwidth("F_standard") == 0.5
+    assert all(bandwidth(f"F_{s}") == 1.5 for s in ("nested_measured", "nested_observer", "nested_reduced"))
+    for f in [f for f in freqs if f <= 1.5]:
+        row = t.loc[f]
+        assert row["F_nested_reduced"] >= row["F_nested_observer"] >= row["F_nested_measured"] > row["F_standard"]
+    assert (t["P_nested_reduced_mm"] < t["P_nested_observer_mm"]).all()
+
+
+def test_table3_fresh_run_equals_the_committed_results(table3: Path) -> None:
+    fresh = pd.read_csv(table3 / "runs.csv")
+    committed = pd.read_csv(ROOT / "results" / "table3" / "runs.csv")
+    assert ((fresh[["F", "P_mm"]] - committed[["F", "P_mm"]]).abs() <= PRINTED).all().all()
