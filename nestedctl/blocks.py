@@ -21,6 +21,7 @@ The designs always come from the rigid model; the blocks only change what is sim
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -404,17 +405,15 @@ def interconnect(plant: PlantBlock, ctrl: ControllerBlock, nx: int, saturated: b
     return ContinuousLoop(M, n, bu, urow, x3row, fbrow)
 
 
-def loop_eigenvalues(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocity: str = "ideal",
-                     tau: float | None = None, delay: int = 0) -> NDArray[np.complex128]:
-    """Eigenvalues of the linearized loop (friction replaced by ``slopes``).
+def loop_matrix(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocity: str = "ideal",
+                tau: float | None = None, delay: int = 0) -> Array:
+    """The linearized loop's matrix (friction replaced by ``slopes``), see :func:`loop_eigenvalues`.
 
     Continuous controller: the poles (1/s) of ``X' = M X``. Sampled: the eigenvalues ``z`` of the
     loop at the sample instants: the plant under a zero-order hold, the velocity measurement
     (``difference``: the previous measured position is a state; ``filtered``: so is the filter's),
     a one-sample ``delay`` (the held input is a state).
     """
-    from scipy import linalg
-
     a = plant.linear(slopes)
     npl = plant.n
     if not ctrl.dt:
@@ -428,13 +427,10 @@ def loop_eigenvalues(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, ve
         big[:npl, npl:] = np.outer(plant.b, ctrl.C[0])
         big[npl:, :npl] = ctrl.B[:, 1:] @ cm
         big[npl:, npl:] = ctrl.A
-        return np.asarray(np.linalg.eigvals(big))
+        return big
     T = ctrl.dt
-    gen = np.zeros((npl + 1, npl + 1))
-    gen[:npl, :npl] = a * T
-    gen[:npl, npl] = plant.b * T
-    ex = linalg.expm(gen)
-    phi, gam = ex[:npl, :npl], ex[:npl, npl]
+    phi, integral = _zoh(a.tobytes(), npl, T)
+    gam = integral @ plant.b
     nc = len(ctrl.states)
     # the loop's state at a sample: plant, controller, then the optional ones
     extra = []
@@ -473,7 +469,34 @@ def loop_eigenvalues(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, ve
         nxt[ix["vf"]] = vm
     if delay:
         nxt[ix["uprev"]] = u
-    return np.asarray(np.linalg.eigvals(nxt))
+    return nxt
+
+
+def loop_eigenvalues(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocity: str = "ideal",
+                     tau: float | None = None, delay: int = 0) -> NDArray[np.complex128]:
+    """Eigenvalues of the linearized loop (friction replaced by ``slopes``).
+
+    Continuous controller: the poles (1/s) of ``X' = M X``. Sampled: the eigenvalues ``z`` of the
+    loop at the sample instants: the plant under a zero-order hold, the velocity measurement
+    (``difference``: the previous measured position is a state; ``filtered``: so is the filter's),
+    a one-sample ``delay`` (the held input is a state).
+    """
+    return np.asarray(np.linalg.eigvals(loop_matrix(plant, slopes, ctrl, velocity, tau, delay)))
+
+
+@functools.lru_cache(maxsize=4096)
+def _zoh(a_bytes: bytes, n: int, T: float) -> tuple[Array, Array]:
+    """``(e^{A T}, int_0^T e^{A s} ds)`` of the ``n x n`` matrix ``A`` (given as bytes, for the cache: the
+    plant's linear part does not depend on its input gain, so a batch of plants that differ in beta
+    shares one exponential)."""
+    from scipy import linalg
+
+    a = np.frombuffer(a_bytes).reshape(n, n)
+    gen = np.zeros((2 * n, 2 * n))
+    gen[:n, :n] = a * T
+    gen[:n, n:] = np.eye(n) * T
+    ex = linalg.expm(gen)
+    return ex[:n, :n], ex[:n, n:]
 
 
 def _unit(i: int) -> Array:

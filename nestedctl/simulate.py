@@ -253,7 +253,9 @@ class _Hardware:
         self.problems: dict[int, str] = {}
         self.unstable: set[int] = set()  # the runs whose problem is an unstable sampled loop
         self._ctrl: dict[tuple[Any, ...], blocks.ControllerBlock] = {}
-        self._checks: dict[tuple[Any, ...], tuple[tuple[complex, float], str | None]] = {}
+        self._checks: dict[tuple[Any, ...], int] = {}  # a loop's key -> its index in _pending
+        self._pending: list[tuple[Run, blocks.PlantBlock, blocks.ControllerBlock, float, float]] = []
+        self._check_of: dict[int, int] = {}  # run -> its loop in _pending
 
     def arrays(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("layout", "bu", "coef", "hw", "cA", "cB", "cC", "cD", "seed")}
@@ -321,22 +323,44 @@ class _Hardware:
             text = repr((hw.seed, run.system, run.freq, run.amplitude, run.label)).encode()
             self.seed[i] = int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "little")
         key = (id(run.design), run.system, hw, run.plant_beta, viscous, steepest, run.step)
-        got = self._checks.get(key)
-        if got is None:
-            got = self._checks[key] = self._check(run, plant, ctrl, viscous, steepest)
-        self.linear[i] = got[0]
-        if got[1] is not None and i not in self.problems:
-            self.problems[i] = got[1]
-            if got[1].startswith("the sampled loop is unstable"):
-                self.unstable.add(i)
+        if key not in self._checks:
+            self._checks[key] = len(self._pending)
+            self._pending.append((run, plant, ctrl, viscous, steepest))
+        self._check_of[i] = self._checks[key]
 
-    @staticmethod
-    def _check(run: Run, plant: blocks.PlantBlock, ctrl: blocks.ControllerBlock, viscous: float,
-               steepest: float) -> tuple[tuple[complex, float], str | None]:
-        """((rightmost continuous pole, fastest dynamics), problem) of a run's loop."""
+    def finish(self) -> None:
+        """The linear checks of every distinct loop built, their eigenvalues in one call per matrix size."""
+        mats: list[tuple[int, str, Array]] = []  # (pending index, what, matrix)
+        for j, (run, plant, ctrl, viscous, steepest) in enumerate(self._pending):
+            hw, sites = run.hardware, len(plant.sites)
+            if ctrl.dt:
+                mats.append((j, "z", blocks.loop_matrix(plant, np.full(sites, viscous), ctrl, hw.velocity,
+                                                        hw.velocity_tau, hw.delay)))
+            else:
+                mats.append((j, "poles", blocks.loop_matrix(plant, np.full(sites, viscous), ctrl)))
+                mats.append((j, "fast", blocks.loop_matrix(plant, np.full(sites, steepest), ctrl)))
+        eig: dict[tuple[int, str], NDArray[np.complex128]] = {}
+        by_shape: dict[int, list[int]] = {}
+        for k, (_, _, m) in enumerate(mats):
+            by_shape.setdefault(len(m), []).append(k)
+        for ks in by_shape.values():
+            values = np.linalg.eigvals(np.stack([mats[k][2] for k in ks]))
+            for k, v in zip(ks, values, strict=True):
+                eig[(mats[k][0], mats[k][1])] = v
+        results = [self._result(j, eig) for j in range(len(self._pending))]
+        for i, j in self._check_of.items():
+            linear, problem = results[j]
+            self.linear[i] = linear
+            if problem is not None and i not in self.problems:
+                self.problems[i] = problem
+                if problem.startswith("the sampled loop is unstable"):
+                    self.unstable.add(i)
+
+    def _result(self, j: int, eig: dict[tuple[int, str], NDArray[np.complex128]]
+                ) -> tuple[tuple[complex, float], str | None]:
+        """((rightmost continuous pole, fastest dynamics), problem) of pending loop ``j``."""
+        run, plant, ctrl, _viscous, steepest = self._pending[j]
         hw = run.hardware
-        sites = len(plant.sites)
-        stiff = plant.linear(np.full(sites, steepest))
         problem = None
         if hw.belt is not None:
             need = 1.0 / (blocks.STEPS_PER_RESONANCE * hw.belt.f_res)
@@ -344,17 +368,23 @@ class _Hardware:
                 problem = (f"step {run.step:g} s cannot resolve the belt resonance at {hw.belt.f_res:g} Hz "
                            f"({blocks.STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
         if ctrl.dt:
-            z = blocks.loop_eigenvalues(plant, np.full(sites, viscous), ctrl, hw.velocity, hw.velocity_tau, hw.delay)
-            big = float(np.max(np.abs(z)))
+            big = float(np.max(np.abs(eig[(j, "z")])))
             if problem is None and big >= 1.0 - 1e-9:
                 problem = (f"the sampled loop is unstable (largest |z| = {big:.6g} at T = {ctrl.dt:g} s, "
                            f"{ctrl.method}{', one-sample delay' if hw.delay else ''}); shorten the sample period")
-            fastest = float(np.max(np.abs(np.linalg.eigvals(stiff)))) if plant.n else 0.0
+            stiff = plant.linear(np.full(len(plant.sites), steepest))
+            fastest = _spectral_radius(stiff.tobytes(), plant.n)
             return (0j, max(fastest, steepest)), problem
-        poles = blocks.loop_eigenvalues(plant, np.full(sites, viscous), ctrl)
+        poles = eig[(j, "poles")]
         worst = complex(poles[np.argmax(poles.real)])
-        fast = blocks.loop_eigenvalues(plant, np.full(sites, steepest), ctrl)
-        return (worst, max(float(np.max(np.abs(fast))), steepest)), problem
+        return (worst, max(float(np.max(np.abs(eig[(j, "fast")]))), steepest)), problem
+
+
+@functools.lru_cache(maxsize=4096)
+def _spectral_radius(a_bytes: bytes, n: int) -> float:
+    """The largest |eigenvalue| of an ``n x n`` matrix given as bytes (cached: plants that differ only
+    in their input gain share it)."""
+    return float(np.max(np.abs(np.linalg.eigvals(np.frombuffer(a_bytes).reshape(n, n)))))
 
 
 def _stage_inputs(signal: Any, h: float, n: int) -> Array:
@@ -493,6 +523,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     if hwp is not None:
         for i in np.flatnonzero(~ideal).tolist():
             hwp.build(i, offset, runs[i], M, nvec, urow, x3row, fbrow, float(viscous[i]), float(steepest[i]))
+        hwp.finish()
     # the linear checks of the ideal loops, once per distinct (loop, slopes)
     worst = np.zeros(B, dtype=complex)
     lam = np.zeros(B)
