@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from enum import StrEnum
 from functools import wraps
 from pathlib import Path
@@ -79,37 +80,36 @@ ForceOption = Annotated[bool, typer.Option("--force", help="Run a spec beyond th
                                                           "about 30 min); 'validate' prints the estimate.")]
 
 
+#: Ways of discretizing a continuous controller (nestedctl.discrete.METHODS, without importing it).
+METHODS: tuple[str, ...] = ("zoh", "tustin", "euler", "backward_diff", "foh")
+
+
 class OutputFormat(StrEnum):
     table = "table"
     json = "json"
 
 
-@app.command()
-@handles_errors
-def design(
-    alpha: Annotated[float | None, typer.Option(help="Viscous coefficient alpha of the linear model (6), 1/s. "
-                                                     "[default: 1.3]")] = None,
-    beta: Annotated[float | None, typer.Option(help="Input gain beta of the model (6), m/s^2 per V. "
-                                                    "[default: 1.3]")] = None,
-    ts: Annotated[float | None, typer.Option(help="Settling time Ts of the position loop, s. [default: 1]")] = None,
-    tsv: Annotated[float | None, typer.Option(help="Settling time Tsv of the inner velocity loop, s; must be "
-                                                   "< Ts. [default: Ts/4]")] = None,
-    tso: Annotated[float | None, typer.Option(help="Settling time Tso of the observers, s; must be < Tsv. "
-                                                   "[default: Tsv/3]")] = None,
-    tso_ratio: Annotated[float | None, typer.Option(help="Tso as a fraction of Tsv (instead of --tso).")] = None,
-    config: Annotated[Path | None, typer.Option(help="Take the model and design from this experiment spec "
-                                                     "(YAML); options given here override it.")] = None,
-    fmt: Annotated[OutputFormat, typer.Option("--format", help="table (readable) or json (every gain and "
-                                                                 "pole, for scripts).")] = OutputFormat.table,
-) -> None:
-    """Print the gains of the standard and nested designs and each loop's requested and achieved poles.
+AlphaOption = Annotated[float | None, typer.Option(help="Viscous coefficient alpha of the linear model (6), 1/s. "
+                                                        "[default: 1.3]")]
+BetaOption = Annotated[float | None, typer.Option(help="Input gain beta of the model (6), m/s^2 per V. "
+                                                       "[default: 1.3]")]
+TsOption = Annotated[float | None, typer.Option(help="Settling time Ts of the position loop, s. [default: 1]")]
+TsvOption = Annotated[float | None, typer.Option(help="Settling time Tsv of the inner velocity loop, s; must be "
+                                                      "< Ts. [default: Ts/4]")]
+TsoOption = Annotated[float | None, typer.Option(help="Settling time Tso of the observers, s; must be < Tsv. "
+                                                      "[default: Tsv/3]")]
+TsoRatioOption = Annotated[float | None, typer.Option(help="Tso as a fraction of Tsv (instead of --tso).")]
+ConfigOption = Annotated[Path | None, typer.Option(help="Take the model and design from this experiment spec "
+                                                        "(YAML); options given here override it.")]
+MethodOption = Annotated[str | None, typer.Option(
+    help="Discretize the CONTINUOUS design's controller by this method instead (zoh, tustin, euler, "
+         "backward_diff or foh; python-control's sample_system). Without it, the controller is the "
+         "discrete design: ZOH design model, discrete integrators, poles z = exp(s T) placed.")]
 
-    Poles are Bessel poles scaled by settling time (the paper's Table I): the standard loop
-    s3/Ts; the inner velocity loop s2/Tsv; the outer position loop [s2/Tsv, s2/Ts]; the
-    full-order observer s2/Tso and the reduced-order observer s1/Tso.
-    """
-    from nestedctl.design import nested_design, standard_design
-    from nestedctl.report import design_dict, design_table
+
+def _design_spec(config: Path | None, alpha: float | None, beta: float | None, ts: float | None,
+                 tsv: float | None, tso: float | None, tso_ratio: float | None) -> tuple[Any, dict[str, float]]:
+    """The spec (from --config and the design options) and its single design point."""
     from nestedctl.spec import design_point, load_spec, parse_spec
 
     given = {"model.alpha": alpha, "model.beta": beta, "design.ts": ts, "design.tsv": tsv,
@@ -117,14 +117,181 @@ def design(
     overrides = {k: v for k, v in given.items() if v is not None}
     spec = load_spec(config, overrides, force=True) if config is not None else \
         parse_spec({}, overrides=overrides, force=True)  # no simulation: the work budget does not apply
-    p = design_point(spec)
-    std = standard_design(p["alpha"], p["beta"], p["ts"], spec.poles)  # type: ignore[arg-type]
-    nested = nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], spec.poles)  # type: ignore[arg-type]
-    data = design_dict(std, nested)
-    if fmt is OutputFormat.json:
-        typer.echo(json.dumps(data, indent=2))
+    return spec, design_point(spec)
+
+
+def _positive_option(name: str, value: float) -> float:
+    import math
+
+    if not math.isfinite(value):
+        raise fail(f"{name}: {value!r} must be a finite number")
+    if value <= 0:
+        raise fail(f"{name}: {value!r} must be > 0")
+    return value
+
+
+def _choice(name: str, value: str, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise fail(f"{name}: {value!r} must be one of {', '.join(choices)}")
+    return value
+
+
+@contextlib.contextmanager
+def _sample_period_errors() -> Iterator[None]:
+    """A design refused for its sample period names the option (--sample-period)."""
+    from nestedctl.errors import DesignError
+
+    try:
+        yield
+    except DesignError as exc:
+        text = str(exc)
+        if text.startswith("sample_period:"):
+            raise fail("--sample-period:" + text[len("sample_period:"):]) from None
+        raise
+
+
+@app.command()
+@handles_errors
+def design(
+    alpha: AlphaOption = None,
+    beta: BetaOption = None,
+    ts: TsOption = None,
+    tsv: TsvOption = None,
+    tso: TsoOption = None,
+    tso_ratio: TsoRatioOption = None,
+    config: ConfigOption = None,
+    fmt: Annotated[OutputFormat, typer.Option("--format", help="table (readable) or json (every gain and "
+                                                                 "pole, for scripts).")] = OutputFormat.table,
+    sample_period: Annotated[float | None, typer.Option(
+        help="Design for a controller sampled at this period T (s): print the discrete gains with their "
+             "requested (exp(s T)) and achieved z-poles and |z|, per loop and for each system's closed loop "
+             "with the ZOH-discretized model.")] = None,
+    method: MethodOption = None,
+) -> None:
+    """Print the gains of the standard and nested designs and each loop's requested and achieved poles.
+
+    Poles are Bessel poles scaled by settling time (the paper's Table I): the standard loop
+    s3/Ts; the inner velocity loop s2/Tsv; the outer position loop [s2/Tsv, s2/Ts]; the
+    full-order observer s2/Tso and the reduced-order observer s1/Tso.
+
+    With --sample-period T, the discrete design (Vaccaro's Digital Control): each loop placed at
+    z = exp(s T) on the ZOH-discretized model, with the integrators xa[k+1] = xa[k] + T (r - y)
+    and x3[k+1] = x3[k] + T (vc - v). With --method as well, no discrete design: the continuous
+    gains, and the z-poles its controllers get when discretized by that method (emulation).
+    """
+    from nestedctl.design import nested_design, standard_design
+    from nestedctl.report import design_dict, design_table
+
+    if method is not None:
+        _choice("--method", method, METHODS)
+        if sample_period is None:
+            raise fail("--method: needs --sample-period (the period to discretize at)")
+    if sample_period is not None:
+        _positive_option("--sample-period", sample_period)
+    spec, p = _design_spec(config, alpha, beta, ts, tsv, tso, tso_ratio)
+    std = standard_design(p["alpha"], p["beta"], p["ts"], spec.poles)
+    nested = nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], spec.poles)
+    if sample_period is None:
+        data = design_dict(std, nested)
+        typer.echo(json.dumps(data, indent=2) if fmt is OutputFormat.json else design_table(data))
+        return
+    from nestedctl.discrete import (
+        discrete_design_dict,
+        discrete_design_table,
+        discrete_nested_design,
+        discrete_standard_design,
+        sampled_design_dict,
+    )
+
+    with _sample_period_errors():
+        if method is None:
+            dstd = discrete_standard_design(p["alpha"], p["beta"], p["ts"], sample_period, spec.poles)
+            dnested = discrete_nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], sample_period,
+                                             spec.poles)
+            data = discrete_design_dict(dstd, dnested)
+        else:
+            data = sampled_design_dict(std, nested, sample_period, method)
+    typer.echo(json.dumps(data, indent=2) if fmt is OutputFormat.json else discrete_design_table(data))
+
+
+def _spec_u_max(spec: Any) -> float | None:
+    """The spec's actuator.u_max (a key the engine work adds), or None."""
+    values = getattr(spec, "values", {}).get("actuator.u_max")
+    if values is not None:
+        if len(values) > 1:
+            raise fail("actuator.u_max: the spec sweeps it; 'export' writes one controller, give a single value")
+        value = values[0]
     else:
-        typer.echo(design_table(data))
+        value = getattr(getattr(spec, "actuator", None), "u_max", None)
+    return None if value is None else float(value)
+
+
+@app.command()
+@handles_errors
+def export(
+    ctx: typer.Context,
+    system: Annotated[str, typer.Option(help="The architecture: standard, nested-measured, nested-observer or "
+                                             "nested-reduced.")],
+    sample_period: Annotated[float, typer.Option(help="Sample period T of the controller, s.")],
+    out: Annotated[Path, typer.Option(help="Output folder: new, empty or one that export wrote before.")],
+    fmt: Annotated[list[str] | None, typer.Option(
+        "--format", help="json (matrices, units, design; nestedctl.export.load_controller reads it back), c "
+                         "(a .h/.c pair with init() and step()) or python (a module with init() and step(), no "
+                         "imports); repeat for several. [default: json]")] = None,
+    method: MethodOption = None,
+    single: Annotated[bool, typer.Option("--float", help="C code in float instead of double.")] = False,
+    u_max: Annotated[float | None, typer.Option(help="Saturation limit of the plant input, V: step() clips u to "
+                                                     "[-u_max, u_max]. [default: the spec's actuator.u_max, "
+                                                     "else none]")] = None,
+    config: ConfigOption = None,
+    alpha: AlphaOption = None,
+    beta: BetaOption = None,
+    ts: TsOption = None,
+    tsv: TsvOption = None,
+    tso: TsoOption = None,
+    tso_ratio: TsoRatioOption = None,
+) -> None:
+    """Write one system's controller as difference equations for a rig: x[k+1] = A x[k] + B [r, y, v],
+    u[k] = C x[k] + D [r, y, v] (r, y in m; v in m/s; u in V), initial state zeros.
+
+    Without --method it is the discrete design (as 'design --sample-period' prints it); with --method,
+    the continuous design's controller discretized by that method. Each format holds the matrices,
+    the input/output order and units, the sample period, the saturation limit and the design.
+    """
+    from nestedctl import __version__
+    from nestedctl.design import nested_design, standard_design
+    from nestedctl.discrete import SYSTEMS, discrete_nested_design, discrete_standard_design, sampled_controller
+    from nestedctl.export import FORMATS, controller_export, write_export
+    from nestedctl.outputs import staged_dir
+
+    _choice("--system", system, SYSTEMS)
+    formats = tuple(dict.fromkeys(_choice("--format", f, FORMATS) for f in (fmt or ["json"])))
+    if method is not None:
+        _choice("--method", method, METHODS)
+    _positive_option("--sample-period", sample_period)
+    if u_max is not None:
+        _positive_option("--u-max", u_max)
+    spec, p = _design_spec(config, alpha, beta, ts, tsv, tso, tso_ratio)
+    limit = u_max if u_max is not None else _spec_u_max(spec)
+    _reserve(ctx, out, "export", out)
+    with _sample_period_errors():
+        if method is None:
+            ctrl = (discrete_standard_design(p["alpha"], p["beta"], p["ts"], sample_period, spec.poles).controller()
+                    if system == "standard" else
+                    discrete_nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], sample_period,
+                                           spec.poles).controller(system))
+        else:
+            cont = (standard_design(p["alpha"], p["beta"], p["ts"], spec.poles) if system == "standard" else
+                    nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], spec.poles))
+            ctrl = sampled_controller(cont, system, sample_period, method)
+    info = {"system": system, "alpha": p["alpha"], "beta": p["beta"], "ts": p["ts"], "tsv": p["tsv"],
+            "tso": p["tso"], "pole_source": spec.poles, "domain": "discrete" if method is None else "continuous",
+            "method": method, "nestedctl": __version__}
+    exp = controller_export(ctrl, system, info, limit)
+    with staged_dir(out, command="export") as tmp:
+        names = write_export(exp, tmp, formats, single)
+    typer.echo(f"{exp.description}")
+    typer.echo(f"wrote {out}/: {', '.join(names)}")
 
 
 def _progress(total: int, quiet: bool, label: str) -> tuple[Callable[[int], None] | None, Callable[[], None]]:

@@ -1,0 +1,611 @@
+"""Discrete-time design: the paper's designs for a controller sampled at period T.
+
+Following Vaccaro's *Digital Control* (the paper's reference [2]) and SPEC.md ("Direct discrete
+design"): the design model (6) is discretized with a zero-order hold, the integrators are
+discrete, and the continuous Bessel poles ``s`` that :mod:`nestedctl.design` places are mapped by
+``z = exp(s T)`` and placed for the standard loop, the inner (velocity) and outer (position)
+loops and both observers of the velocity integrator x3.
+
+Conventions (every difference equation at the sample instants ``t = k T``):
+
+- plant (ZOH, exact for the linear model): ``x[k+1] = Phi x[k] + Gam u[k]``, ``x = [x1, x2]``;
+- integrators: ``xa[k+1] = xa[k] + T (r[k] - y[k])`` and ``x3[k+1] = x3[k] + T (vc[k] - v[k])``.
+  The factor T makes xa (m s) and x3 (m) the sampled counterparts of the continuous
+  integrators, so the gains ``L1, L2, L1v, L2v, l`` tend to the continuous design's as T -> 0.
+  (SPEC.md writes ``xa[k+1] = xa[k] + r[k] - y[k]``: the same loop with xa scaled by 1/T and L2
+  by T.)
+- control: ``u[k] = -L1 x[k] + L2 xa[k]`` (standard), ``u[k] = -L1v v[k] + L2v x3[k]`` and
+  ``vc[k] = -L1 [y[k], v[k], x3_fb[k]] + L2 xa[k]`` (nested): u[k] uses y[k] and v[k] of the
+  same instant (the controllers' D is not zero);
+- full-order observer (prediction form): ``o[k+1] = (Ao - K co) o[k] + bo vc[k] + K v[k]``,
+  ``x3_fb = o2``; reduced-order observer: ``x3_fb = w + l v``,
+  ``w[k+1] = (a22 - l a12) x3_fb + (a21 - l a11) v + (b2o - l b1o) vc``, with ``Ao, bo`` the
+  discrete inner loop's (x2, x3) block -- the continuous forms of :mod:`nestedctl.design` with
+  the discrete matrices.
+
+Numerically, the placement is done in the delta form ``(z - 1) / T`` (design model
+``(Phi - I) / T``, ``Gam / T``, poles ``(exp(s T) - 1) / T``), which tends to the continuous
+problem as T -> 0 and so stays as well conditioned as the continuous design for short sample
+periods. With the T-scaled integrators, the delta-form design model is exactly eq. (4), so
+:func:`nestedctl.design.integral_tracking` places it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from nestedctl.design import (
+    PAPER_ALPHA,
+    PAPER_BETA,
+    PAPER_TS,
+    FullOrderObserver,
+    NestedDesign,
+    ReducedOrderObserver,
+    TrackingDesign,
+    full_order_observer,
+    integral_tracking,
+    nested_design,
+    reduced_order_observer,
+    sorted_poles,
+    standard_design,
+)
+from nestedctl.errors import DesignError
+from nestedctl.poles import PoleSource, bessel_poles, check_positive
+
+if TYPE_CHECKING:
+    import control
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+#: The architectures (as in nestedctl.loops, without importing the engine).
+SYSTEMS: tuple[str, ...] = ("standard", "nested-measured", "nested-observer", "nested-reduced")
+#: Ways of discretizing a continuous controller (python-control's ``sample_system``).
+METHODS: tuple[str, ...] = ("zoh", "tustin", "euler", "backward_diff", "foh")
+#: The controllers' inputs and output, with units.
+INPUTS: tuple[tuple[str, str], ...] = (("r", "m"), ("y", "m"), ("v", "m/s"))
+OUTPUTS: tuple[tuple[str, str], ...] = (("u", "V"),)
+#: The controllers' states per architecture (the same names as the continuous controllers').
+CONTROLLER_STATES: dict[str, tuple[str, ...]] = {
+    "standard": ("xa",),
+    "nested-measured": ("xa", "x3"),
+    "nested-observer": ("xa", "x3", "o1", "o2"),
+    "nested-reduced": ("xa", "x3", "o1"),
+}
+#: What each controller state is.
+STATE_MEANING: dict[str, str] = {
+    "xa": "position-error integrator, xa[k+1] = xa[k] + T (r[k] - y[k]) (m s)",
+    "x3": "velocity integrator, x3[k+1] = x3[k] + T (vc[k] - v[k]) (m)",
+    "o1": "observer state: the full-order observer's estimate of x2 (m/s), or the reduced-order "
+          "observer's w = x3_fb - l v (m)",
+    "o2": "the full-order observer's estimate of x3 (m)",
+}
+#: An s-pole aliases when |Im(s)| T reaches this (the z-pole then stands for a slower s-pole).
+ALIAS_LIMIT = math.pi
+
+
+def check_sample_period(T: float, name: str = "sample_period") -> float:
+    """Return ``T`` as a float if it is a positive finite number of seconds, else raise DesignError."""
+    return check_positive(name, T, " of seconds")
+
+
+def z_poles(s: ArrayLike, T: float) -> CArray:
+    """The z-plane poles ``exp(s T)`` of continuous poles ``s`` (sorted)."""
+    return sorted_poles(np.exp(np.asarray(s, dtype=complex) * T))
+
+
+def _delta(s: ArrayLike, T: float) -> CArray:
+    """``(exp(s T) - 1) / T``, accurate for small ``s T`` (expm1)."""
+    s = np.asarray(s, dtype=complex)
+    x = s * T
+    # expm1 for complex x: exp(a) (cos b + i sin b) - 1 = expm1(a) cos b - 2 sin^2(b/2) + i exp(a) sin b
+    a, b = x.real, x.imag
+    re = np.expm1(a) * np.cos(b) - 2.0 * np.sin(b / 2.0) ** 2
+    im = np.exp(a) * np.sin(b)
+    return np.asarray((re + 1j * im) / T, dtype=complex)
+
+
+def _zoh_delta(alpha: float, beta: float, T: float) -> tuple[Array, Array]:
+    """The ZOH discretization of model (6) in delta form: ``((Phi - I) / T, Gam / T)``, closed form.
+
+    ``Phi = [[1, e1/alpha], [0, 1 - e1]]``, ``Gam = beta [(T - e1/alpha)/alpha, e1/alpha]`` with
+    ``e1 = 1 - exp(-alpha T)`` (from expm1; the first entry of Gam by its series for small alpha T).
+    """
+    x = alpha * T
+    e1 = -math.expm1(-x)
+    # (x - e1) / x^2 = 1/2 - x/6 + x^2/24 - ... (alternating; error below x^9/11!)
+    f = sum((-x) ** k / math.factorial(k + 2) for k in range(9)) if x < 0.1 else (x - e1) / x**2
+    g = e1 / x if x > 1e-200 else 1.0 - x / 2.0  # (1 - exp(-x)) / x, also where x is subnormal
+    Pd = np.array([[0.0, g], [0.0, -e1 / T]])
+    Gd = np.array([beta * T * f, beta * g])
+    return Pd, Gd
+
+
+def zoh_plant(alpha: float, beta: float, T: float) -> tuple[Array, Array]:
+    """``(Phi, Gam)``: the design model (6) discretized by a zero-order hold at period ``T``."""
+    alpha = check_positive("alpha", alpha)
+    beta = check_positive("beta", beta)
+    T = check_sample_period(T)
+    Pd, Gd = _zoh_delta(alpha, beta, T)
+    return np.eye(2) + T * Pd, T * Gd
+
+
+def _check_aliasing(s: ArrayLike, T: float, what: str) -> None:
+    s = np.asarray(s, dtype=complex)
+    worst = float(np.max(np.abs(s.imag) * T))
+    if worst >= ALIAS_LIMIT:
+        fastest = s[int(np.argmax(np.abs(s.imag)))]
+        need = ALIAS_LIMIT / abs(fastest.imag)
+        raise DesignError(
+            f"sample_period: {T:g} s is too long for the {what} poles: s = {fastest.real:.4g}{fastest.imag:+.4g}j 1/s "
+            f"has |Im(s)| T = {worst:.3g} >= pi, so z = exp(s T) would stand for a slower pole "
+            f"(sample_period < {need:.3g} s)")
+
+
+def _frozen(a: ArrayLike) -> Array:
+    out: Array = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+def _placing(T: float, what: str, fn: Any, *args: Any) -> Any:
+    """Call a delta-form placement; a failure is the sample period's (the continuous design placed)."""
+    try:
+        return fn(*args)
+    except DesignError as exc:
+        raise DesignError(f"sample_period: {T:g} s does not allow the {what} design: {exc}") from None
+
+
+@dataclass(frozen=True)
+class DiscreteTrackingDesign:
+    """A discrete integral tracking design and its discrete reference model.
+
+    Attributes
+    ----------
+    T : sample period (s).
+    A, b, c : ZOH-discretized plant ``x[k+1] = A x[k] + b u[k]``, ``y = c x`` (A n x n).
+    s_poles : the continuous poles mapped (n + 1).  poles : requested z-poles ``exp(s_poles T)``.
+    L1 : state-feedback gain (n).  L2 : integrator gain; ``u = -L1 x + L2 xa``,
+        ``xa[k+1] = xa[k] + T (r - y)``.
+    Ar, br, cr : discrete reference model, the closed loop from r[k] to y[k] at the sample
+        instants, state ``[x, xa]`` (so state 0 is the position for the position loops).
+    """
+
+    T: float
+    A: Array
+    b: Array
+    c: Array
+    s_poles: CArray
+    poles: CArray
+    L1: Array
+    L2: float
+    Ar: Array
+    br: Array
+    cr: Array
+
+    @property
+    def achieved_poles(self) -> CArray:
+        """Eigenvalues of the discrete reference model (z-plane)."""
+        return sorted_poles(np.linalg.eigvals(self.Ar))
+
+    @property
+    def reference_model(self) -> control.StateSpace:
+        """The discrete reference model as a python-control ``StateSpace`` (dt = T) from r to y."""
+        import control
+
+        n = self.A.shape[0]
+        states = ["x1", "x2", "xa"] if n == 2 else ["x1", "x2", "x3", "xa"] if n == 3 else \
+            [f"x{i + 1}" for i in range(n)] + ["xa"]
+        return control.ss(self.Ar, self.br.reshape(-1, 1), self.cr.reshape(1, -1), 0.0, dt=self.T,
+                          inputs=["r"], outputs=["y"], states=states)
+
+    @property
+    def plant(self) -> control.StateSpace:
+        """The ZOH-discretized plant as a ``StateSpace`` (dt = T) from u to y."""
+        import control
+
+        return control.ss(self.A, self.b.reshape(-1, 1), self.c.reshape(1, -1), 0.0, dt=self.T)
+
+    def controller(self, system: str = "standard") -> control.StateSpace:
+        """The standard system's discrete controller, a ``StateSpace`` (dt = T) from (r, y, v) to u.
+
+        State ``xa``: ``xa[k+1] = xa[k] + T (r[k] - y[k])``, ``u[k] = -L1 [y[k], v[k]] + L2 xa[k]``.
+        Only for the position plant of eq. (6).
+        """
+        if system != "standard":
+            raise DesignError(f"system: {system!r} is not the standard system; a nested system needs "
+                              "discrete_nested_design")
+        if self.A.shape != (2, 2):
+            raise DesignError("system: the standard controller is defined for the position plant (6) only")
+        T = self.T
+        return _ss(np.array([[1.0]]), np.array([[T, -T, 0.0]]), np.array([[self.L2]]),
+                   np.array([[0.0, -self.L1[0], -self.L1[1]]]), T, "standard")
+
+
+def _discrete_tracking(Pd: Array, Gd: Array, c: Array, s: CArray, T: float, name: str) -> DiscreteTrackingDesign:
+    """Place ``exp(s T)`` for the plant with delta-form matrices ``Pd = (Phi - I)/T``, ``Gd = Gam/T``."""
+    dd = _placing(T, name, integral_tracking, Pd, Gd, c, _delta(s, T), name)
+    n = Pd.shape[0]
+    return DiscreteTrackingDesign(
+        T, _frozen(np.eye(n) + T * Pd), _frozen(T * Gd), _frozen(c), sorted_poles(s), z_poles(s, T),
+        _frozen(dd.L1), float(dd.L2), _frozen(np.eye(n + 1) + T * dd.Ar), _frozen(T * dd.br), _frozen(dd.cr))
+
+
+def discrete_standard_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: float = PAPER_TS,
+                             T: float = 0.001, pole_source: PoleSource = "table") -> DiscreteTrackingDesign:
+    """The standard tracking system designed for sample period ``T``: z-poles ``exp(s3 T / Ts)``.
+
+    Raises :class:`DesignError` for the continuous design's bad inputs (same messages as
+    :func:`nestedctl.design.standard_design`), for a bad ``T`` and for a ``T`` too long for the poles.
+
+    Examples
+    --------
+    >>> d = discrete_standard_design(T=0.001)
+    >>> bool(np.allclose(d.achieved_poles, d.poles))
+    True
+    """
+    cont = standard_design(alpha, beta, ts, pole_source)
+    return _standard_from(cont, float(alpha), float(beta), check_sample_period(T))
+
+
+def _standard_from(cont: TrackingDesign, alpha: float, beta: float, T: float) -> DiscreteTrackingDesign:
+    _check_aliasing(cont.poles, T, "standard loop's")
+    Pd, Gd = _zoh_delta(alpha, beta, T)
+    return _discrete_tracking(Pd, Gd, np.array([1.0, 0.0]), cont.poles, T, "standard loop")
+
+
+@dataclass(frozen=True)
+class DiscreteNestedDesign:
+    """The nested tracking system of Sec. III designed for sample period ``T``.
+
+    Attributes
+    ----------
+    alpha, beta, ts, tsv, tso, T : the design model, settling times and sample period (s).
+    continuous : the continuous design whose poles are mapped.
+    inner : velocity loop on the ZOH velocity plant (``A = exp(-alpha T)``), z-poles
+        ``exp(s2 T / Tsv)``: ``L1v``, ``L2v``.
+    A1, b1, c1 : the discrete inner loop as the outer loop's plant, state [x1, x2, x3], input vc.
+    outer : position loop on (A1, b1, c1), z-poles ``exp([s2/Tsv, s2/Ts] T)``: ``L1`` (3), ``L2``;
+        its reference model (state [x1, x2, x3, xa]) is the nested systems' discrete reference model.
+    observer : full-order prediction observer, ``eig(Ao - K co) = exp(s2 T / Tso)``.
+    reduced : reduced-order observer, pole ``exp(s1 T / Tso)``.
+    """
+
+    alpha: float
+    beta: float
+    ts: float
+    tsv: float
+    tso: float
+    T: float
+    continuous: NestedDesign
+    inner: DiscreteTrackingDesign
+    A1: Array
+    b1: Array
+    c1: Array
+    outer: DiscreteTrackingDesign
+    observer: FullOrderObserver
+    reduced: ReducedOrderObserver
+    observer_s_poles: CArray
+    reduced_s_pole: float
+
+    @property
+    def L1v(self) -> float:
+        return float(self.inner.L1[0])
+
+    @property
+    def L2v(self) -> float:
+        return self.inner.L2
+
+    @property
+    def reference_model(self) -> control.StateSpace:
+        """The discrete reference model (dt = T) from r to y, state [x1, x2, x3, xa]."""
+        return self.outer.reference_model
+
+    @property
+    def Ar(self) -> Array:
+        return self.outer.Ar
+
+    @property
+    def br(self) -> Array:
+        return self.outer.br
+
+    @property
+    def cr(self) -> Array:
+        return self.outer.cr
+
+    def controller(self, system: str = "nested-reduced") -> control.StateSpace:
+        """One nested architecture's discrete controller, a ``StateSpace`` (dt = T) from (r, y, v) to u.
+
+        States: nested-measured ``[xa, x3]``; nested-observer ``[xa, x3, o1, o2]`` (the full-order
+        observer's estimates of x2 and x3); nested-reduced ``[xa, x3, o1]`` (o1 = w). The x3 fed to
+        the outer loop is x3 itself, o2, or ``o1 + l v``. See the module docstring.
+        """
+        if system not in SYSTEMS[1:]:
+            raise DesignError(f"system: {system!r} must be one of {', '.join(SYSTEMS[1:])} for a nested design")
+        return _nested_controller(self, system)
+
+
+def _nested_controller(d: DiscreteNestedDesign, system: str) -> control.StateSpace:
+    """Rows over q = [xa, x3, o1, o2, r, y, v]; the controller's states are the first ones used."""
+    T = d.T
+    IXA, IX3, IO1, IO2, IR, IY, IV = range(7)
+    L1, L2 = d.outer.L1, d.outer.L2
+    fb = np.zeros(7)  # the x3 fed to the outer loop
+    if system == "nested-measured":
+        fb[IX3] = 1.0
+    elif system == "nested-observer":
+        fb[IO2] = 1.0
+    else:
+        fb[IO1], fb[IV] = 1.0, d.reduced.l
+    vc = -L1[0] * _e(IY) - L1[1] * _e(IV) - L1[2] * fb + L2 * _e(IXA)
+    u = -d.L1v * _e(IV) + d.L2v * _e(IX3)
+    rows = {IXA: _e(IXA) + T * (_e(IR) - _e(IY)),  # xa[k+1] = xa + T (r - y)
+            IX3: _e(IX3) + T * (vc - _e(IV))}  # x3[k+1] = x3 + T (vc - v)
+    if system == "nested-observer":
+        obs = d.observer  # o[k+1] = (Ao - K co) o + bo vc + K v
+        F = obs.Ao - np.outer(obs.K, obs.co)
+        for i, row in enumerate((IO1, IO2)):
+            rows[row] = F[i, 0] * _e(IO1) + F[i, 1] * _e(IO2) + obs.K[i] * _e(IV) + obs.bo[i] * vc
+    elif system == "nested-reduced":
+        red = d.reduced  # w[k+1] = (a22 - l a12) x3_fb + (a21 - l a11) v + (b2o - l b1o) vc
+        (a11, a12), (a21, a22) = red.Ao
+        b1o, b2o = red.bo
+        rows[IO1] = (a22 - red.l * a12) * fb + (a21 - red.l * a11) * _e(IV) + (b2o - red.l * b1o) * vc
+    idx = [IXA, IX3, IO1, IO2][:len(CONTROLLER_STATES[system])]
+    M = np.array([rows[i] for i in idx])
+    return _ss(M[:, idx], M[:, IR:], u[idx].reshape(1, -1), u[IR:].reshape(1, -1), T, system)
+
+
+def _e(i: int) -> Array:
+    out = np.zeros(7)
+    out[i] = 1.0
+    return out
+
+
+def _ss(A: Array, B: Array, C: Array, D: Array, T: float, system: str) -> control.StateSpace:
+    import control
+
+    return control.ss(A, B, C, D, dt=T, inputs=[n for n, _ in INPUTS], outputs=[n for n, _ in OUTPUTS],
+                      states=list(CONTROLLER_STATES[system]), name=f"{system} discrete controller")
+
+
+def discrete_nested_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: float = PAPER_TS,
+                           tsv: float | None = None, tso: float | None = None, T: float = 0.001,
+                           pole_source: PoleSource = "table") -> DiscreteNestedDesign:
+    """Design the nested tracking system for sample period ``T`` (inner loop, outer loop, both observers).
+
+    The continuous design (:func:`nestedctl.design.nested_design`, same parameters, same
+    refusals) gives the poles ``s``; each loop is placed at ``exp(s T)``. Raises
+    :class:`DesignError` for a bad ``T`` and for a ``T`` too long for the poles (a pole's
+    ``|Im(s)| T >= pi``, or a placement that the discretized model does not allow).
+
+    Examples
+    --------
+    >>> d = discrete_nested_design(tsv=0.25, T=1e-4)
+    >>> round(d.L1v, 2), round(d.L2v, 1)  # the continuous 23.9415, 269.5681 as T -> 0
+    (23.93, 269.4)
+    """
+    cont = nested_design(alpha, beta, ts, tsv, tso, pole_source)
+    return _nested_from(cont, check_sample_period(T), pole_source)
+
+
+def _nested_from(cont: NestedDesign, T: float, pole_source: PoleSource) -> DiscreteNestedDesign:
+    alpha, beta = cont.alpha, cont.beta
+    s_obs = bessel_poles(2, cont.tso, pole_source)
+    s_red = float(np.real(bessel_poles(1, cont.tso, pole_source)[0]))
+    _check_aliasing(cont.outer.poles, T, "outer loop's")
+    _check_aliasing(s_obs, T, "observer's")
+    Pd, Gd = _zoh_delta(alpha, beta, T)
+    inner = _discrete_tracking(Pd[1:, 1:], Gd[1:], np.array([1.0]), cont.inner.poles, T, "inner velocity loop")
+    L1v, L2v = float(inner.L1[0]), inner.L2
+    # the discrete inner loop as the outer loop's plant, delta form: state [x1, x2, x3], input vc
+    A1d = np.array([[0.0, Pd[0, 1] - Gd[0] * L1v, Gd[0] * L2v],
+                    [0.0, Pd[1, 1] - Gd[1] * L1v, Gd[1] * L2v],
+                    [0.0, -1.0, 0.0]])
+    b1d = np.array([0.0, 0.0, 1.0])
+    c1 = np.array([1.0, 0.0, 0.0])
+    outer = _discrete_tracking(A1d, b1d, c1, cont.outer.poles, T, "outer position loop")
+    Aod, bod, co = A1d[1:, 1:], b1d[1:], np.array([1.0, 0.0])
+    obs_d = _placing(T, "full-order observer", full_order_observer, Aod, bod, co, _delta(s_obs, T),
+                     "full-order observer")
+    red_d = _placing(T, "reduced-order observer", reduced_order_observer, Aod, bod,
+                     float(np.real(_delta([s_red], T)[0])))
+    # back to the shift form: Ao = I + T Aod, bo = T bod, K = T K_delta; l is the same in both forms
+    Ao, bo = np.eye(2) + T * Aod, T * bod
+    observer = FullOrderObserver(_frozen(Ao), _frozen(bo), _frozen(co), z_poles(s_obs, T), _frozen(T * obs_d.K))
+    reduced = ReducedOrderObserver(_frozen(Ao), _frozen(bo), math.exp(s_red * T), red_d.l)
+    return DiscreteNestedDesign(alpha, beta, cont.ts, cont.tsv, cont.tso, T, cont, inner,
+                                _frozen(np.eye(3) + T * A1d), _frozen(T * b1d), _frozen(c1), outer, observer,
+                                reduced, sorted_poles(s_obs), s_red)
+
+
+# --- closed loops ---------------------------------------------------------------------------------
+
+def continuous_system_poles(system: str, standard_poles: ArrayLike, nested: NestedDesign) -> CArray:
+    """The continuous closed loop's poles of ``system`` (plant, controller and observer): the standard
+    loop's ``standard_poles``, or the outer loop's and the observer's of the design ``nested``."""
+    if system == "standard":
+        return sorted_poles(standard_poles)
+    extra: list[complex] = []
+    if system == "nested-observer":
+        extra = list(nested.observer.poles)
+    elif system == "nested-reduced":
+        extra = [complex(nested.reduced.pole)]
+    return sorted_poles(np.concatenate([nested.outer.poles, np.asarray(extra, dtype=complex)]))
+
+
+def closed_loop(ctrl: control.StateSpace, alpha: float, beta: float) -> control.StateSpace:
+    """A discrete controller (r, y, v) -> u closed around the ZOH-discretized design model (6).
+
+    Returns the closed loop as a ``StateSpace`` (dt of the controller) from r to y, state
+    ``[x1, x2, controller states]``: ``x[k+1] = Phi x + Gam u[k]``, ``u[k] = Cc xc + Dc [r, y, v]``
+    with ``y = x1``, ``v = x2`` -- the sampled-data loop at the sample instants, exactly.
+    """
+    import control
+
+    T = float(ctrl.dt)
+    Phi, Gam = zoh_plant(alpha, beta, T)
+    Ac, Bc, Cc, Dc = (np.asarray(m, dtype=float) for m in (ctrl.A, ctrl.B, ctrl.C, ctrl.D))
+    nc = Ac.shape[0]
+    Cp = np.eye(2)  # [y, v] = [x1, x2]
+    # u = Dc[:, r] r + Dc[:, yv] Cp x + Cc xc
+    Du_x = Dc[:, 1:] @ Cp
+    A = np.zeros((2 + nc, 2 + nc))
+    A[:2, :2] = Phi + np.outer(Gam, Du_x[0])
+    A[:2, 2:] = np.outer(Gam, Cc[0])
+    A[2:, :2] = Bc[:, 1:] @ Cp
+    A[2:, 2:] = Ac
+    B = np.concatenate([Gam * Dc[0, 0], Bc[:, 0]]).reshape(-1, 1)
+    C = np.zeros((1, 2 + nc))
+    C[0, 0] = 1.0
+    return control.ss(A, B, C, 0.0, dt=T, inputs=["r"], outputs=["y"],
+                      states=["x1", "x2", *[f"{s}" for s in ctrl.state_labels]])
+
+
+def sampled_controller(design: TrackingDesign | NestedDesign, system: str, T: float,
+                       method: str = "zoh") -> control.StateSpace:
+    """The continuous design's controller of ``system`` discretized by ``method`` at period ``T``
+    (python-control's ``sample_system``; one of :data:`METHODS`)."""
+    import control
+
+    if method not in METHODS:
+        raise DesignError(f"method: {method!r} must be one of {', '.join(METHODS)}")
+    if system not in SYSTEMS:
+        raise DesignError(f"system: {system!r} must be one of {', '.join(SYSTEMS)}")
+    T = check_sample_period(T)
+    ctrl = design.controller() if isinstance(design, TrackingDesign) else design.controller(system)
+    return control.sample_system(ctrl, T, method)
+
+
+# --- plain-data views (nestedctl design --sample-period) ------------------------------------------
+
+def _poles(p: ArrayLike) -> list[list[float]]:
+    return [[float(z.real), float(z.imag)] for z in sorted_poles(p)]
+
+
+def _closed_loops(controllers: dict[str, control.StateSpace], requested: dict[str, CArray], alpha: float,
+                  beta: float) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for system, ctrl in controllers.items():
+        ach = sorted_poles(np.linalg.eigvals(np.asarray(closed_loop(ctrl, alpha, beta).A)))
+        req = sorted_poles(requested[system])
+        out[system] = {"requested_poles": _poles(req), "achieved_poles": _poles(ach),
+                       "requested_abs": [float(abs(z)) for z in req], "achieved_abs": [float(abs(z)) for z in ach]}
+    return out
+
+
+def _loop(gains: dict[str, Any], req: ArrayLike, ach: ArrayLike) -> dict[str, Any]:
+    r, a = sorted_poles(req), sorted_poles(ach)
+    return {**gains, "requested_poles": _poles(r), "achieved_poles": _poles(a),
+            "requested_abs": [float(abs(z)) for z in r], "achieved_abs": [float(abs(z)) for z in a]}
+
+
+def discrete_design_dict(std: DiscreteTrackingDesign, nested: DiscreteNestedDesign) -> dict[str, Any]:
+    """Every discrete gain and z-pole (requested ``exp(s T)``, achieved, and their ``|z|``), JSON-ready."""
+    d = nested
+    requested = {s: z_poles(continuous_system_poles(s, std.s_poles, d.continuous), d.T) for s in SYSTEMS}
+    controllers = {"standard": std.controller(), **{s: d.controller(s) for s in SYSTEMS[1:]}}
+    return {
+        "domain": "discrete",
+        "sample_period_s": d.T,
+        "model": {"alpha": d.alpha, "beta": d.beta},
+        "settling_times_s": {"ts": d.ts, "tsv": d.tsv, "tso": d.tso},
+        "standard": _loop({"L1": [float(x) for x in std.L1], "L2": std.L2}, std.poles, std.achieved_poles),
+        "inner": _loop({"L1v": d.L1v, "L2v": d.L2v}, d.inner.poles, d.inner.achieved_poles),
+        "outer": _loop({"L1": [float(x) for x in d.outer.L1], "L2": d.outer.L2}, d.outer.poles,
+                       d.outer.achieved_poles),
+        "observer": _loop({"K": [float(x) for x in d.observer.K]}, d.observer.poles, d.observer.achieved_poles),
+        "reduced_observer": _loop({"l": d.reduced.l}, [d.reduced.pole], [d.reduced.achieved_pole]),
+        "closed_loops": _closed_loops(controllers, requested, d.alpha, d.beta),
+    }
+
+
+def sampled_design_dict(std: TrackingDesign, nested: NestedDesign, T: float, method: str) -> dict[str, Any]:
+    """The continuous design's gains and, per system, the z-poles of its controller discretized by
+    ``method`` and closed around the ZOH plant, against ``exp(s T)`` of the continuous loop's poles."""
+    from nestedctl.report import design_dict
+
+    T = check_sample_period(T)
+    data = design_dict(std, nested)
+    controllers = {s: sampled_controller(std if s == "standard" else nested, s, T, method) for s in SYSTEMS}
+    requested = {s: z_poles(continuous_system_poles(s, std.poles, nested), T) for s in SYSTEMS}
+    return {"domain": "continuous, sampled", "method": method, "sample_period_s": T, **data,
+            "closed_loops": _closed_loops(controllers, requested, nested.alpha, nested.beta)}
+
+
+def _fmt_z(re: float, im: float) -> str:
+    if abs(im) < 5e-13:
+        return f"{re:.6f}"
+    return f"{re:.6f}{'+' if im >= 0 else '-'}{abs(im):.6f}j"
+
+
+def _table(head: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    return [fmt.format(*head), "  ".join("-" * w for w in widths), *(fmt.format(*r).rstrip() for r in rows)]
+
+
+def _pole_rows(title: str, gains: str, sec: dict[str, Any]) -> list[tuple[str, str, str, str, str, str]]:
+    rows = []
+    for i, (r, a, ra, aa) in enumerate(zip(sec["requested_poles"], sec["achieved_poles"], sec["requested_abs"],
+                                           sec["achieved_abs"], strict=True)):
+        rows.append((title if i == 0 else "", gains if i == 0 else "", _fmt_z(*r), _fmt_z(*a), f"{ra:.6f}",
+                     f"{aa:.6f}"))
+    return rows
+
+
+def _vec(v: Any) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+    return f"{float(v):.6g}"
+
+
+def _max_error(sections: list[dict[str, Any]]) -> float:
+    worst = 0.0
+    for sec in sections:
+        req = np.array([complex(*p) for p in sec["requested_poles"]])
+        ach = np.array([complex(*p) for p in sec["achieved_poles"]])
+        worst = max(worst, float(np.max(np.abs(req - ach))))
+    return worst
+
+
+def discrete_design_table(data: dict[str, Any]) -> str:
+    """A discrete or sampled design (:func:`discrete_design_dict`, :func:`sampled_design_dict`) as text."""
+    m, s, T = data["model"], data["settling_times_s"], data["sample_period_s"]
+    lines = [f"Design model: alpha = {m['alpha']:g}, beta = {m['beta']:g}   Ts = {s['ts']:g} s, "
+             f"Tsv = {s['tsv']:g} s, Tso = {s['tso']:.6g} s   sample period T = {T:g} s"]
+    head = ("loop", "gains", "requested z = exp(sT)", "achieved z", "|z| requested", "|z| achieved")
+    if data["domain"] == "discrete":
+        lines += ["Discrete design: ZOH design model, integrators xa[k+1] = xa[k] + T (r - y), "
+                  "x3[k+1] = x3[k] + T (vc - v); poles z = exp(s T)", ""]
+        rows: list[tuple[str, ...]] = []
+        st, inn, out, obs, red = (data[k] for k in ("standard", "inner", "outer", "observer", "reduced_observer"))
+        rows += _pole_rows("standard loop (s3/Ts)", f"L1 = {_vec(st['L1'])}, L2 = {_vec(st['L2'])}", st)
+        rows += _pole_rows("inner velocity loop (s2/Tsv)", f"L1v = {_vec(inn['L1v'])}, L2v = {_vec(inn['L2v'])}",
+                           inn)
+        rows += _pole_rows("outer position loop ([s2/Tsv, s2/Ts])",
+                           f"L1 = {_vec(out['L1'])}, L2 = {_vec(out['L2'])}", out)
+        rows += _pole_rows("full-order observer (s2/Tso)", f"K = {_vec(obs['K'])}", obs)
+        rows += _pole_rows("reduced-order observer (s1/Tso)", f"l = {_vec(red['l'])}", red)
+        lines += _table(head, rows)
+        loops = [st, inn, out, obs, red]
+    else:
+        from nestedctl.report import design_table
+
+        lines += [f"The continuous design's controllers discretized by {data['method']} (not a discrete design); "
+                  "their gains:", ""]
+        lines += design_table(data).splitlines()[2:]
+        loops = []
+    lines += ["", "Closed loops with the ZOH-discretized design model (plant, controller, observer):", ""]
+    rows = []
+    for system, sec in data["closed_loops"].items():
+        rows += [r[:1] + r[2:] for r in _pole_rows(system, "", sec)]
+    lines += _table(("system", *head[2:]), rows)
+    worst = _max_error(loops + list(data["closed_loops"].values()))
+    lines += ["", f"largest |achieved - requested| z-pole difference: {worst:.3g}"]
+    return "\n".join(line.rstrip() for line in lines)
