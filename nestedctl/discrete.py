@@ -538,10 +538,15 @@ def sampled_design_dict(std: TrackingDesign, nested: NestedDesign, T: float, met
             "closed_loops": _closed_loops(controllers, requested, nested.alpha, nested.beta)}
 
 
-def _fmt_z(re: float, im: float) -> str:
+def _fmt_z(re: float, im: float, digits: int = 6) -> str:
     if abs(im) < 5e-13:
-        return f"{re:.6f}"
-    return f"{re:.6f}{'+' if im >= 0 else '-'}{abs(im):.6f}j"
+        return f"{re:.{digits}f}"
+    return f"{re:.{digits}f}{'+' if im >= 0 else '-'}{abs(im):.{digits}f}j"
+
+
+def _digits(T: float) -> int:
+    """Decimals that show z = exp(s T) near 1 to about four significant digits of s T."""
+    return 6 + max(0, round(-math.log10(T)) - 3)
 
 
 def _table(head: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
@@ -550,12 +555,12 @@ def _table(head: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
     return [fmt.format(*head), "  ".join("-" * w for w in widths), *(fmt.format(*r).rstrip() for r in rows)]
 
 
-def _pole_rows(title: str, gains: str, sec: dict[str, Any]) -> list[tuple[str, str, str, str, str, str]]:
+def _pole_rows(title: str, gains: str, sec: dict[str, Any], d: int) -> list[tuple[str, str, str, str, str, str]]:
     rows = []
     for i, (r, a, ra, aa) in enumerate(zip(sec["requested_poles"], sec["achieved_poles"], sec["requested_abs"],
                                            sec["achieved_abs"], strict=True)):
-        rows.append((title if i == 0 else "", gains if i == 0 else "", _fmt_z(*r), _fmt_z(*a), f"{ra:.6f}",
-                     f"{aa:.6f}"))
+        rows.append((title if i == 0 else "", gains if i == 0 else "", _fmt_z(r[0], r[1], d),
+                     _fmt_z(a[0], a[1], d), f"{ra:.{d}f}", f"{aa:.{d}f}"))
     return rows
 
 
@@ -579,19 +584,20 @@ def discrete_design_table(data: dict[str, Any]) -> str:
     m, s, T = data["model"], data["settling_times_s"], data["sample_period_s"]
     lines = [f"Design model: alpha = {m['alpha']:g}, beta = {m['beta']:g}   Ts = {s['ts']:g} s, "
              f"Tsv = {s['tsv']:g} s, Tso = {s['tso']:.6g} s   sample period T = {T:g} s"]
+    d = _digits(T)
     head = ("loop", "gains", "requested z = exp(sT)", "achieved z", "|z| requested", "|z| achieved")
     if data["domain"] == "discrete":
         lines += ["Discrete design: ZOH design model, integrators xa[k+1] = xa[k] + T (r - y), "
                   "x3[k+1] = x3[k] + T (vc - v); poles z = exp(s T)", ""]
         rows: list[tuple[str, ...]] = []
         st, inn, out, obs, red = (data[k] for k in ("standard", "inner", "outer", "observer", "reduced_observer"))
-        rows += _pole_rows("standard loop (s3/Ts)", f"L1 = {_vec(st['L1'])}, L2 = {_vec(st['L2'])}", st)
+        rows += _pole_rows("standard loop (s3/Ts)", f"L1 = {_vec(st['L1'])}, L2 = {_vec(st['L2'])}", st, d)
         rows += _pole_rows("inner velocity loop (s2/Tsv)", f"L1v = {_vec(inn['L1v'])}, L2v = {_vec(inn['L2v'])}",
-                           inn)
+                           inn, d)
         rows += _pole_rows("outer position loop ([s2/Tsv, s2/Ts])",
-                           f"L1 = {_vec(out['L1'])}, L2 = {_vec(out['L2'])}", out)
-        rows += _pole_rows("full-order observer (s2/Tso)", f"K = {_vec(obs['K'])}", obs)
-        rows += _pole_rows("reduced-order observer (s1/Tso)", f"l = {_vec(red['l'])}", red)
+                           f"L1 = {_vec(out['L1'])}, L2 = {_vec(out['L2'])}", out, d)
+        rows += _pole_rows("full-order observer (s2/Tso)", f"K = {_vec(obs['K'])}", obs, d)
+        rows += _pole_rows("reduced-order observer (s1/Tso)", f"l = {_vec(red['l'])}", red, d)
         lines += _table(head, rows)
         loops = [st, inn, out, obs, red]
     else:
@@ -604,7 +610,7 @@ def discrete_design_table(data: dict[str, Any]) -> str:
     lines += ["", "Closed loops with the ZOH-discretized design model (plant, controller, observer):", ""]
     rows = []
     for system, sec in data["closed_loops"].items():
-        rows += [r[:1] + r[2:] for r in _pole_rows(system, "", sec)]
+        rows += [r[:1] + r[2:] for r in _pole_rows(system, "", sec, d)]
     lines += _table(("system", *head[2:]), rows)
     worst = _max_error(loops + list(data["closed_loops"].values()))
     lines += ["", f"largest |achieved - requested| z-pole difference: {worst:.3g}"]
