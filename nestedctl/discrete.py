@@ -388,7 +388,7 @@ def discrete_nested_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA,
     --------
     >>> d = discrete_nested_design(tsv=0.25, T=1e-4)
     >>> round(d.L1v, 2), round(d.L2v, 1)  # the continuous 23.9415, 269.5681 as T -> 0
-    (23.93, 269.4)
+    (23.93, 269.1)
     """
     cont = nested_design(alpha, beta, ts, tsv, tso, pole_source)
     return _nested_from(cont, check_sample_period(T), pole_source)

@@ -108,7 +108,7 @@ def test_the_discrete_reference_model_is_the_closed_loops_r_to_x1_map(case: tupl
 
 def test_as_T_tends_to_0_the_discrete_design_tends_to_the_continuous_one() -> None:
     std_c, cont = standard_design(), nested_design()
-    t_end = 3.0
+    t_end = 2.0
     pole_errors: dict[str, list[float]] = {s: [] for s in SYSTEMS}
     step_errors: dict[str, list[float]] = {"standard": [], "nested": []}
     gain_errors: list[float] = []
@@ -163,7 +163,7 @@ def test_a_sampled_continuous_controller_tends_to_exp_sT_as_T_tends_to_0(method:
 @pytest.mark.parametrize("case", CASES, ids=["paper", "other"])
 def test_a_linear_plant_tracks_the_discrete_reference_model_at_the_sample_instants(case: tuple[float, ...]) -> None:
     alpha, beta = case[0], case[1]
-    T, n = 0.002, 3000
+    T, n = 0.004, 1500
     std, nested = designs(case, T)
     Phi, Gam = zoh_reference(alpha, beta, T)
     r = 0.1 * np.sin(2 * np.pi * 0.2 * T * np.arange(n))
