@@ -87,6 +87,9 @@ STATE_MEANING: dict[str, str] = {
 }
 #: An s-pole aliases when |Im(s)| T reaches this (the z-pole then stands for a slower s-pole).
 ALIAS_LIMIT = math.pi
+#: The slowest pole's |s| T at least this: below it, z = exp(s T) is 1 to within 1e-9 and the
+#: shift-form matrices (A = I + T ...) keep too few digits of the dynamics.
+MIN_POLE_T = 1e-9
 
 
 def check_sample_period(T: float, name: str = "sample_period") -> float:
@@ -137,6 +140,12 @@ def zoh_plant(alpha: float, beta: float, T: float) -> tuple[Array, Array]:
 
 def _check_aliasing(s: ArrayLike, T: float, what: str) -> None:
     s = np.asarray(s, dtype=complex)
+    slowest = float(np.min(np.abs(s)))
+    if slowest * T < MIN_POLE_T:
+        raise DesignError(
+            f"sample_period: {T:g} s is too short for the {what} poles: the slowest, |s| = {slowest:.4g} 1/s, has "
+            f"|s| T = {slowest * T:.3g} < {MIN_POLE_T:g}, so z = exp(s T) is 1 to double precision "
+            f"(sample_period >= {MIN_POLE_T / slowest:.3g} s)")
     worst = float(np.max(np.abs(s.imag) * T))
     if worst >= ALIAS_LIMIT:
         fastest = s[int(np.argmax(np.abs(s.imag)))]

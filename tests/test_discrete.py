@@ -308,3 +308,28 @@ def test_design_without_sample_period_is_unchanged() -> None:
 def test_design_bad_sample_options_exit_1_with_one_line(args: list[str], message: str) -> None:
     code, out, err = run_cli("design", *args)
     assert (code, out, err.strip()) == (1, "", message)
+
+
+def test_a_sample_period_too_short_for_double_precision_is_refused() -> None:
+    discrete_nested_design(T=1e-8)
+    with pytest.raises(DesignError) as err:
+        discrete_nested_design(T=1e-10)
+    assert str(err.value) == ("sample_period: 1e-10 s is too short for the outer loop's poles: the slowest, "
+                              "|s| = 4.68 1/s, has |s| T = 4.68e-10 < 1e-09, so z = exp(s T) is 1 to double "
+                              "precision (sample_period >= 2.14e-10 s)")
+
+
+def test_a_placement_the_sample_period_does_not_allow_names_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    import nestedctl.discrete as discrete
+
+    def refuse(*args: object) -> None:
+        raise DesignError("inner velocity loop: the design model is not controllable, so its poles cannot be placed")
+
+    monkeypatch.setattr(discrete, "integral_tracking", refuse)
+    with pytest.raises(DesignError) as err:
+        discrete_nested_design(T=0.01)
+    assert str(err.value) == ("sample_period: 0.01 s does not allow the inner velocity loop design: inner velocity "
+                              "loop: the design model is not controllable, so its poles cannot be placed")
+    code, _, stderr = run_cli("design", "--sample-period", "0.01")
+    assert code == 1 and stderr.strip() == "error: --sample-period: 0.01 s does not allow the standard loop " \
+        "design: inner velocity loop: the design model is not controllable, so its poles cannot be placed"
