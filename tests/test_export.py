@@ -268,3 +268,21 @@ def test_export_help_says_what_it_writes() -> None:
     assert code == 0
     for words in ("difference equations", "initial state zeros", "--method", "discrete design", "--float", "--u-max"):
         assert words in out
+
+
+def test_the_specs_actuator_u_max_is_the_default_limit(tmp_path: Path) -> None:
+    from nestedctl import schema
+
+    if not hasattr(schema, "Actuator"):
+        pytest.skip("the spec has no actuator.u_max before the engine work (issue 11) is merged")
+    cfg = tmp_path / "spec.yaml"
+    cfg.write_text("actuator: {u_max: 6.0}\n")
+    out = export(tmp_path, "standard", "--config", str(cfg))
+    assert load_controller(out / "nestedctl_standard.json").u_max == 6.0
+    out = export(tmp_path, "standard", "--config", str(cfg), "--u-max", "2.5", name="given")
+    assert load_controller(out / "nestedctl_standard.json").u_max == 2.5
+    cfg.write_text("actuator: {u_max: [5.0, 6.0]}\n")
+    code, _, err = run_cli("export", "--config", str(cfg), "--system", "standard", "--sample-period", "0.001",
+                           "--out", str(tmp_path / "swept"))
+    assert (code, err.strip()) == (1, "error: actuator.u_max: the spec sweeps it; 'export' writes one controller, "
+                                      "give a single value")
