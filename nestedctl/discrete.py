@@ -220,11 +220,12 @@ class DiscreteTrackingDesign:
 
         return control.ss(self.A, self.b.reshape(-1, 1), self.c.reshape(1, -1), 0.0, dt=self.T)
 
-    def controller(self, system: str = "standard") -> control.StateSpace:
+    def controller(self, system: str = "standard", recorded: bool = False) -> control.StateSpace:
         """The standard system's discrete controller, a ``StateSpace`` (dt = T) from (r, y, v) to u.
 
         State ``xa``: ``xa[k+1] = xa[k] + T (r[k] - y[k])``, ``u[k] = -L1 [y[k], v[k]] + L2 xa[k]``.
-        Only for the position plant of eq. (6).
+        Only for the position plant of eq. (6). With ``recorded``, two more outputs, ``x3`` and
+        ``x3fb``, both xa here (the layout of the engine's controller blocks).
         """
         if system != "standard":
             raise DesignError(f"system: {system!r} is not the standard system; a nested system needs "
@@ -232,8 +233,10 @@ class DiscreteTrackingDesign:
         if self.A.shape != (2, 2):
             raise DesignError("system: the standard controller is defined for the position plant (6) only")
         T = self.T
-        return _ss(np.array([[1.0]]), np.array([[T, -T, 0.0]]), np.array([[self.L2]]),
-                   np.array([[0.0, -self.L1[0], -self.L1[1]]]), T, "standard")
+        C, D = np.array([[self.L2]]), np.array([[0.0, -self.L1[0], -self.L1[1]]])
+        if recorded:
+            C, D = np.vstack([C, [[1.0]], [[1.0]]]), np.vstack([D, np.zeros((2, 3))])
+        return _ss(np.array([[1.0]]), np.array([[T, -T, 0.0]]), C, D, T, "standard")
 
 
 def _discrete_tracking(Pd: Array, Gd: Array, c: Array, s: CArray, T: float, name: str) -> DiscreteTrackingDesign:
@@ -327,19 +330,20 @@ class DiscreteNestedDesign:
     def cr(self) -> Array:
         return self.outer.cr
 
-    def controller(self, system: str = "nested-reduced") -> control.StateSpace:
+    def controller(self, system: str = "nested-reduced", recorded: bool = False) -> control.StateSpace:
         """One nested architecture's discrete controller, a ``StateSpace`` (dt = T) from (r, y, v) to u.
 
         States: nested-measured ``[xa, x3]``; nested-observer ``[xa, x3, o1, o2]`` (the full-order
         observer's estimates of x2 and x3); nested-reduced ``[xa, x3, o1]`` (o1 = w). The x3 fed to
-        the outer loop is x3 itself, o2, or ``o1 + l v``. See the module docstring.
+        the outer loop is x3 itself, o2, or ``o1 + l v``. See the module docstring. With
+        ``recorded``, two more outputs: ``x3`` and ``x3fb``, the x3 fed to the outer loop.
         """
         if system not in SYSTEMS[1:]:
             raise DesignError(f"system: {system!r} must be one of {', '.join(SYSTEMS[1:])} for a nested design")
-        return _nested_controller(self, system)
+        return _nested_controller(self, system, recorded)
 
 
-def _nested_controller(d: DiscreteNestedDesign, system: str) -> control.StateSpace:
+def _nested_controller(d: DiscreteNestedDesign, system: str, recorded: bool = False) -> control.StateSpace:
     """Rows over q = [xa, x3, o1, o2, r, y, v]; the controller's states are the first ones used."""
     T = d.T
     IXA, IX3, IO1, IO2, IR, IY, IV = range(7)
@@ -367,7 +371,8 @@ def _nested_controller(d: DiscreteNestedDesign, system: str) -> control.StateSpa
         rows[IO1] = (a22 - red.l * a12) * fb + (a21 - red.l * a11) * _e(IV) + (b2o - red.l * b1o) * vc
     idx = [IXA, IX3, IO1, IO2][:len(CONTROLLER_STATES[system])]
     M = np.array([rows[i] for i in idx])
-    return _ss(M[:, idx], M[:, IR:], u[idx].reshape(1, -1), u[IR:].reshape(1, -1), T, system)
+    out = np.array([u, _e(IX3), fb]) if recorded else u.reshape(1, -1)
+    return _ss(M[:, idx], M[:, IR:], out[:, idx], out[:, IR:], T, system)
 
 
 def _e(i: int) -> Array:
@@ -379,7 +384,8 @@ def _e(i: int) -> Array:
 def _ss(A: Array, B: Array, C: Array, D: Array, T: float, system: str) -> control.StateSpace:
     import control
 
-    return control.ss(A, B, C, D, dt=T, inputs=[n for n, _ in INPUTS], outputs=[n for n, _ in OUTPUTS],
+    outputs = [n for n, _ in OUTPUTS] + (["x3", "x3fb"] if C.shape[0] == 3 else [])
+    return control.ss(A, B, C, D, dt=T, inputs=[n for n, _ in INPUTS], outputs=outputs,
                       states=list(CONTROLLER_STATES[system]), name=f"{system} discrete controller")
 
 

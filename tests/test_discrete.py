@@ -333,3 +333,24 @@ def test_a_placement_the_sample_period_does_not_allow_names_it(monkeypatch: pyte
     code, _, stderr = run_cli("design", "--sample-period", "0.01")
     assert code == 1 and stderr.strip() == "error: --sample-period: 0.01 s does not allow the standard loop " \
         "design: inner velocity loop: the design model is not controllable, so its poles cannot be placed"
+
+
+def test_recorded_controllers_also_output_x3_and_the_x3_fed_back() -> None:
+    std, nested = designs(CASES[0], 0.01)
+    w = np.random.default_rng(5).normal(size=(200, 3))
+    for system in SYSTEMS:
+        plain = controller_of(system, std, nested)
+        rec = std.controller(recorded=True) if system == "standard" else nested.controller(system, recorded=True)
+        assert list(rec.output_labels) == ["u", "x3", "x3fb"]
+        res = control.forced_response(rec, U=w.T, return_x=True)
+        np.testing.assert_array_equal(res.outputs[0], np.ravel(control.forced_response(plain, U=w.T).outputs))
+        names = list(rec.state_labels)
+        x3 = res.states[names.index("xa" if system == "standard" else "x3")]
+        if system == "nested-observer":
+            fb = res.states[names.index("o2")]
+        elif system == "nested-reduced":
+            fb = res.states[names.index("o1")] + nested.reduced.l * w[:, 2]
+        else:
+            fb = x3
+        np.testing.assert_allclose(res.outputs[1], x3, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(res.outputs[2], fb, rtol=0, atol=1e-14)
