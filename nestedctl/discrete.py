@@ -77,14 +77,30 @@ CONTROLLER_STATES: dict[str, tuple[str, ...]] = {
     "nested-observer": ("xa", "x3", "o1", "o2"),
     "nested-reduced": ("xa", "x3", "o1"),
 }
-#: What each controller state is.
+#: What each controller state is (see :func:`state_meaning`).
 STATE_MEANING: dict[str, str] = {
     "xa": "position-error integrator, xa[k+1] = xa[k] + T (r[k] - y[k]) (m s)",
     "x3": "velocity integrator, x3[k+1] = x3[k] + T (vc[k] - v[k]) (m)",
-    "o1": "observer state: the full-order observer's estimate of x2 (m/s), or the reduced-order "
-          "observer's w = x3_fb - l v (m)",
+    "o1": "the full-order observer's estimate of x2 (m/s)",
     "o2": "the full-order observer's estimate of x3 (m)",
 }
+
+
+def state_meaning(state: str, system: str, method: str | None = None) -> str:
+    """What a controller state is, for the discrete design (``method`` None) or a continuous
+    controller discretized by ``method``."""
+    if state == "o1" and system == "nested-reduced":
+        text = "the reduced-order observer's w = x3_fb - l v (m)"
+    elif method is None:
+        text = STATE_MEANING.get(state, "")
+    else:
+        text = {"xa": "position-error integrator xa' = r - y (m s)", "x3": "velocity integrator x3' = vc - v (m)"
+                }.get(state, STATE_MEANING.get(state, ""))
+    if method is not None:
+        text += f" of the continuous controller, discretized by {method}"
+        if method in ("tustin", "backward_diff", "foh"):
+            text += " (a transformed state)"
+    return text
 #: An s-pole aliases when |Im(s)| T reaches this (the z-pole then stands for a slower s-pole).
 ALIAS_LIMIT = math.pi
 #: The slowest pole's |s| T at least this: below it, z = exp(s T) is 1 to within 1e-9 and the

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from nestedctl.discrete import INPUTS, OUTPUTS, STATE_MEANING
+from nestedctl.discrete import INPUTS, OUTPUTS, state_meaning
 from nestedctl.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -50,7 +50,7 @@ class ControllerExport:
     T : sample period (s).
     A, B, C, D : ``x[k+1] = A x[k] + B [r, y, v]``, ``u[k] = C x[k] + D [r, y, v]``
         (A n x n, B n x 3, C 1 x n, D 1 x 3).
-    states : the state names (see :data:`nestedctl.discrete.STATE_MEANING`).
+    states : the state names (see :func:`nestedctl.discrete.state_meaning`).
     x0 : the initial state (zeros).
     u_max : the saturation limit (V), or None.
     design : how the controller was made: alpha, beta, ts, tsv, tso, pole_source, domain
@@ -80,9 +80,13 @@ class ControllerExport:
         how = ("the discrete design (ZOH design model, discrete integrators, poles z = exp(s T))"
                if d.get("method") is None else
                f"the continuous design's controller discretized by {d['method']} (python-control sample_system)")
-        return (f"{self.system} controller ({SYSTEM_MEANING.get(self.system, 'a controller')} of Vaccaro, "
-                f"'Friction Compensation Without a Friction Model', ACC 2012), sample period "
-                f"T = {self.T:.17g} s: {how}")
+        return (f"{self.system} controller, {SYSTEM_MEANING.get(self.system, 'a controller')} (Vaccaro, "
+                f"'Friction Compensation Without a Friction Model', ACC 2012); sample period T = {self.T!r} s; "
+                f"{how}")
+
+    def meaning(self, state: str) -> str:
+        """What the controller state ``state`` is."""
+        return state_meaning(state, self.system, self.design.get("method"))
 
     def statespace(self) -> control.StateSpace:
         """The controller as a python-control ``StateSpace`` (dt = T) from (r, y, v) to u."""
@@ -101,7 +105,7 @@ class ControllerExport:
             "system": self.system, "sample_period_s": self.T,
             "inputs": [{"name": n, "unit": u} for n, u in INPUTS],
             "outputs": [{"name": n, "unit": u} for n, u in OUTPUTS],
-            "states": [{"name": s, "meaning": STATE_MEANING.get(s, "")} for s in self.states],
+            "states": [{"name": s, "meaning": self.meaning(s)} for s in self.states],
             "A": _lists(self.A), "B": _lists(self.B), "C": _lists(self.C), "D": _lists(self.D),
             "x0": [float(x) for x in self.x0], "u_max": self.u_max, "design": self.design,
         }
@@ -202,7 +206,7 @@ def _header_comment(exp: ControllerExport, what: str) -> str:
         "  u[k] uses y[k] and v[k] of the same instant" + (" (D is not zero)." if np.any(exp.D[0, 1:] != 0)
                                                            else "."),
         "Initial state: zeros (init()). States:",
-        *[f"  x[{i}] = {s}: {STATE_MEANING.get(s, '(state of the discretized controller)')}"
+        *[f"  x[{i}] = {s}: {exp.meaning(s)}"
           for i, s in enumerate(exp.states)],
     ]
     return "\n".join(lines)
