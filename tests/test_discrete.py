@@ -354,3 +354,9 @@ def test_recorded_controllers_also_output_x3_and_the_x3_fed_back() -> None:
             fb = x3
         np.testing.assert_allclose(res.outputs[1], x3, rtol=0, atol=1e-14)
         np.testing.assert_allclose(res.outputs[2], fb, rtol=0, atol=1e-14)
+
+
+def test_the_cli_offers_the_methods_the_library_takes() -> None:
+    from nestedctl.cli import METHODS as CLI_METHODS
+
+    assert CLI_METHODS == METHODS
