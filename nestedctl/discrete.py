@@ -32,6 +32,7 @@ periods. With the T-scaled integrators, the delta-form design model is exactly e
 
 from __future__ import annotations
 
+import contextvars
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -391,6 +392,21 @@ def _nested_controller(d: DiscreteNestedDesign, system: str, recorded: bool = Fa
     return _ss(M[:, idx], M[:, IR:], out[:, idx], out[:, IR:], T, system)
 
 
+_RAW: contextvars.ContextVar[bool] = contextvars.ContextVar("nestedctl_discrete_raw", default=False)
+
+
+def controller_matrices(design: DiscreteTrackingDesign | DiscreteNestedDesign, system: str
+                        ) -> tuple[Array, Array, Array, Array]:
+    """``(A, B, C, D)`` of ``design.controller(system, recorded=True)`` (outputs u, x3, x3fb), without
+    building a python-control ``StateSpace`` (for the simulator, which should not import it)."""
+    token = _RAW.set(True)
+    try:
+        out: Any = design.controller(system, recorded=True)
+    finally:
+        _RAW.reset(token)
+    return tuple(np.asarray(m, dtype=float) for m in out)  # type: ignore[return-value]
+
+
 def _e(i: int) -> Array:
     out = np.zeros(7)
     out[i] = 1.0
@@ -398,6 +414,8 @@ def _e(i: int) -> Array:
 
 
 def _ss(A: Array, B: Array, C: Array, D: Array, T: float, system: str) -> control.StateSpace:
+    if _RAW.get():  # controller_matrices(): the engine's path, without importing python-control
+        return (A, B, C, D)
     import control
 
     outputs = [n for n, _ in OUTPUTS] + (["x3", "x3fb"] if C.shape[0] == 3 else [])

@@ -391,7 +391,8 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
     sampled = any(r.hardware.sample_period is not None for r in runs)
     if sampled:  # beside each sampled run, the same loop under the continuous controller
         twins, of = studies.continuous_twins(runs)
-        df = studies.with_continuous(df, execute(twins, jobs, scheduler), of)
+        if twins:
+            df = studies.with_continuous(df, execute(twins, jobs, scheduler), of)
     robust = robustness_frame(df, listed) if spec.samples else None
     if robust is not None:  # the paper's layout of the medians
         med = robust.rename(columns={"F_q50": "F", "P_mm_q50": "P_mm"})

@@ -532,6 +532,14 @@ class Design(_Strict):
         "Default: tso_ratio Tsv, i.e. Tsv/3."))
     tso_ratio: SweepableOrNone = Field(None, description=(
         "Tso as a fraction of Tsv (0 < x < 1), instead of tso. Default 1/3."))
+    domain: Literal["continuous", "discrete"] = Field("continuous", description=(
+        "continuous (the paper's design, sampled as controller.method says when controller.sample_period is "
+        "given) or discrete (designed in discrete time at design.sample_period: ZOH design model, discrete "
+        "integrators, poles z = exp(sT); F and P then against the discrete reference model at the samples). "
+        "Default continuous."))
+    sample_period: float | None = Field(None, description=(
+        "With domain discrete: the sample period T of the design and of the controller (s), a whole number "
+        "of simulation steps; controller.sample_period defaults to it."))
     poles: Literal["table", "generated"] = Field("table", description=(
         "Bessel pole sets: table (the paper's Table I, orders 1-3) or generated (computed, 1 % settling "
         "time exactly 1 s). Default table."))
@@ -585,6 +593,20 @@ class Design(_Strict):
     @classmethod
     def _poles(cls, v: Any) -> Any:
         return _name(v, POLE_SOURCES, "")
+
+    @field_validator("domain", mode="before")
+    @classmethod
+    def _domain(cls, v: Any) -> Any:
+        return _name(v, ("continuous", "discrete"), "")
+
+    @field_validator("sample_period", mode="before")
+    @classmethod
+    def _sample_period(cls, v: Any, info: ValidationInfo) -> Any:
+        out = scalar(v, "pos", nullable=True)
+        if out is not None and info.data.get("domain", "continuous") != "discrete":
+            raise _fail("given, but design.domain is continuous (the continuous design is sampled at "
+                        "controller.sample_period)")
+        return out
 
 
 class Reference(_Strict):
@@ -1186,6 +1208,21 @@ class Spec(_Strict):
                                 is not None else [None], values_of(self.simulation.step),
                                 values_of(self.plant.belt.f_res) if self.plant.belt is not None else [],
                                 self.sensors, self.actuator)
+        if self.design.domain == "discrete":
+            T, Tc = self.design.sample_period, self.controller.sample_period
+            if T is None:
+                lines.insert(0, "design.sample_period: required with design.domain: discrete (the design's "
+                                "sample period, s)")
+            elif Tc is not None and values_of(Tc) != [T]:
+                lines.insert(0, f"controller.sample_period: {show(Tc)} differs from design.sample_period ({T:g}); "
+                                "a discrete design runs at its own period (leave controller.sample_period out)")
+            else:
+                lines = hardware_errors([T], values_of(self.simulation.step),
+                                        values_of(self.plant.belt.f_res) if self.plant.belt is not None else [],
+                                        self.sensors, self.actuator)
+                lines = [x.replace("controller.sample_period:", "design.sample_period:") for x in lines]
+            if "method" in self.controller.model_fields_set:
+                lines.append("controller.method: a discrete design is not discretized (leave it out)")
         if self.controller.sample_period is not None and isinstance(self.controller.sample_period,
                                                                      DISTRIBUTION_TYPES):
             lines = [x for x in lines if "needs a sampled controller" not in x]
@@ -1199,7 +1236,8 @@ class Spec(_Strict):
         for sec in ("plant", "model", "design", "reference", "simulation", "controller", "actuator", "sensors"):
             section = getattr(self, sec)
             for k in type(section).model_fields:
-                if k in ("friction", "belt", "poles", "freqs", "record_every", "noise_seed", "on_unstable"):
+                if k in ("friction", "belt", "poles", "freqs", "record_every", "noise_seed", "on_unstable", "domain",
+                         "sample_period") and not (sec == "controller" and k == "sample_period"):
                     continue
                 out[f"{sec}.{k}"] = getattr(section, k)
         if self.plant.belt is not None:

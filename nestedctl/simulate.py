@@ -14,6 +14,7 @@ interrupt is seen within a fraction of a second however long the runs.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import math
@@ -265,6 +266,16 @@ class _Hardware:
         key = (id(run.design), run.system, hw.sample_period, hw.method)
         got = self._ctrl.get(key)
         if got is None:
+            if _is_discrete(run.design):  # designed in discrete time: its own difference equations
+                from nestedctl.discrete import controller_matrices
+
+                design: Any = run.design
+                A, Bm, C, D = controller_matrices(design, run.system)
+                n = len(A)
+                got = self._ctrl[key] = blocks.ControllerBlock(run.system, A, Bm, C, D,
+                                                               blocks.CONTROLLER_STATES[run.system], tuple(range(n)),
+                                                               float(design.T), "discrete design")
+                return got
             ctrl = blocks.controller_block(run.system, run.design)
             if hw.sample_period is not None:
                 ctrl = blocks.sampled_controller(ctrl, hw.sample_period, hw.method)
@@ -279,6 +290,11 @@ class _Hardware:
         plant = blocks.plant_block(run.plant_beta, hw.belt)
         ctrl = self.controller(run)
         continuous = hw.sample_period is None
+        if _is_discrete(run.design) and hw.sample_period != _period(run.design):
+            self.problems[i] = (f"a discrete design (T = {_period(run.design):g} s) runs sampled at its own period; "
+                                f"the run's controller sample period is {hw.sample_period}")
+            hw = dataclasses.replace(hw, sample_period=_period(run.design))
+            continuous = False
         nx = blocks.state_count(plant, continuous)
         lay = self.layout[i]
         lay[L("iy")] = plant.iy
@@ -378,6 +394,32 @@ class _Hardware:
         poles = eig[(j, "poles")]
         worst = complex(poles[np.argmax(poles.real)])
         return (worst, max(float(np.max(np.abs(eig[(j, "fast")]))), steepest)), problem
+
+
+def _is_discrete(design: Any) -> bool:
+    """A design made in discrete time (nestedctl.discrete: it carries its sample period T)."""
+    return getattr(design, "T", None) is not None
+
+
+def _period(design: Any) -> float:
+    """A discrete design's sample period (s)."""
+    return float(design.T)
+
+
+def _discrete_reference(run: Run, n: int, ns: int) -> Array:
+    """yr on the step grid of ``n`` steps: the discrete reference model ``x[k+1] = Ar x + br r(kT)``,
+    ``yr = cr x`` at the sample instants (every ``ns`` steps), held between them."""
+    d: Any = run.design
+    Ar, br, cr = np.asarray(d.Ar), np.asarray(d.br), np.asarray(d.cr)
+    T = d.T
+    samples = n // ns + 1
+    r = run.amplitude * np.sin(2.0 * math.pi * run.freq * T * np.arange(samples))
+    x = np.zeros(len(br))
+    yr = np.empty(samples)
+    for k in range(samples):
+        yr[k] = cr @ x
+        x = Ar @ x + br * r[k]
+    return np.repeat(yr, ns)[:n + 1]
 
 
 @functools.lru_cache(maxsize=4096)
@@ -484,7 +526,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     urow = np.zeros((B, NX))
     x3row = np.zeros((B, NX))
     fbrow = np.zeros((B, NX))
-    ideal = np.array([r.hardware is IDEAL or r.hardware == IDEAL for r in runs])
+    ideal = np.array([(r.hardware is IDEAL or r.hardware == IDEAL) and not _is_discrete(r.design) for r in runs])
     groups: dict[tuple[int, str], list[int]] = {}
     for i, run in enumerate(runs):
         groups.setdefault((id(run.design), run.system), []).append(i)
@@ -492,6 +534,8 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     n7 = NX_RIGID
     for key, members in groups.items():
         run = runs[members[0]]
+        if _is_discrete(run.design):  # its controller and reference model come from nestedctl.discrete
+            continue
         loop = loops[key] = closed_loop(run.system, run.design, run.plant_beta)
         idx = np.array([i for i in members if ideal[i]], dtype=np.int64)
         if len(idx):  # the ideal loop: the rigid cart under the continuous controller
@@ -567,15 +611,19 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     omega = 2.0 * math.pi * freq
     phi = np.zeros((B, NY, NY))
     steps: dict[tuple[int, bool, float, float, float], list[int]] = {}
+    discrete = [i for i, r in enumerate(runs) if _is_discrete(r.design)]
+    tabled = set(signals) | set(discrete)  # r and yr from tables, not from the sine's exact step
     for i, run in enumerate(runs):
-        steps.setdefault((id(run.design), run.system == "standard", run.freq, run.amplitude, run.step), []).append(i)
+        if i not in tabled:
+            steps.setdefault((id(run.design), run.system == "standard", run.freq, run.amplitude, run.step),
+                             []).append(i)
     gens = []
     for members in steps.values():
         i = members[0]
         run = runs[i]
         gens.append(_reference_generator(loops[(id(run.design), run.system)], float(omega[i]), run.amplitude,
                                          run.step))
-    for members, step in zip(steps.values(), _reference_steps(np.stack(gens)), strict=True):
+    for members, step in zip(steps.values(), _reference_steps(np.stack(gens)) if gens else [], strict=True):
         phi[members] = step
     nsteps = np.round(duration / h).astype(np.int64)
     with np.errstate(divide="ignore"):
@@ -585,13 +633,13 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     rtab = yrtab = None
     rt_idx = np.zeros(B, dtype=np.int64)
     yt_idx = np.zeros(B, dtype=np.int64)
+    r_rows: dict[tuple[int, float, int], int] = {}
+    y_rows: dict[tuple[int, int, str, float, int], int] = {}
+    r_list: list[Array] = []
+    y_list: list[Array] = []
     if signals:  # r at the stage times and the exact yr at the steps, from nestedctl.references
         from nestedctl import references
 
-        r_rows: dict[tuple[int, float, int], int] = {}
-        y_rows: dict[tuple[int, int, str, float, int], int] = {}
-        r_list: list[Array] = []
-        y_list: list[Array] = []
         for i in signals:
             run = runs[i]
             w0, w1 = run.window if run.window is not None else run.signal.default_window(run.duration)
@@ -611,6 +659,25 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
                 y_list.append(references.exact_output(loop.Ar, loop.br, loop.cr, run.signal,
                                                       np.arange(n + 1, dtype=float) * run.step))
             yt_idx[i] = y_rows[yk]
+    if discrete:  # the sine at the stage times; yr of the discrete reference model at the samples
+        from nestedctl import references
+
+        for i in discrete:
+            run = runs[i]
+            n = int(nsteps[i])
+            sine = references.Sine(run.amplitude, run.freq)
+            rk = (hash((run.amplitude, run.freq)), run.step, n)
+            if rk not in r_rows:
+                r_rows[rk] = len(r_list)
+                r_list.append(_stage_inputs(sine, run.step, n))
+            rt_idx[i] = r_rows[rk]
+            ns = round(_period(run.design) / run.step)
+            yk = (hash((run.amplitude, run.freq)), id(run.design), run.system, run.step, n)
+            if yk not in y_rows:
+                y_rows[yk] = len(y_list)
+                y_list.append(_discrete_reference(run, n, ns))
+            yt_idx[i] = y_rows[yk]
+    if signals or discrete:
         rtab = np.zeros((len(r_list), max(len(r) for r in r_list)))
         for j, r in enumerate(r_list):
             rtab[j, :len(r)] = r
@@ -619,7 +686,9 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
             yrtab[j, :len(y)] = y
         if hwp is None:
             hwp = _Hardware(B)
-        hwp.layout[signals, engine.LAYOUT.index("ref")] = 1
+        hwp.layout[sorted(tabled), engine.LAYOUT.index("ref")] = 1
+        for i in discrete:  # F and P at the sample instants, where the discrete reference model is defined
+            hwp.layout[i, engine.LAYOUT.index("mevery")] = round(_period(runs[i].design) / runs[i].step)
     # one Stribeck-bump table per exponent (friction models with a bump: Stribeck, LuGre)
     bumped = (fcode == 1) | (fcode == 3)
     deltas = [float(d) for d in np.unique(fpar[bumped, 4])] or [2.0]

@@ -119,6 +119,7 @@ class Experiment:
     executor: dict[str, Any] = field(default_factory=dict)
     noise_seed: int = 0
     on_unstable: str = "error"
+    design_period: float | None = None  # a discrete design's sample period (design.domain: discrete)
 
     @property
     def varied(self) -> list[str]:
@@ -203,7 +204,9 @@ class Experiment:
                          if "plant.belt.f_res" in self.values else {})},
             "model": {"alpha": val("model.alpha"), "beta": val("model.beta")},
             "design": {"ts": val("design.ts"), "tsv": val("design.tsv"), "tsv_ratio": val("design.tsv_ratio"),
-                       "tso": val("design.tso"), "tso_ratio": val("design.tso_ratio"), "poles": self.poles},
+                       "tso": val("design.tso"), "tso_ratio": val("design.tso_ratio"), "poles": self.poles,
+                       **({"domain": "discrete", "sample_period": self.design_period}
+                          if self.design_period is not None else {})},
             "reference": {"amplitude": val("reference.amplitude"), "freqs": list(self.freqs)},
             "systems": list(self.systems),
             "simulation": {"step": val("simulation.step"), "duration": val("simulation.duration"),
@@ -503,7 +506,8 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
                      tuple(doc.systems), doc.simulation.record_every,
                      Path(doc.outputs.dir), doc.outputs.compare, doc.outputs.timeseries, raw, samples, doc.seed,
                      tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {},
-                     doc.sensors.noise_seed, doc.simulation.on_unstable)
+                     doc.sensors.noise_seed, doc.simulation.on_unstable,
+                     doc.design.sample_period if doc.design.domain == "discrete" else None)
     errors.extend(_alpha_checks(exp))
     errors.extend(_design_checks(exp))
     if not errors:
@@ -715,8 +719,17 @@ def build_runs(spec: Experiment) -> list[Run]:
         key = (alpha, beta, ts, tsv, tso)
         if key not in designs:
             try:
-                designs[key] = (standard_design(alpha, beta, ts, spec.poles),  # type: ignore[arg-type]
-                                nested_design(alpha, beta, ts, tsv, tso, spec.poles))  # type: ignore[arg-type]
+                if spec.design_period is None:
+                    designs[key] = (standard_design(alpha, beta, ts, spec.poles),  # type: ignore[arg-type]
+                                    nested_design(alpha, beta, ts, tsv, tso, spec.poles))  # type: ignore[arg-type]
+                else:  # designed in discrete time (nestedctl.discrete)
+                    from nestedctl.discrete import discrete_nested_design, discrete_standard_design
+
+                    T = spec.design_period
+                    pair: Any = (discrete_standard_design(alpha, beta, ts, T, spec.poles),  # type: ignore[arg-type]
+                                 discrete_nested_design(alpha, beta, ts, tsv, tso, T,
+                                                        spec.poles))  # type: ignore[arg-type]
+                    designs[key] = pair
             except DesignError as exc:
                 raise ConfigError(f"design ({_label_text(point, varied)}): {exc}") from None
         std, nested = designs[key]
@@ -728,7 +741,9 @@ def build_runs(spec: Experiment) -> list[Run]:
         except ConfigError as exc:
             raise ConfigError([f"{e} ({_label_text(point, varied)})" for e in exc.errors]) from None
         label = tuple((k, point[k]) for k in varied)
-        hw = hardware(point, spec.noise_seed, hardwares)
+        hw = hardware(point if spec.design_period is None else point | {"controller.sample_period":
+                                                                        spec.design_period},
+                      spec.noise_seed, hardwares)
         step, duration = point["simulation.step"], point["simulation.duration"]
         p_alpha, p_beta, amp = point["plant.alpha"], point["plant.beta"], point["reference.amplitude"]
         settling = SETTLE_FACTOR * ts

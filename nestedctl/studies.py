@@ -34,13 +34,14 @@ STYLES = ("-", "--", ":", "-.")
 
 def continuous_twins(runs: Sequence[Run]) -> tuple[list[Run], list[int]]:
     """The continuous-controller twin of every sampled run (the same plant, belt and saturation), each
-    distinct twin once; returns the twins and, per run, its twin's index (-1 for a continuous run)."""
+    distinct twin once; returns the twins and, per run, its twin's index (-1 for a continuous run, and for
+    a discrete design, which has no continuous controller)."""
     twins: list[Run] = []
     index: dict[tuple[Any, ...], int] = {}
     of: list[int] = []
     for run in runs:
         hw = run.hardware
-        if hw.sample_period is None:
+        if hw.sample_period is None or getattr(run.design, "T", None) is not None:  # (a discrete design has none)
             of.append(-1)
             continue
         cont = dataclasses.replace(hw, sample_period=None, method="zoh", delay=0, dac=None,
@@ -201,7 +202,15 @@ def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str]) -> 
         seen.add(key)
         hw = run.hardware
         plant = blocks.plant_block(run.plant_beta, hw.belt)
-        ctrl = blocks.controller_block(run.system, run.design)
+        discrete = getattr(run.design, "T", None) is not None
+        if discrete:  # designed in discrete time: its own difference equations
+            from nestedctl.discrete import controller_matrices
+
+            A, B, C, D = controller_matrices(run.design, run.system)  # type: ignore[arg-type]
+            ctrl = blocks.ControllerBlock(run.system, A, B, C, D, blocks.CONTROLLER_STATES[run.system],
+                                          tuple(range(len(A))), float(run.design.T), "discrete design")  # type: ignore[union-attr]
+        else:
+            ctrl = blocks.controller_block(run.system, run.design)
         slope = np.full(len(plant.sites), viscous_slope(run.friction, run.plant_alpha))
         out: dict[str, Any] = {p: row[p] for p in params}
         out["system"] = run.system
@@ -212,7 +221,8 @@ def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str]) -> 
             out.update(least_damping=round(float(zeta[i]), 4), mode_hz=round(float(abs(z[i]) / (2 * math.pi)), 3),
                        max_abs_z=np.nan)
         else:
-            ctrl = blocks.sampled_controller(ctrl, hw.sample_period, hw.method)
+            if not discrete:
+                ctrl = blocks.sampled_controller(ctrl, hw.sample_period, hw.method)
             z = blocks.loop_eigenvalues(plant, slope, ctrl, hw.velocity, hw.velocity_tau, hw.delay)
             s = np.log(z.astype(complex)) / hw.sample_period  # the equivalent continuous poles
             zeta = -s.real / np.maximum(np.abs(s), 1e-300)

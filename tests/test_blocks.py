@@ -373,3 +373,64 @@ def test_a_step_spec_without_a_duration_runs_past_its_last_corner() -> None:
     assert run.duration == pytest.approx(1.0 + 6.2 + 3.0)  # the move ends at 7.2 s, then 3 Ts
     (step,) = build_runs(parse_spec({"reference": {"signal": "step", "amplitude": 0.05}, "systems": ["standard"]}))
     assert step.duration == pytest.approx(8.0)
+
+
+# ------------------------------------------------------------------ a discrete-time design in the engine
+
+def _discrete_runs(T: float, friction: object, freqs: tuple[float, ...], step: float = 1e-3) -> list[Run]:
+    from nestedctl.discrete import discrete_nested_design, discrete_standard_design
+
+    std, nested = discrete_standard_design(T=T), discrete_nested_design(T=T)
+    return [Run(s, std if s == "standard" else nested, 1.3, 1.3, friction, f, 0.05, step,  # type: ignore[arg-type]
+                default_duration(f, 1.0, step), 3.0, (), Hardware(sample_period=T))
+            for s in ARCHITECTURES for f in freqs]
+
+
+def test_linear_plant_under_a_discrete_design_tracks_its_discrete_reference_model() -> None:
+    """At the sample instants the linear cart under the discrete controller is the discrete reference
+    model (ZOH design model = the plant): F = 100 and |e| ~ RK4's error at every sample."""
+    T = 0.005
+    for res in simulate(_discrete_runs(T, Viscous(), (0.5, 2.0)), record_every=5):
+        assert res.series is not None
+        assert np.max(np.abs(res.series.e)) < 1e-10, res.run.describe()
+        assert res.F > 100 - 1e-9
+
+
+def test_discrete_design_tends_to_the_continuous_one() -> None:
+    """As T -> 0 the discrete design's F (against its discrete reference model) tends to the continuous
+    design's at first order: the largest difference over the four systems at 0.5 and 1.5 Hz shrinks about
+    tenfold from T = 5 ms to 0.5 ms (seen: 2.06 -> 0.21 points, the standard system at 1.5 Hz)."""
+    cont = simulate([_run(s, freq=f, step=5e-4) for s in ARCHITECTURES for f in (0.5, 1.5)])
+    gaps = []
+    for T in (0.005, 0.0005):
+        res = simulate(_discrete_runs(T, TABLE2, (0.5, 1.5), step=5e-4))
+        gaps.append(max(abs(a.F - b.F) for a, b in zip(res, cont, strict=True)))
+    assert gaps[1] < 0.15 * gaps[0], gaps
+
+
+@pytest.mark.parametrize(("doc", "line"), [
+    ({"design": {"domain": "discrete"}}, "design.sample_period: required with design.domain: discrete"),
+    ({"design": {"sample_period": 0.002}}, "design.sample_period: given, but design.domain is continuous"),
+    ({"design": {"domain": "discrete", "sample_period": 0.002}, "controller": {"sample_period": 0.001}},
+     "controller.sample_period: 0.001 differs from design.sample_period (0.002)"),
+    ({"design": {"domain": "discrete", "sample_period": 0.0015}},
+     "design.sample_period: 0.0015 s is not a whole number of simulation steps (0.001 s)"),
+    ({"design": {"domain": "discrete", "sample_period": 0.002}, "controller": {"method": "tustin"}},
+     "controller.method: a discrete design is not discretized (leave it out)"),
+    ({"design": {"domain": "digital"}}, "design.domain: 'digital' must be one of continuous, discrete"),
+])
+def test_bad_discrete_design_keys(doc: dict[str, object], line: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        Spec(**doc)
+    assert any(e.startswith(line) for e in info.value.errors), info.value.errors
+
+
+def test_a_discrete_design_spec_sweeps() -> None:
+    from nestedctl.spec import build_runs
+
+    doc = {"design": {"domain": "discrete", "sample_period": 0.002}, "reference": {"freqs": [0.5]},
+           "plant": {"friction": {"model": "stribeck"}}}
+    runs = build_runs(parse_spec(doc))
+    assert all(r.hardware.sample_period == 0.002 and r.design.T == 0.002 for r in runs)  # type: ignore[union-attr]
+    res = simulate(runs)
+    assert all(90 < r.F <= 100 for r in res)
