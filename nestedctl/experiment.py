@@ -406,17 +406,19 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         write_csv(df, tmp / "runs.csv")
         write_csv(table, tmp / "table.csv")
         (tmp / "table.md").write_text(table_markdown(table, spec))
+        label = {"table2": "Table II", "table3": "Table III"}.get(spec.compare or "", str(spec.compare))
         source, group, held = _plottable(med if robust is not None else df,
                                          ["system", *(listed if robust is not None else params)])
         plot_versus_frequency(source, "F", tmp / "merit.png", "Figure of merit F (%)",
                               f"{spec.name}: figure of merit" + (" (median over the samples)" if spec.samples
                                                                  else "") + held,
-                              threshold=THRESHOLD, paper=paper if not params else None, group=group)
+                              threshold=THRESHOLD, paper=paper if not params else None, group=group,
+                              paper_label=label)
         nested = source[source["system"] != "standard"]
         if not nested.empty:
             plot_versus_frequency(nested, "P_mm", tmp / "peak_error.png", "Peak tracking error P (mm)",
                                   f"{spec.name}: peak tracking error" + held, paper=paper if not params else None,
-                                  group=group)
+                                  group=group, paper_label=label)
         if robust is not None:
             write_csv(robust, tmp / "robustness.csv")
             plot_robustness(df, tmp / "robustness.png", f"{spec.name}: F over {spec.samples} samples")

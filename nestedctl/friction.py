@@ -61,6 +61,13 @@ CODE_VISCOUS, CODE_STRIBECK, CODE_TABLE, CODE_LUGRE = 0, 1, 2, 3
 # layout of the kernel parameter vector
 P_SIGMA, P_FC, P_FS, P_VS, P_DELTA, P_VEPS, P_S0, P_S1, P_S2, P_SIGN = range(10)
 N_PARAMS = 10
+# Each model's compiled force sits beside its Python model: the class attributes CODE (its kernel code)
+# and C_FORCE (the body of a C function of the kernel parameters ``p``, the velocity ``v``, the force
+# without friction ``applied`` (for a stick model), the bristle state ``z`` (its derivative into ``*dz``,
+# set to 0 before), a table ``tv, tf, tn`` and the Stribeck-bump table ``bt, bm``; the kernel's
+# ``bump()``, ``sat()`` and ``table_force()`` and the constants above are in scope). setup.py reads them
+# (with ast, nothing imported) into nestedctl/_friction_models.h at build time, so a new model is added
+# here only: a class with ``kernel()`` giving (CODE, parameters), a new code above, and C_FORCE.
 
 Array = NDArray[np.float64]
 
@@ -93,6 +100,9 @@ class Viscous:
     def viscous(self, plant_alpha: float) -> float:
         """The viscous coefficient: ``alpha``, or the plant's when not given."""
         return plant_alpha if self.alpha is None else self.alpha
+
+    CODE: ClassVar[int] = CODE_VISCOUS
+    C_FORCE: ClassVar[str] = "return p[P_SIGMA] * v;"
 
     def kernel(self, plant_alpha: float) -> tuple[int, Array]:
         p = np.zeros(N_PARAMS)
@@ -153,6 +163,25 @@ class Stribeck:
     def viscous(self, plant_alpha: float) -> float:
         """The viscous coefficient: ``sigma``, or the plant's alpha when not given."""
         return plant_alpha if self.sigma is None else self.sigma
+
+    CODE: ClassVar[int] = CODE_STRIBECK
+    C_FORCE: ClassVar[str] = """
+    double level = p[P_FC] + (p[P_FS] - p[P_FC]) * bump(v / p[P_VS], p[P_DELTA], bt, bm);
+    double mode = p[P_SIGN];
+    if (mode == 0.0) { /* tanh regularized sign; tanh is exactly +-1 in double beyond |x| = 19.1 */
+        double x = v / p[P_VEPS];
+        double sgn = fabs(x) < TANH_SATURATES ? tanh(x) : copysign(1.0, x);
+        return sgn * level + p[P_SIGMA] * v;
+    }
+    if (mode == 3.0) /* saturated-linear sign clip(v / dv, -1, 1) */
+        return sat(v / p[P_VEPS]) * level + p[P_SIGMA] * v;
+    if (mode == 1.0 && fabs(v) < p[P_VEPS]) { /* Karnopp stick-slip, band |v| < dv */
+        if (fabs(applied) <= p[P_FS])
+            return applied;
+        return copysign(p[P_FS], applied);
+    }
+    double s = v == 0.0 ? 0.0 : copysign(1.0, v);
+    return s * level + p[P_SIGMA] * v;"""
 
     def kernel(self, plant_alpha: float) -> tuple[int, Array]:
         p = np.zeros(N_PARAMS)
@@ -223,6 +252,9 @@ class Table:
             errs.append(f"{where}.v: velocities must be strictly increasing, but v[{i + 1}] = "
                         f"{v[i + 1]:g} follows v[{i}] = {v[i]:g}")
         return errs
+
+    CODE: ClassVar[int] = CODE_TABLE
+    C_FORCE: ClassVar[str] = "return table_force(tv, tf, tn, v);"
 
     def kernel(self, plant_alpha: float) -> tuple[int, Array]:
         return CODE_TABLE, np.zeros(N_PARAMS)
@@ -300,6 +332,13 @@ class LuGre:
     def viscous(self, plant_alpha: float) -> float:
         """The viscous coefficient: ``sigma2``, or the plant's alpha when not given."""
         return plant_alpha if self.sigma2 is None else self.sigma2
+
+    CODE: ClassVar[int] = CODE_LUGRE
+    C_FORCE: ClassVar[str] = """
+    double g = p[P_FC] + (p[P_FS] - p[P_FC]) * bump(v / p[P_VS], p[P_DELTA], bt, bm);
+    double d = v - p[P_S0] * fabs(v) * z / g;
+    *dz = d;
+    return p[P_S0] * z + p[P_S1] * d + p[P_SIGMA] * v;"""
 
     def kernel(self, plant_alpha: float) -> tuple[int, Array]:
         p = np.zeros(N_PARAMS)

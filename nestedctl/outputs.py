@@ -451,13 +451,26 @@ def series_frame(series: Series) -> pd.DataFrame:
     return df
 
 
+class _Agg:
+    """The two calls of pyplot the plots use, on matplotlib's Figure and Agg canvas: importing pyplot (its
+    backend machinery) costs about half a second of every command that draws; the PNGs are the same."""
+
+    @staticmethod
+    def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kwargs: Any) -> tuple[Any, Any]:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=figsize)
+        FigureCanvasAgg(fig)
+        return fig, fig.subplots(*args, **kwargs)
+
+    @staticmethod
+    def close(fig: Any) -> None:
+        fig.clear()
+
+
 def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return _Agg
 
 
 def _finish(fig: Any, ax: Any, xlabel: str, ylabel: str, title: str, path: Path, legend: bool = True) -> None:
@@ -532,7 +545,7 @@ def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np
 
 def plot_versus_frequency(df: pd.DataFrame, value: str, path: Path, ylabel: str, title: str,
                           threshold: float | None = None, paper: pd.DataFrame | None = None,
-                          group: Sequence[str] = ("system",)) -> None:
+                          group: Sequence[str] = ("system",), paper_label: str = "Table II") -> None:
     """``value`` against frequency, one line per group; optionally the paper's points and a threshold."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -550,7 +563,7 @@ def plot_versus_frequency(df: pd.DataFrame, value: str, path: Path, ylabel: str,
     if threshold is not None:
         ax.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
     if paper is not None:
-        ax.plot([], [], "kx", label="paper (Table II)")
+        ax.plot([], [], "kx", label=f"paper ({paper_label})")
     _finish(fig, ax, "Reference frequency (Hz)", ylabel, title, path)
 
 

@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import linalg
 
 from nestedctl import _signals, blocks, engine
 from nestedctl.blocks import IDEAL, Hardware
@@ -459,6 +458,8 @@ def _reference_steps(generators: Array) -> Array:
     """The exact one-step transitions of a stack of :func:`_reference_generator` matrices: one call
     of scipy's ``expm``, which takes each matrix of the stack on its own (the figures of one call
     per matrix)."""
+    from scipy import linalg  # here, not at import: scipy.linalg costs a tenth of a second of every start
+
     return np.asarray(linalg.expm(generators))
 
 

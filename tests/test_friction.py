@@ -194,3 +194,18 @@ def test_lugre_refuses_too_large_a_step() -> None:
 def test_bad_friction_parameters(name: str, params: dict[str, object], message: str) -> None:
     with pytest.raises(ConfigError, match=re.escape(message)):
         make_model(name, params, "plant.friction")
+
+
+def test_every_model_carries_its_compiled_force() -> None:
+    """A model is added in friction.py only: its CODE and C_FORCE, which setup.py compiles into the kernel
+    (nestedctl/_friction_models.h); the code is the one its kernel() hands the engine."""
+    from pathlib import Path
+
+    from nestedctl import friction
+
+    header = (Path(friction.__file__).parent / "_friction_models.h").read_text()
+    for name, cls in friction.MODELS.items():
+        model = cls() if name != "table" else cls(v=(-1.0, 1.0), F=(-1.0, 1.0))  # type: ignore[call-arg]
+        code, _ = model.kernel(1.3)
+        assert code == cls.CODE, name
+        assert f"case {code}: return friction_" in header and cls.C_FORCE.strip().splitlines()[-1].strip() in header
