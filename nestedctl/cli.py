@@ -357,8 +357,16 @@ def validate(
     typer.echo(f"estimate: {spec.estimate()}")
     typer.echo(f"systems: {', '.join(spec.systems)}")
     typer.echo(f"frequencies (Hz): {', '.join(f'{f:g}' for f in spec.freqs)}")
-    fr = spec.resolved()["plant"]["friction"]
+    resolved = spec.resolved()
+    fr = resolved["plant"]["friction"]
     typer.echo("friction: " + ", ".join(f"{k} = {v}" for k, v in fr.items()))
+    rig = {"plant.belt": resolved["plant"].get("belt")} | {k: resolved.get(k) for k in ("controller", "actuator",
+                                                                                      "sensors")}
+    if spec.design_period is not None:
+        typer.echo(f"design: discrete, sample period {spec.design_period:g} s")
+    shown_rig = [f"{k}: " + ", ".join(f"{kk} = {vv}" for kk, vv in v.items()) for k, v in rig.items() if v]
+    typer.echo("rig: " + ("; ".join(shown_rig) if shown_rig else "none (the ideal loop: rigid cart, continuous "
+                                                                   "controller, exact measurements)"))
     if spec.samples:
         typer.echo(f"samples: {spec.samples} (seed {spec.seed}), drawing " + ", ".join(spec.random))
     if spec.varied:
