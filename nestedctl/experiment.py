@@ -37,7 +37,7 @@ from nestedctl.outputs import (
     write_csv,
 )
 from nestedctl.simulate import Run, RunResult
-from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, read_text, show
+from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, iter_runs, read_text, show
 
 #: The paper's threshold for "well described by its reference model" (Sec. III).
 THRESHOLD = 95.0
@@ -378,14 +378,26 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         raise ConfigError(f"--timeseries: the spec has {spec.n_runs:,} runs, which would write {2 * spec.n_runs:,} "
                           f"files (at most {MAX_TIMESERIES_RUNS} runs); use 'nestedctl simulate --system --freq' "
                           "for the runs you want to see")
-    runs = build_runs(spec)
     paper = load_paper_table(spec.compare, spec.path.parent if spec.path else None) if spec.compare else None
     if scheduler is None and jobs is None:
         scheduler = spec.executor.get("dask")
     jobs = jobs if jobs is not None else int(spec.executor.get("jobs", 1))
-    results = execute(runs, jobs, scheduler, record_every=spec.record_every if timeseries else None,
-                      progress=progress)
-    df = results_frame(results)
+    rig = any(k.startswith(("plant.belt.", "controller.sample_period")) and v != (None,)
+              for k, v in spec.values.items()) or spec.design_period is not None
+    if jobs == 1 and scheduler is None and not timeseries and not rig:
+        # metrics only, here, on the ideal loop: the runs built and simulated a block at a time, each
+        # block's Run and RunResult objects dropped once its rows are made (memory: the table only)
+        runs: list[Run] = []
+        results: list[RunResult] = []
+        df, n_runs = _streamed_frame(spec, progress)
+    else:
+        runs = build_runs(spec)
+        n_runs = len(runs)
+        results = execute(runs, jobs, scheduler, record_every=spec.record_every if timeseries else None,
+                          progress=progress)
+        df = results_frame(results)
+        if not timeseries:
+            results = []
     params = spec.varied
     listed = spec.swept
     sampled = any(r.hardware.sample_period is not None for r in runs)
@@ -465,9 +477,39 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         finished = time.time()
         extra = {"unsteady_runs": int((~df["steady"]).sum()),
                  "claims": [{"claim": c.text, "holds": c.holds, "detail": c.detail} for c in claims]}
-        (tmp / "manifest.json").write_text(json.dumps(manifest(spec, len(runs), extra), indent=2) + "\n")
+        (tmp / "manifest.json").write_text(json.dumps(manifest(spec, n_runs, extra), indent=2) + "\n")
         (tmp / "run.json").write_text(json.dumps(run_record(spec, started, finished), indent=2) + "\n")
     return SweepOutcome(out, df, table, comp, claims, int((~df["steady"]).sum()))
+
+
+#: Runs built and simulated at a time by a streamed sweep.
+STREAM_BLOCK = 4096
+
+
+def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None) -> tuple[pd.DataFrame, int]:
+    """The runs' table (:func:`results_frame`), the runs built, simulated and tabled a block at a time."""
+    from nestedctl.simulate import simulate
+
+    frames: list[pd.DataFrame] = []
+    done = 0
+    block: list[Run] = []
+
+    def flush() -> None:
+        nonlocal done
+        start = done
+        update = None if progress is None else (lambda n: progress(start + n))
+        frames.append(results_frame(simulate(block, progress=update)))
+        done += len(block)
+        block.clear()
+
+    for run in iter_runs(spec):
+        block.append(run)
+        if len(block) == STREAM_BLOCK:
+            flush()
+    if block or not frames:
+        flush()
+    df = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
+    return df, done
 
 
 #: The most lines a plot against frequency shows (one colour each, never recycled).

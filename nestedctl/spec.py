@@ -707,7 +707,11 @@ class Point:
 
 def build_runs(spec: Experiment) -> list[Run]:
     """Every run of the spec: points x systems x frequencies (in that nesting order)."""
-    runs: list[Run] = []
+    return list(iter_runs(spec))
+
+
+def iter_runs(spec: Experiment) -> Iterator[Run]:
+    """The runs of :func:`build_runs`, one at a time (a sweep can simulate them block by block)."""
     designs: dict[tuple[Any, ...], tuple[TrackingDesign, NestedDesign]] = {}
     varied = spec.varied
     fkeys: list[tuple[str, str]] | None = None  # (path, name) of the friction parameters: the same at every point
@@ -756,9 +760,8 @@ def build_runs(spec: Experiment) -> list[Run]:
                     window = point.get("reference.window")
                 dur = duration or (default_duration(f, ts, step) if signal is None else
                                    signal_duration(signal, ts, step))
-                runs.append(Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
-                                spec.on_unstable, signal, None if window is None else tuple(window)))
-    return runs
+                yield Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
+                          spec.on_unstable, signal, None if window is None else tuple(window))
 
 
 def hardware(point: dict[str, Any], noise_seed: int = 0,

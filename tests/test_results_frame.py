@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import pandas as pd
+import pytest
 
 from nestedctl.experiment import DECIMALS, results_frame
 from nestedctl.simulate import RunResult
@@ -46,3 +47,22 @@ def test_runs_with_different_parameters_get_the_union_of_the_columns() -> None:
 
 def test_no_results_no_rows() -> None:
     assert results_frame([]).empty
+
+
+def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The sweep builds and simulates an ideal-loop spec a block at a time (memory flat but for the
+    table); blocks of 5 runs give the very table of all runs at once."""
+    from nestedctl import experiment
+    from nestedctl.simulate import simulate
+    from nestedctl.spec import build_runs, parse_spec
+
+    spec = parse_spec({"samples": 7, "plant": {"beta": {"distribution": "uniform", "low": 1.0, "high": 1.6},
+                                                "friction": {"model": "stribeck"}},
+                       "model": {"beta": 1.3}, "systems": ["standard", "nested-reduced"],
+                       "reference": {"freqs": [0.5, 1.0]}})
+    seen: list[int] = []
+    monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
+    df, n = experiment._streamed_frame(spec, seen.append)
+    whole = experiment.results_frame(simulate(build_runs(spec)))
+    assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
+    pd.testing.assert_frame_equal(df, whole)
