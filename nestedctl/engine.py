@@ -1,14 +1,15 @@
 """The fixed-step closed-loop integrator: a C kernel (``nestedctl/_engine.c``) and its Python side.
 
-Every architecture is the same closed loop once written in state-space form
+A run is the interconnection of a plant block and a controller block (:mod:`nestedctl.blocks`):
 
-    X' = M X + n r(t) - e2 F(x2, z)        (X = [x1, x2, xa, x3, o1, o2, z])
+    X' = M X + n r(t) + bu u - sum_s coef_s e_{row_s} F(X[vel_s], z_s)
 
-where ``x1, x2`` are the cart's position and velocity, ``xa`` the position integrator,
-``x3`` the velocity integrator, ``o1, o2`` observer states and ``z`` the LuGre bristle
-state; unused states have zero rows. Row 1 of ``M`` is ``beta * urow`` (the plant input
-``u = urow . X``), so ``(M X + n r)[1]`` is the applied force ``beta u``. ``nestedctl.loops``
-builds ``M, n`` from the design; this module only integrates.
+``X`` holds the plant's states (the rigid cart's ``x1, x2``, or the belt drive's four), in
+continuous mode the controller's four slots (``xa, x3, o1, o2``; unused ones zero) and a friction
+(LuGre bristle) state per friction site. For the ideal loop this is the paper's form,
+``X = [x1, x2, xa, x3, o1, o2, z]`` with ``M`` from :func:`nestedctl.loops.closed_loop`. A sampled
+controller runs its difference equations every ``ns`` steps, with the measurements, the actuator
+and the held input described in ``_engine.c``; :class:`Batch` documents every array.
 
 Method: classical 4th-order Runge-Kutta with a fixed step ``h``; ``r(t) = A sin(w t)`` at
 the stage times comes from rotating (sin, cos) by ``w h / 2`` (re-synchronized with exact
@@ -19,7 +20,8 @@ where it is exactly +-1; divergence is looked for every :data:`CHECK_EVERY` step
 
 The reference model output ``yr`` is propagated exactly on the same grid by the matrix
 exponential of the reference model augmented with the sine generator (Van Loan), so ``yr``
-carries no integration error at all.
+carries no integration error at all; a step, move or trajectory (and a discrete design's reference
+model, at its samples) comes instead as tables of ``r`` at the stages and exact ``yr`` at the steps.
 
 The metrics are accumulated on the fly over the last two periods (trapezoidal rule, the
 partial first interval interpolated), so memory does not grow with the number of steps.
