@@ -132,16 +132,21 @@ def finite(v: Any) -> float:
     return x
 
 
-Kind = Literal["any", "pos", "ratio"]
+Kind = Literal["any", "pos", "nonneg", "unit", "ratio"]
 
 
 def scalar(v: Any, kind: Kind, nullable: bool = False) -> float | None:
-    """One number of the given kind: ``pos`` (> 0), ``ratio`` (0 < x < 1) or ``any`` (finite)."""
+    """One number of the given kind: ``pos`` (> 0), ``nonneg`` (>= 0), ``unit`` (0 <= x <= 1),
+    ``ratio`` (0 < x < 1) or ``any`` (finite). (nestedctl.spec.KINDS checks drawn values the same way.)"""
     if v is None and nullable:
         return None
     x = finite(v)
     if kind == "pos" and x <= 0:
         raise _fail(f"{show(v)} must be > 0")
+    if kind == "nonneg" and x < 0:
+        raise _fail(f"{show(v)} must be >= 0")
+    if kind == "unit" and not 0 <= x <= 1:
+        raise _fail(f"{show(v)} must be between 0 and 1")
     if kind == "ratio" and not 0 < x < 1:
         raise _fail(f"{show(v)} must be between 0 and 1 (exclusive)")
     return x
@@ -311,20 +316,12 @@ class Belt(_Strict):
     @field_validator("zeta", mode="before")
     @classmethod
     def _zeta(cls, v: Any) -> Any:
-        out = sweepable(v, "any")
-        for x in values_of(out):
-            if x < 0:
-                raise _fail(f"{x:g} must be >= 0")
-        return out
+        return sweepable(v, "nonneg")
 
     @field_validator("friction_split", mode="before")
     @classmethod
     def _split(cls, v: Any) -> Any:
-        out = sweepable(v, "any")
-        for x in values_of(out):
-            if not 0.0 <= x <= 1.0:
-                raise _fail(f"{x:g} must be between 0 and 1")
-        return out
+        return sweepable(v, "unit")
 
     @field_validator("friction_on", mode="before")
     @classmethod
@@ -412,11 +409,7 @@ class Sensors(_Strict):
     @field_validator("position_noise", "velocity_noise", mode="before")
     @classmethod
     def _noise(cls, v: Any) -> Any:
-        out = sweepable(v, "any")
-        for x in values_of(out):
-            if x < 0:
-                raise _fail(f"{x:g} must be >= 0")
-        return out
+        return sweepable(v, "nonneg")
 
     @field_validator("velocity", mode="before")
     @classmethod
