@@ -24,7 +24,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -204,6 +204,25 @@ def sampled_controller(block: ControllerBlock, T: float, method: str = "zoh") ->
     Ad, Bd, Cd, Dd = discretize(block.A, block.B, block.C, block.D, T, method)
     return ControllerBlock(block.system, np.asarray(Ad, float), np.asarray(Bd, float), np.asarray(Cd, float),
                            np.asarray(Dd, float), block.states, block.slots, float(T), method)
+
+
+def is_discrete(design: Any) -> bool:
+    """A design made in discrete time (:mod:`nestedctl.discrete`: it carries its sample period ``T``)."""
+    return getattr(design, "T", None) is not None
+
+
+def run_controller(system: str, design: Any, sample_period: float | None, method: str = "zoh") -> ControllerBlock:
+    """The controller a run executes: a discrete design's own difference equations (at its ``T``), or
+    the architecture's continuous controller, sampled at ``sample_period`` by ``method`` (``None``:
+    continuous)."""
+    if is_discrete(design):
+        from nestedctl.discrete import controller_matrices
+
+        A, B, C, D = controller_matrices(design, system)
+        return ControllerBlock(system, A, B, C, D, CONTROLLER_STATES[system], tuple(range(len(A))),
+                               float(design.T), "discrete design")
+    ctrl = controller_block(system, design)
+    return ctrl if sample_period is None else sampled_controller(ctrl, sample_period, method)
 
 
 @dataclass(frozen=True, slots=True)

@@ -265,20 +265,7 @@ class _Hardware:
         key = (id(run.design), run.system, hw.sample_period, hw.method)
         got = self._ctrl.get(key)
         if got is None:
-            if _is_discrete(run.design):  # designed in discrete time: its own difference equations
-                from nestedctl.discrete import controller_matrices
-
-                design: Any = run.design
-                A, Bm, C, D = controller_matrices(design, run.system)
-                n = len(A)
-                got = self._ctrl[key] = blocks.ControllerBlock(run.system, A, Bm, C, D,
-                                                               blocks.CONTROLLER_STATES[run.system], tuple(range(n)),
-                                                               float(design.T), "discrete design")
-                return got
-            ctrl = blocks.controller_block(run.system, run.design)
-            if hw.sample_period is not None:
-                ctrl = blocks.sampled_controller(ctrl, hw.sample_period, hw.method)
-            got = self._ctrl[key] = ctrl
+            got = self._ctrl[key] = blocks.run_controller(run.system, run.design, hw.sample_period, hw.method)
         return got
 
     def build(self, i: int, offset: int, run: Run, M: Array, nvec: Array, urow: Array, x3row: Array, fbrow: Array,
@@ -289,7 +276,7 @@ class _Hardware:
         plant = blocks.plant_block(run.plant_beta, hw.belt)
         ctrl = self.controller(run)
         continuous = hw.sample_period is None
-        if _is_discrete(run.design) and hw.sample_period != _period(run.design):
+        if blocks.is_discrete(run.design) and hw.sample_period != _period(run.design):
             self.problems[i] = (f"a discrete design (T = {_period(run.design):g} s) runs sampled at its own period; "
                                 f"the run's controller sample period is {hw.sample_period}")
             hw = dataclasses.replace(hw, sample_period=_period(run.design))
@@ -393,11 +380,6 @@ class _Hardware:
         poles = eig[(j, "poles")]
         worst = complex(poles[np.argmax(poles.real)])
         return (worst, max(float(np.max(np.abs(eig[(j, "fast")]))), steepest)), problem
-
-
-def _is_discrete(design: Any) -> bool:
-    """A design made in discrete time (nestedctl.discrete: it carries its sample period T)."""
-    return getattr(design, "T", None) is not None
 
 
 def _period(design: Any) -> float:
@@ -527,7 +509,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     urow = np.zeros((B, NX))
     x3row = np.zeros((B, NX))
     fbrow = np.zeros((B, NX))
-    ideal = np.array([(r.hardware is IDEAL or r.hardware == IDEAL) and not _is_discrete(r.design) for r in runs])
+    ideal = np.array([(r.hardware is IDEAL or r.hardware == IDEAL) and not blocks.is_discrete(r.design) for r in runs])
     groups: dict[tuple[int, str], list[int]] = {}
     for i, run in enumerate(runs):
         groups.setdefault((id(run.design), run.system), []).append(i)
@@ -535,7 +517,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     n7 = NX_RIGID
     for key, members in groups.items():
         run = runs[members[0]]
-        if _is_discrete(run.design):  # its controller and reference model come from nestedctl.discrete
+        if blocks.is_discrete(run.design):  # its controller and reference model come from nestedctl.discrete
             continue
         loop = loops[key] = closed_loop(run.system, run.design, run.plant_beta)
         idx = np.array([i for i in members if ideal[i]], dtype=np.int64)
@@ -612,7 +594,7 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     omega = 2.0 * math.pi * freq
     phi = np.zeros((B, NY, NY))
     steps: dict[tuple[int, bool, float, float, float], list[int]] = {}
-    discrete = [i for i, r in enumerate(runs) if _is_discrete(r.design)]
+    discrete = [i for i, r in enumerate(runs) if blocks.is_discrete(r.design)]
     tabled = set(signals) | set(discrete)  # r and yr from tables, not from the sine's exact step
     for i, run in enumerate(runs):
         if i not in tabled:

@@ -41,7 +41,7 @@ def continuous_twins(runs: Sequence[Run]) -> tuple[list[Run], list[int]]:
     of: list[int] = []
     for run in runs:
         hw = run.hardware
-        if hw.sample_period is None or getattr(run.design, "T", None) is not None:  # (a discrete design has none)
+        if hw.sample_period is None or blocks.is_discrete(run.design):  # (a discrete design has none)
             of.append(-1)
             continue
         cont = dataclasses.replace(hw, sample_period=None, method="zoh", delay=0, dac=None,
@@ -202,15 +202,7 @@ def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str]) -> 
         seen.add(key)
         hw = run.hardware
         plant = blocks.plant_block(run.plant_beta, hw.belt)
-        discrete = getattr(run.design, "T", None) is not None
-        if discrete:  # designed in discrete time: its own difference equations
-            from nestedctl.discrete import controller_matrices
-
-            A, B, C, D = controller_matrices(run.design, run.system)  # type: ignore[arg-type]
-            ctrl = blocks.ControllerBlock(run.system, A, B, C, D, blocks.CONTROLLER_STATES[run.system],
-                                          tuple(range(len(A))), float(run.design.T), "discrete design")  # type: ignore[union-attr]
-        else:
-            ctrl = blocks.controller_block(run.system, run.design)
+        ctrl = blocks.run_controller(run.system, run.design, hw.sample_period, hw.method)
         slope = np.full(len(plant.sites), viscous_slope(run.friction, run.plant_alpha))
         out: dict[str, Any] = {p: row[p] for p in params}
         out["system"] = run.system
@@ -221,8 +213,6 @@ def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str]) -> 
             out.update(least_damping=round(float(zeta[i]), 4), mode_hz=round(float(abs(z[i]) / (2 * math.pi)), 3),
                        max_abs_z=np.nan)
         else:
-            if not discrete:
-                ctrl = blocks.sampled_controller(ctrl, hw.sample_period, hw.method)
             z = blocks.loop_eigenvalues(plant, slope, ctrl, hw.velocity, hw.velocity_tau, hw.delay)
             s = np.log(z.astype(complex)) / hw.sample_period  # the equivalent continuous poles
             zeta = -s.real / np.maximum(np.abs(s), 1e-300)
