@@ -446,10 +446,16 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
             write_csv(samp, tmp / "sampling.csv")
             summary = studies.sampling_summary(samp)
             write_csv(summary, tmp / "sampling_summary.csv")
+            losses = " and ".join(f"{x:g}" for x in studies.LOSSES)
             (tmp / "sampling.md").write_text(
-                studies.table_md(summary, f"{spec.name}: the first sample period at which any system loses F",
-                                 "Over the systems and frequencies of the spec; inf: not within the swept periods.")
-                + "\n" + studies.sampling_markdown(samp, spec.name).replace("# ", "## ", 1))
+                f"# {spec.name}: the first sample period at which any system loses F\n\n"
+                "Over the systems and frequencies of the spec; inf: not within the swept periods.\n\n"
+                + _md(summary, general=list(summary.columns))
+                + f"\n## {spec.name}: the sample period at which F loses {losses} point\n\n"
+                "F_continuous: the same loop under the continuous controller; worst_loss: the largest loss over "
+                "the stable swept periods (negative: sampling raised F); inf: not reached in the grid; "
+                "T_unstable_ms: the first swept period at which the loop is unstable.\n\n"
+                + _md(samp, general=[c for c in samp.columns if c.startswith("T_")]))
             studies.sampling_plots(df, listed, tmp, spec.name)
         if any(r.hardware.belt is not None for r in runs) and robust is None:
             modes = studies.belt_modes(runs, df, params)
@@ -457,10 +463,11 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
             belt = studies.belt_summary(modes, bandwidth_frame(df, params) if params else None)
             if not belt.empty:
                 write_csv(belt, tmp / "belt_summary.csv")
-                (tmp / "belt_summary.md").write_text(studies.table_md(
-                    belt, f"{spec.name}: the fastest stable inner loop on each belt",
+                (tmp / "belt_summary.md").write_text(
+                    f"# {spec.name}: the fastest stable inner loop on each belt\n\n"
                     "fastest_stable_tsv: the smallest swept design.tsv whose linearized loop is stable; the "
-                    "least damping ratio of that loop and its usable bandwidth (F >= 95 %)."))
+                    "least damping ratio of that loop and its usable bandwidth (F >= 95 %).\n\n"
+                    + _md(belt, general=list(belt.columns)))
             numeric = [p for p in params if pd.api.types.is_numeric_dtype(modes[p])]
             if 1 <= len(numeric) <= 2:  # against the parameter with the most values, styled by the other
                 x = max(numeric, key=lambda p: modes[p].nunique())
@@ -529,8 +536,11 @@ def _plottable(df: pd.DataFrame, group: list[str]) -> tuple[pd.DataFrame, list[s
     return df, group, (f" ({', '.join(reversed(held))}; all in runs.csv)" if held else "")
 
 
-def _md(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
+def _md(df: pd.DataFrame, floatfmt: str = ".2f", general: Sequence[str] = ()) -> str:
+    """A markdown table: numbers with ``floatfmt``, but the frequency, the spec's parameters (dotted
+    paths) and the ``general`` columns with ``g``; booleans as yes / **no**."""
     cols = list(df.columns)
+    plain = set(general)
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---:" for _ in cols) + "|"]
     for _, row in df.iterrows():
         cells = []
@@ -539,7 +549,7 @@ def _md(df: pd.DataFrame, floatfmt: str = ".2f") -> str:
             if isinstance(v, (bool, np.bool_)):
                 cells.append("yes" if v else "**no**")
             elif isinstance(v, (float, np.floating)):
-                param = c == "freq_hz" or "." in c  # the frequency and the spec's parameters (dotted paths)
+                param = c == "freq_hz" or "." in c or c in plain
                 cells.append(f"{float(v):g}" if param else format(float(v), floatfmt))
             else:
                 cells.append(str(v))

@@ -451,18 +451,21 @@ def series_frame(series: Series) -> pd.DataFrame:
     return df
 
 
+def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kwargs: Any) -> tuple[Any, Any]:
+    """pyplot's ``subplots`` on matplotlib's Figure and Agg canvas: importing pyplot (its backend machinery)
+    costs about half a second of every command that draws; the PNGs are the same."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*args, **kwargs)
+
+
 class _Agg:
-    """The two calls of pyplot the plots use, on matplotlib's Figure and Agg canvas: importing pyplot (its
-    backend machinery) costs about half a second of every command that draws; the PNGs are the same."""
+    """The two calls of pyplot the plots use (:func:`subplots`, and ``close``, which only clears)."""
 
-    @staticmethod
-    def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kwargs: Any) -> tuple[Any, Any]:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=figsize)
-        FigureCanvasAgg(fig)
-        return fig, fig.subplots(*args, **kwargs)
+    subplots = staticmethod(subplots)
 
     @staticmethod
     def close(fig: Any) -> None:

@@ -23,6 +23,7 @@ import pandas as pd
 
 from nestedctl import blocks
 from nestedctl.friction import viscous_slope
+from nestedctl.outputs import subplots
 from nestedctl.simulate import Run, RunResult
 
 PERIOD = "controller.sample_period"
@@ -101,29 +102,9 @@ def sampling_frame(df: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def sampling_markdown(table: pd.DataFrame, name: str) -> str:
-    cols = list(table.columns)
-    lines = [f"# {name}: the sample period at which F loses {' and '.join(f'{x:g}' for x in LOSSES)} point",
-             "", "F_continuous: the same loop under the continuous controller; worst_loss: the largest loss "
-             "over the stable swept periods (negative: sampling raised F); inf: not reached in the grid; "
-             "T_unstable_ms: the first swept period at which the loop is unstable.", "",
-             "| " + " | ".join(cols) + " |", "|" + "|".join("---:" for _ in cols) + "|"]
-    for _, row in table.iterrows():
-        cells = [f"{v:g}" if isinstance(v, (float, np.floating)) and str(k).startswith("T_") else
-                 f"{v:.2f}" if isinstance(v, (float, np.floating)) and k not in ("freq_hz",) else
-                 f"{v:g}" if isinstance(v, (float, np.floating)) else str(v) for k, v in row.items()]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
 def _figure(n_panels: int, width: float = 5.2, height: float = 4.2) -> tuple[Any, Any]:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width * n_panels, height))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, n_panels, squeeze=False, sharey=False)[0]
-    return fig, axes
+    fig, axes = subplots(1, n_panels, figsize=(width * n_panels, height), squeeze=False, sharey=False)
+    return fig, axes[0]
 
 
 def plot_sampling(df: pd.DataFrame, params: Sequence[str], path: Path, title: str, styled_by: str | None,
@@ -295,22 +276,10 @@ def belt_summary(modes: pd.DataFrame, bandwidth: pd.DataFrame | None) -> pd.Data
     return pd.DataFrame(rows)
 
 
-def table_md(df: pd.DataFrame, title: str, note: str = "") -> str:
-    cols = list(df.columns)
-    lines = [f"# {title}", "", *([note, ""] if note else []), "| " + " | ".join(cols) + " |",
-             "|" + "|".join("---:" for _ in cols) + "|"]
-    for _, row in df.iterrows():
-        lines.append("| " + " | ".join(f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
-                                       for v in row.to_numpy()) + " |")
-    return "\n".join(lines) + "\n"
-
-
 def plot_responses(results: Sequence[RunResult], path: Path, title: str) -> None:
     """Position and reference-model output of each run on one set of axes (a step response of the four
     systems), with the error below; a colour per system."""
-    fig, _ = _figure(1, 7.5, 6.0)
-    fig.clear()
-    top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    fig, (top, bottom) = subplots(2, 1, figsize=(7.5, 6.0), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
     for res in results:
         s = res.series
         if s is None:
