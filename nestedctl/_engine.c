@@ -31,7 +31,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define NC_ABI 2
+#define NC_ABI 3
 #define NC_LANES 16
 #define NC_NARROW 4 /* the narrow blocks are run_block_4: change both together */
 #define NX 10
@@ -40,8 +40,8 @@
 #define N_CH 7
 #define N_ACC 8
 #define N_CARRY 11
-#define N_LAYOUT 16
-#define N_HW 8
+#define N_LAYOUT 17
+#define N_HW 7
 #define C_SIN 0
 #define C_COS 1
 #define C_E 2
@@ -74,7 +74,8 @@
 #define LY_SAT 12    /* continuous controller with a saturated input (u through bu) */
 #define LY_REF 13    /* 0: sine (exact reference-model step phi), 1: r and yr from tables */
 #define LY_MEVERY 14 /* the metrics are accumulated every this many steps (the sample instants of a discrete reference) */
-#define LY_IMY 15    /* the measured position (sampled); the measured velocity is LY_IV0's plant velocity */
+#define LY_IMY 15    /* the measured position */
+#define LY_IMV 16    /* the measured velocity */
 /* hw: per-run hardware figures (engine.HW) */
 #define HW_UMAX 0
 #define HW_DAC 1
@@ -83,7 +84,6 @@
 #define HW_NY 4    /* noise std on the position */
 #define HW_NV 5    /* noise std on the velocity (ideal mode) */
 #define HW_T 6     /* sample period */
-#define HW_IMV 7   /* the measured velocity's index (as a double) */
 #define STATUS_OK 0
 #define STATUS_NONFINITE 1
 #define STATUS_EXPLODED 2
@@ -222,6 +222,12 @@ static inline double bump(double q, double delta, const double *bt, const double
     if (a == 0.0)
         return 1.0;
     return exp(-exp(delta * log(a)));
+}
+
+/* x clipped to [-m, m] (the amplifier's limit) */
+static inline double clamp_abs(double x, double m)
+{
+    return x > m ? m : (x < -m ? -m : x);
 }
 
 static inline double sat(double x)
@@ -471,7 +477,7 @@ static inline ALWAYS_INLINE void BL(deriv)(const BL(shape) *restrict sh, const d
             LANE u[l] = 0.0;
             for (int i = 0; i < nx; i++)
                 LANE u[l] += ur[i][l] * x[i][l];
-            LANE u[l] = u[l] > umax[l] ? umax[l] : (u[l] < -umax[l] ? -umax[l] : u[l]);
+            LANE u[l] = clamp_abs(u[l], umax[l]);
         } else {
             LANE u[l] = uh[l];
         }
@@ -516,6 +522,7 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
     const int64_t *lay = B->layout + first * N_LAYOUT;
     const int iy = (int)lay[LY_IY], ns = (int)lay[LY_NS], nxc = (int)lay[LY_NXC], delay = (int)lay[LY_DELAY];
     const int velmode = (int)lay[LY_VEL], refmode = (int)lay[LY_REF], imy = (int)lay[LY_IMY];
+    const int imv = (int)lay[LY_IMV];
     const int64_t mevery = lay[LY_MEVERY] > 0 ? lay[LY_MEVERY] : 1;
 
     /* the nonzero pattern of M over the block, in row-major order; states in use */
@@ -583,7 +590,7 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
     for (int s = 0; s < 2; s++)
         LANE coef[s][l] = B->coef[run[l] * 2 + s];
     double umax[L], dac[L], qpos[L], vfa[L], noy[L], nov[L], Ts[L];
-    int imv = 1, noisy = 0;
+    int noisy = 0;
     for (int l = 0; l < L; l++) {
         const double *hw = B->hw + run[l] * N_HW;
         umax[l] = hw[HW_UMAX];
@@ -593,7 +600,6 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
         noy[l] = hw[HW_NY];
         nov[l] = hw[HW_NV];
         Ts[l] = hw[HW_T];
-        imv = (int)hw[HW_IMV];
         noisy |= noy[l] != 0.0 || nov[l] != 0.0;
     }
     /* the sampled controller */
@@ -736,10 +742,10 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
             for (int i = 0; i < nxc; i++)
                 LANE xc[i][l] = xn[i][l];
             LANE {
-                double q = u[l] > umax[l] ? umax[l] : (u[l] < -umax[l] ? -umax[l] : u[l]);
+                double q = clamp_abs(u[l], umax[l]);
                 if (dac[l] > 0.0) {
                     q = dac[l] * floor(q / dac[l] + 0.5);
-                    q = q > umax[l] ? umax[l] : (q < -umax[l] ? -umax[l] : q);
+                    q = clamp_abs(q, umax[l]);
                 }
                 if (delay) {
                     uh[l] = un[l];
@@ -829,7 +835,7 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
                     for (int i = 0; i < nx; i++)
                         u1 += ur[i][l] * x[i][l];
                     if (sh.sat)
-                        u1 = u1 > umax[l] ? umax[l] : (u1 < -umax[l] ? -umax[l] : u1);
+                        u1 = clamp_abs(u1, umax[l]);
                 }
                 if (in_window) {
                     accumulate(B->acc + b * N_ACC, t0, t1, w_last[l], INFINITY, e_prev[l], e1, yr_prev[l], yr1, u1);

@@ -70,10 +70,10 @@ N_CARRY = 11
 C_SIN, C_COS, C_E, C_YR, C_UH, C_UN, C_YMP, C_VF, C_W = range(9)
 #: The integers of a run's layout (``layout[b]``), shared by the runs of a block.
 LAYOUT = ("iy", "sites", "iv0", "ir0", "iz0", "iv1", "ir1", "iz1", "ns", "nxc", "delay", "vel", "sat", "ref",
-          "mevery", "imy")
+          "mevery", "imy", "imv")
 N_LAYOUT = len(LAYOUT)
 #: The per-run hardware figures (``hw[b]``).
-HW = ("u_max", "dac", "q_pos", "vf_a", "noise_y", "noise_v", "T", "imv")
+HW = ("u_max", "dac", "q_pos", "vf_a", "noise_y", "noise_v", "T")
 N_HW = len(HW)
 VEL_CODES = {"ideal": 0, "difference": 1, "filtered": 2}
 STATUS_OK, STATUS_NONFINITE, STATUS_EXPLODED = 0, 1, 2
@@ -135,7 +135,7 @@ class KernelMissingError(NestedCtlError, RuntimeError):
 
 
 #: The kernel's interface version (``NC_ABI`` in _engine.c): a stale build is refused.
-ABI = 2
+ABI = 3
 _I64P = ctypes.POINTER(ctypes.c_int64)
 _F64P = ctypes.POINTER(ctypes.c_double)
 _U64P = ctypes.POINTER(ctypes.c_uint64)
@@ -217,11 +217,11 @@ class Batch:
     Per run b, the loop (``nestedctl.blocks``): ``M[b]`` (NX, NX), ``nvec[b]`` (the reference's
     column), ``bu[b]`` (the held or saturated input's column), ``urow[b]``, ``x3row[b]``,
     ``fbrow[b]`` (NX: the continuous controller's output rows); ``layout[b]`` (:data:`LAYOUT`,
-    shared by the runs of a block: output and friction-site indices, the steps per controller
-    sample ``ns`` (0: continuous), the sampled controller's states, delay, velocity measurement,
-    saturation, reference mode, metric spacing); ``coef[b]`` the friction sites' coefficients;
-    ``hw[b]`` (:data:`HW`: u_max, DAC step, encoder step, velocity-filter factor, noise levels, T,
-    the measured velocity's index); the sampled controller ``cA[b]`` (NC, NC), ``cB[b]`` (NC, 3),
+    shared by the runs of a block: output, measured position and velocity and friction-site
+    indices, the steps per controller sample ``ns`` (0: continuous), the sampled controller's states,
+    delay, velocity measurement, saturation, reference mode, metric spacing); ``coef[b]`` the friction
+    sites' coefficients; ``hw[b]`` (:data:`HW`: u_max, DAC step, encoder step, velocity-filter factor,
+    noise levels, T); the sampled controller ``cA[b]`` (NC, NC), ``cB[b]`` (NC, 3),
     ``cC[b]`` (3, NC), ``cD[b]`` (3, 3) with outputs (u, x3, x3fb) and inputs (r, y_m, v_m).
     Friction ``fcode[b]``, ``fpar[b]``, table ``tv[b, :tn[b]]``, ``tf[b, :tn[b]]``. Reference: the
     exact reference-model step ``phi[b]`` (NY, NY) of the sine, its amplitude and angular frequency;
@@ -362,14 +362,14 @@ def default_layout() -> NDArray[np.int64]:
     lay[LAYOUT.index("iv0")], lay[LAYOUT.index("ir0")], lay[LAYOUT.index("iz0")] = 1, 1, 6
     lay[LAYOUT.index("iv1")], lay[LAYOUT.index("ir1")], lay[LAYOUT.index("iz1")] = 1, 1, 6
     lay[LAYOUT.index("mevery")] = 1
+    lay[LAYOUT.index("imv")] = 1
     return lay
 
 
 def default_hw() -> NDArray[np.float64]:
-    """No saturation, no DAC, exact sensors, the velocity measured at x2."""
+    """No saturation, no DAC, exact sensors."""
     hw = np.zeros(N_HW)
     hw[HW.index("u_max")] = math.inf
-    hw[HW.index("imv")] = 1.0
     return hw
 
 

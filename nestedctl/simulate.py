@@ -284,7 +284,7 @@ class _Hardware:
         nx = blocks.state_count(plant, continuous)
         lay = self.layout[i]
         lay[L("iy")] = plant.iy
-        lay[L("imy")] = plant.imy
+        lay[L("imy")], lay[L("imv")] = plant.imy, plant.imv
         lay[L("sites")] = len(plant.sites)
         for s, (vel, row, coef) in enumerate(plant.sites):
             lay[L(f"iv{s}")], lay[L(f"ir{s}")] = vel, row
@@ -292,7 +292,6 @@ class _Hardware:
             self.coef[i, s] = coef
         if len(plant.sites) == 1:
             lay[L("iv1")], lay[L("ir1")], lay[L("iz1")] = lay[L("iv0")], lay[L("ir0")], lay[L("iz0")]
-        self.hw[i, H("imv")] = plant.imv
         if hw.u_max is not None:
             self.hw[i, H("u_max")] = hw.u_max
         if continuous:
