@@ -6,7 +6,8 @@ plant's beta, sigma and Fs drawn), metrics only, with short runs (4 s at 2 Hz, 1
 by ``nestedctl sweep -q`` in a process of its own; the figure is that process's own peak RSS
 (``VmHWM`` of ``/proc/self/status`` at exit: a fresh address space, unlike ``ru_maxrss``,
 which a child inherits from its parent through fork). The figures' worker is a process of its
-own and not counted (none in this build: the figures are drawn in the command's process).
+own and not counted (none in this build: the figures are drawn in the command's process). The spec and
+the process runner are bench_sim.py's.
 Prints the peak per case and the growth per run between the cases.
 """
 
@@ -14,58 +15,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-SPEC = """\
-name: mc{n}
-samples: {n}
-seed: 1
-plant:
-  beta: {{distribution: uniform, low: 0.91, high: 1.69}}
-  friction:
-    model: stribeck
-    Fc: 0.0
-    Fs: {{distribution: uniform, low: 0.292, high: 0.876}}
-    vs: 0.162
-    delta: 4.2
-    sigma: {{distribution: uniform, low: 0.434, high: 0.806}}
-    sign: sat
-    dv: 0.0108
-model: {{alpha: 1.3, beta: 1.3}}
-design: {{ts: 1.0, tsv: 0.25}}
-reference: {{amplitude: 0.05, freqs: [2.0]}}
-systems: [nested-observer]
-simulation: {{step: 1.0e-3, duration: 4.0}}
-"""
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_sim import _CLI, _MC_SPEC, run_process  # the benchmark's Monte Carlo and its process runner
 
-_CHILD = r"""
-import atexit, json, os, sys
-def _report():
-    with open("/proc/self/status") as f:
-        hwm = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
-    with open(os.environ["BENCH_OUT"], "w") as f:
-        json.dump({"peak_rss_mb": hwm / 1024}, f)
-atexit.register(_report)
-from nestedctl.cli import main
-sys.argv = ["nestedctl", *sys.argv[1:]]
-main()
-"""
+# bench_sim.py's Monte Carlo spec, with shorter runs (4 s at 2 Hz)
+SPEC = _MC_SPEC.replace("freqs: [0.5]", "freqs: [2.0]").replace("duration: 8.0", "duration: 4.0")
+assert SPEC.count("freqs: [2.0]") == 1 and SPEC.count("duration: 4.0") == 1
 
 
 def peak_rss(n: int, tmp: Path) -> float:
     spec = tmp / f"mc{n}.yaml"
-    spec.write_text(SPEC.format(n=n))
-    out = tmp / f"peak{n}.json"
-    done = subprocess.run([sys.executable, "-c", _CHILD, "sweep", str(spec), "-q", "--out", str(tmp / f"out{n}")],
-                          env={**os.environ, "BENCH_OUT": str(out), "OPENBLAS_NUM_THREADS": "1"},
-                          capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        raise SystemExit(f"nestedctl sweep failed for {n} samples:\n{done.stderr}")
-    return float(json.loads(out.read_text())["peak_rss_mb"])
+    spec.write_text(SPEC.format(n=n, out=tmp / "out"))
+    figures = run_process(_CLI, "c", ["sweep", str(spec), "-q", "--out", str(tmp / f"out{n}")])
+    return float(figures["peak_rss_mb"])
 
 
 def main() -> None:
