@@ -31,7 +31,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define NC_ABI 3
+#define NC_ABI 4
 #define NC_LANES 16
 #define NC_NARROW 4 /* the narrow blocks are run_block_4: change both together */
 #define NX 10
@@ -322,21 +322,48 @@ static inline void accumulate(double *acc, double t0, double t1, double w0, doub
 #undef L
 #undef NC_BLOCK_PASS
 
-/* Integrate steps [k_start, k_stop) of every run in the blocks blocks[0:n_blocks] (each NC_LANES run
- * indices, -1 for an empty lane). A run that has failed, or has done its steps, is left as it is.
- * Returns 0, or -1 if a block's live runs do not share one step count (nothing of that block done). */
+/* one block: NC_LANES run indices, -1 for an empty lane; the narrowest code that holds its runs */
+static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int64_t k_stop)
+{
+    int used = 0;
+    for (int l = 0; l < NC_LANES; l++)
+        used += idx[l] >= 0;
+    return used == 1 && idx[0] >= 0 ? run_block_1(B, idx, k_start, k_stop)
+           : used <= NC_NARROW && idx[NC_NARROW] < 0 ? run_block_4(B, idx, k_start, k_stop)
+           : run_block_16(B, idx, k_start, k_stop);
+}
+
+/* Integrate steps [k_start, k_stop) of every run in the blocks blocks[0:n_blocks]. A run that has
+ * failed, or has done its steps, is left as it is. Returns 0, or -1 if a block's live runs do not
+ * share one step count (nothing of that block done). */
 int nc_integrate(const nc_batch *B, const int64_t *blocks, int64_t n_blocks, int64_t k_start, int64_t k_stop)
 {
     int rc = 0;
-    for (int64_t i = 0; i < n_blocks; i++) {
-        const int64_t *idx = blocks + i * NC_LANES;
-        int used = 0;
-        for (int l = 0; l < NC_LANES; l++)
-            used += idx[l] >= 0;
-        int r = used == 1 && idx[0] >= 0 ? run_block_1(B, idx, k_start, k_stop)
-                : used <= NC_NARROW && idx[NC_NARROW] < 0 ? run_block_4(B, idx, k_start, k_stop)
-                : run_block_16(B, idx, k_start, k_stop);
-        if (r != 0)
+    for (int64_t i = 0; i < n_blocks; i++)
+        if (run_block(B, blocks + i * NC_LANES, k_start, k_stop) != 0)
+            rc = -1;
+    return rc;
+}
+
+/* The same, called by several threads at once on the same blocks: each takes the next block not yet
+ * taken (*next, shared, starting at 0), so that a thread slowed by the machine's other work takes
+ * fewer blocks instead of holding the others up. Each block is integrated once, by one thread, with
+ * the same arithmetic whichever thread it is. */
+#if defined(_MSC_VER)
+#include <intrin.h>
+#define NC_TAKE(p) (_InterlockedExchangeAdd64((volatile long long *)(p), 1))
+#else
+#define NC_TAKE(p) (__atomic_fetch_add((p), 1, __ATOMIC_RELAXED))
+#endif
+int nc_integrate_shared(const nc_batch *B, const int64_t *blocks, int64_t n_blocks, int64_t k_start,
+                        int64_t k_stop, int64_t *next)
+{
+    int rc = 0;
+    for (;;) {
+        int64_t i = NC_TAKE(next);
+        if (i >= n_blocks)
+            break;
+        if (run_block(B, blocks + i * NC_LANES, k_start, k_stop) != 0)
             rc = -1;
     }
     return rc;

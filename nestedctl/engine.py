@@ -135,7 +135,7 @@ class KernelMissingError(NestedCtlError, RuntimeError):
 
 
 #: The kernel's interface version (``NC_ABI`` in _engine.c): a stale build is refused.
-ABI = 3
+ABI = 4
 _I64P = ctypes.POINTER(ctypes.c_int64)
 _F64P = ctypes.POINTER(ctypes.c_double)
 _U64P = ctypes.POINTER(ctypes.c_uint64)
@@ -184,6 +184,9 @@ def kernel() -> ctypes.CDLL:
             lib.nc_integrate.argtypes = [ctypes.POINTER(_CBatch), _I64P, ctypes.c_int64, ctypes.c_int64,
                                          ctypes.c_int64]
             lib.nc_integrate.restype = ctypes.c_int
+            lib.nc_integrate_shared.argtypes = [ctypes.POINTER(_CBatch), _I64P, ctypes.c_int64, ctypes.c_int64,
+                                                ctypes.c_int64, _I64P]
+            lib.nc_integrate_shared.restype = ctypes.c_int
             lib.nc_friction.argtypes = [ctypes.c_int64, _F64P, _F64P, _F64P, ctypes.c_int64, _F64P, _F64P,
                                         ctypes.c_double, ctypes.c_double, ctypes.c_double, _F64P]
             lib.nc_friction.restype = ctypes.c_double
@@ -284,7 +287,7 @@ class Batch:
     rec: NDArray[np.float64] = field(init=False)
     status: NDArray[np.int64] = field(init=False)
     fail_step: NDArray[np.int64] = field(init=False)
-    blocks: list[NDArray[np.int64]] = field(init=False, repr=False)
+    blocks: NDArray[np.int64] = field(init=False, repr=False)
     _c: _CBatch = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -340,8 +343,8 @@ class Batch:
             if (np.any(rt_idx[tables] >= len(rtab)) or np.any(yt_idx[tables] >= len(yrtab))
                     or np.any(rt_idx < 0) or np.any(yt_idx < 0)):
                 raise ValueError("Batch.rt_idx, yt_idx: outside the tables")
-        self.blocks = split_blocks(make_blocks(self.fcode, self.fpar, self.nsteps, self.M, self.nvec, layout),
-                                   self.nsteps, threads)
+        self.blocks = by_work(make_blocks(self.fcode, self.fpar, self.nsteps, self.M, self.nvec, layout),
+                              self.nsteps)
         arrays = ("M", "nvec", "bu", "urow", "x3row", "fbrow")
         self._c = _CBatch(n, *(_f64(getattr(self, k)) for k in arrays), _i64(layout), _f64(self.coef),
                           _f64(self.hw), *(_f64(getattr(self, k)) for k in ("cA", "cB", "cC", "cD")),
@@ -414,19 +417,13 @@ def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDA
     return np.stack(rows)
 
 
-def split_blocks(blocks: NDArray[np.int64], nsteps: NDArray[np.int64], parts: int) -> list[NDArray[np.int64]]:
-    """``blocks`` dealt into at most ``parts`` shares of about equal work (run-steps), one per thread."""
-    parts = max(1, min(parts, len(blocks)))
-    if parts == 1:
-        return [np.ascontiguousarray(blocks)]
-    work = np.array([int(nsteps[row[row >= 0]].sum()) for row in blocks])
-    load = [0] * parts
-    shares: list[list[int]] = [[] for _ in range(parts)]
-    for i in np.argsort(-work, kind="stable"):  # the largest first, each to the least loaded share
-        j = load.index(min(load))
-        shares[j].append(int(i))
-        load[j] += int(work[i])
-    return [np.ascontiguousarray(blocks[sorted(s)]) for s in shares if s]
+def by_work(blocks: NDArray[np.int64], nsteps: NDArray[np.int64]) -> NDArray[np.int64]:
+    """``blocks`` in the order the threads take them: the most work (run-steps) first, so that the
+    last blocks taken are the short ones and the threads finish together."""
+    if len(blocks) < 2:
+        return np.ascontiguousarray(blocks)
+    work = np.where(blocks >= 0, nsteps[np.maximum(blocks, 0)], 0).sum(axis=1)
+    return np.ascontiguousarray(blocks[np.argsort(-work, kind="stable")])
 
 
 def _cores() -> int:
@@ -442,8 +439,13 @@ threads = _cores()
 _pool: list[ThreadPoolExecutor] = []
 
 
-def _call(batch: Batch, blocks: NDArray[np.int64], k_start: int, k_stop: int) -> None:
-    rc = kernel().nc_integrate(ctypes.byref(batch._c), _i64(blocks), len(blocks), k_start, k_stop)
+def _call(batch: Batch, k_start: int, k_stop: int, nxt: NDArray[np.int64] | None) -> None:
+    blocks = batch.blocks
+    if nxt is None:
+        rc = kernel().nc_integrate(ctypes.byref(batch._c), _i64(blocks), len(blocks), k_start, k_stop)
+    else:
+        rc = kernel().nc_integrate_shared(ctypes.byref(batch._c), _i64(blocks), len(blocks), k_start, k_stop,
+                                          _i64(nxt))
     if rc != 0:
         raise RuntimeError("nc_integrate: a block's runs do not share one step count")
 
@@ -451,19 +453,21 @@ def _call(batch: Batch, blocks: NDArray[np.int64], k_start: int, k_stop: int) ->
 def integrate(batch: Batch, k_start: int, k_stop: int) -> None:
     """Integrate steps ``[k_start, k_stop)`` of every run of ``batch``, in place; see :class:`Batch`.
 
-    A run that has failed, or has done its ``nsteps[b]``, is left as it is. The batch's block
-    shares run on as many threads (this one and a pool's), the GIL released in the kernel.
+    A run that has failed, or has done its ``nsteps[b]``, is left as it is. The batch's blocks are
+    taken one at a time by as many threads (this one and a pool's) as :data:`threads`, the GIL
+    released in the kernel: a thread the machine slows down takes fewer blocks.
     """
-    shares = batch.blocks
-    if len(shares) == 1:
-        _call(batch, shares[0], k_start, k_stop)
+    n_threads = max(1, min(threads, len(batch.blocks)))
+    if n_threads == 1:
+        _call(batch, k_start, k_stop, None)
         return
     if not _pool:
         with _lock:
             if not _pool:
                 _pool.append(ThreadPoolExecutor(max_workers=max(1, _cores() - 1), thread_name_prefix="nestedctl"))
-    futures: list[Future[None]] = [_pool[0].submit(_call, batch, s, k_start, k_stop) for s in shares[1:]]
-    _call(batch, shares[0], k_start, k_stop)
+    nxt = np.zeros(1, dtype=np.int64)  # the next block to take, shared by the threads
+    futures: list[Future[None]] = [_pool[0].submit(_call, batch, k_start, k_stop, nxt) for _ in range(n_threads - 1)]
+    _call(batch, k_start, k_stop, nxt)
     for f in futures:
         f.result()
 

@@ -148,10 +148,11 @@ def test_blocks_hold_runs_of_one_step_count_model_and_pattern() -> None:
         b = row[row >= 0]
         assert len(set(nsteps[b])) == 1 and len(set(fcode[b])) == 1 and len({float(x) for x in fpar[b, 9]}) == 1
         assert all(np.array_equal(M[b[0]] != 0, M[i] != 0) for i in b)
-    shares = engine.split_blocks(blocks, nsteps, 2)
-    assert len(shares) == 2 and sum(len(s) for s in shares) == len(blocks)
-    work = [int(nsteps[s[s >= 0]].sum()) for s in shares]
-    assert max(work) <= 1.5 * min(work)
+    # the order the threads take them in: the same blocks, the most work first
+    ordered = engine.by_work(blocks, nsteps)
+    assert sorted(map(tuple, ordered.tolist())) == sorted(map(tuple, blocks.tolist()))
+    work = [int(nsteps[row[row >= 0]].sum()) for row in ordered]
+    assert work == sorted(work, reverse=True) and work[0] > work[-1]
 
 
 # --- a missing kernel ----------------------------------------------------------------------------
