@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -66,3 +67,26 @@ def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.Monke
     whole = experiment.results_frame(simulate(build_runs(spec)))
     assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
     pd.testing.assert_frame_equal(df, whole)
+
+
+def test_write_csv_writes_what_pandas_writes(tmp_path: Path) -> None:
+    """The fast CSV writer against pandas' own to_csv, byte for byte: floats (NaN, -0, inf, tiny, big),
+    strings that need quoting, booleans, integers; and a column it does not handle goes to pandas."""
+    import numpy as np
+    import pandas as pd
+
+    from nestedctl.outputs import FLOAT_FORMAT, _csv_columns, write_csv
+
+    tricky = pd.DataFrame({"a,b": [1.0, np.nan, -0.0, np.inf, -np.inf, 1e-300, 123456789012.5],
+                           "s": ["x,y", 'q"t', "plain", "", "é", "a\nb", "z"],
+                           "ok": [True, False, True, True, False, False, True], "n": np.arange(7),
+                           "u": np.arange(7, dtype=np.uint8)})
+    mixed = pd.DataFrame({"x": [1.0, 2.0], "label": [0.5, "half"]})  # an object column of mixed values
+    single = pd.DataFrame({"F": [np.nan, 1.0]})
+    assert _csv_columns(tricky) is not None
+    assert _csv_columns(mixed) is None and _csv_columns(single) is None
+    for i, df in enumerate((tricky, mixed, single)):
+        ours, theirs = tmp_path / f"ours{i}.csv", tmp_path / f"pandas{i}.csv"
+        write_csv(df, ours)
+        df.to_csv(theirs, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+        assert ours.read_bytes() == theirs.read_bytes()
