@@ -398,10 +398,14 @@ def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDA
     pattern = np.packbits(np.concatenate([(M != 0.0).reshape(n, -1), nvec != 0.0], axis=1), axis=1)
     keys = np.column_stack([fcode, np.where(fcode == 1, fpar[:, 9], 0.0), nsteps, pattern]
                            + ([] if layout is None else [layout]))
-    _, group = np.unique(keys, axis=0, return_inverse=True)
-    order = np.lexsort((np.arange(n), group.ravel()))
+    # the groups numbered in the order they first appear (a dict of the rows' bytes: np.unique(axis=0)
+    # sorted the rows as records, 20 ms a chunk of 4,096 runs)
+    row_bytes = np.ascontiguousarray(keys, dtype=np.float64).view(np.dtype((np.void, 8 * keys.shape[1]))).ravel()
+    first: dict[bytes, int] = {}
+    group = np.fromiter((first.setdefault(r, len(first)) for r in row_bytes.tolist()), dtype=np.int64, count=n)
+    order = np.lexsort((np.arange(n), group))
     rows: list[NDArray[np.int64]] = []
-    sorted_group = group.ravel()[order]
+    sorted_group = group[order]
     cuts = np.flatnonzero(np.diff(sorted_group)) + 1
     for members in np.split(order, cuts):
         full = len(members) // n_lanes

@@ -73,6 +73,8 @@ Array = NDArray[np.float64]
 
 
 def _check_nonneg(errors: list[str], where: str, name: str, value: float, positive: bool = False) -> None:
+    if type(value) is float and (0.0 < value < math.inf if positive else 0.0 <= value < math.inf):
+        return  # the common case, at once (a Monte Carlo builds a model per sample)
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
         errors.append(f"{where}.{name}: {value!r} must be a finite number")
     elif positive and value <= 0:

@@ -716,6 +716,7 @@ def iter_runs(spec: Experiment) -> Iterator[Run]:
     varied = spec.varied
     fkeys: list[tuple[str, str]] | None = None  # (path, name) of the friction parameters: the same at every point
     hardwares: dict[tuple[Any, ...], Hardware] = {}
+    hkeys: list[str] | None = None  # the rig's keys: the same at every point
     for point in spec.points():
         ts, tsv, tso = _resolved_times(point)
         alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
@@ -745,9 +746,11 @@ def iter_runs(spec: Experiment) -> Iterator[Run]:
         except ConfigError as exc:
             raise ConfigError([f"{e} ({_label_text(point, varied)})" for e in exc.errors]) from None
         label = tuple((k, point[k]) for k in varied)
-        hw = hardware(point if spec.design_period is None else point | {"controller.sample_period":
-                                                                        spec.design_period},
-                      spec.noise_seed, hardwares)
+        if spec.design_period is not None:
+            point = point | {"controller.sample_period": spec.design_period}
+        if hkeys is None:
+            hkeys = [k for k in point if k.startswith(RIG_PREFIXES)]
+        hw = hardware(point, spec.noise_seed, hardwares, hkeys)
         step, duration = point["simulation.step"], point["simulation.duration"]
         p_alpha, p_beta, amp = point["plant.alpha"], point["plant.beta"], point["reference.amplitude"]
         settling = SETTLE_FACTOR * ts
@@ -764,10 +767,17 @@ def iter_runs(spec: Experiment) -> Iterator[Run]:
                           spec.on_unstable, signal, None if window is None else tuple(window))
 
 
+RIG_PREFIXES = ("plant.belt.", "controller.", "actuator.", "sensors.")
+
+
 def hardware(point: dict[str, Any], noise_seed: int = 0,
-             cache: dict[tuple[Any, ...], Hardware] | None = None) -> Hardware:
-    """The rig of a parameter point (:class:`nestedctl.blocks.Hardware`); the ideal loop when nothing is given."""
-    keys = [k for k in point if k.startswith(("plant.belt.", "controller.", "actuator.", "sensors."))]
+             cache: dict[tuple[Any, ...], Hardware] | None = None, keys: list[str] | None = None) -> Hardware:
+    """The rig of a parameter point (:class:`nestedctl.blocks.Hardware`); the ideal loop when nothing is given.
+
+    ``keys``: the point's rig keys (those starting with :data:`RIG_PREFIXES`), when the caller knows them
+    (every point of a spec has the same keys)."""
+    if keys is None:
+        keys = [k for k in point if k.startswith(RIG_PREFIXES)]
     sig = (*(point[k] for k in keys), noise_seed)
     if cache is not None and sig in cache:
         return cache[sig]
