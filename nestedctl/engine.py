@@ -401,7 +401,7 @@ def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDA
     # the groups numbered in the order they first appear (a dict of the rows' bytes: np.unique(axis=0)
     # sorted the rows as records, 20 ms a chunk of 4,096 runs)
     row_bytes = np.ascontiguousarray(keys, dtype=np.float64).view(np.dtype((np.void, 8 * keys.shape[1]))).ravel()
-    first: dict[bytes, int] = {}
+    first: dict[Any, int] = {}
     group = np.fromiter((first.setdefault(r, len(first)) for r in row_bytes.tolist()), dtype=np.int64, count=n)
     order = np.lexsort((np.arange(n), group))
     rows: list[NDArray[np.int64]] = []
