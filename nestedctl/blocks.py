@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from nestedctl._expm import expm
 from nestedctl.design import NestedDesign, TrackingDesign
 
 if TYPE_CHECKING:
@@ -169,29 +170,28 @@ def _read_off(system: str, R: Array, rin: Array, u: Array, x3: Array, fb: Array)
 def discretize(A: Array, B: Array, C: Array, D: Array, T: float, method: str = "zoh") -> tuple[Array, ...]:
     """``(Ad, Bd, Cd, Dd)`` of ``(A, B, C, D)`` sampled at ``T``: the formulas of scipy's ``cont2discrete``,
     which python-control's ``sample_system`` calls (``tests/test_blocks.py`` checks they agree), without
-    importing either (both take seconds to import on a cold start)."""
-    from scipy import linalg
-
+    importing either (both take seconds to import on a cold start), the exponential from
+    :func:`nestedctl._expm.expm`."""
     n, m = B.shape
     if method == "zoh":
         em = np.zeros((n + m, n + m))
         em[:n, :n], em[:n, n:] = A, B
-        ms = linalg.expm(T * em)[:n]
+        ms = expm(T * em)[:n]
         return ms[:, :n], ms[:, n:], C.copy(), D.copy()
     if method == "foh":
         em = np.zeros((n + 2 * m, n + 2 * m))
         em[:n, :n], em[:n, n:n + m] = A * T, B * T
         em[n:n + m, n + m:] = np.eye(m)
-        ms = linalg.expm(em)
+        ms = expm(em)
         ms11, ms12, ms13 = ms[:n, :n], ms[:n, n:n + m], ms[:n, n + m:]
         return ms11, ms12 - ms13 + ms11 @ ms13, C.copy(), D + C @ ms13
     alpha = {"tustin": 0.5, "euler": 0.0, "backward_diff": 1.0}.get(method)
     if alpha is None:
         raise ValueError(f"method: {method!r} must be one of {', '.join(METHODS)}")
     ima = np.eye(n) - alpha * T * A
-    ad = linalg.solve(ima, np.eye(n) + (1.0 - alpha) * T * A)
-    bd = linalg.solve(ima, T * B)
-    cd = linalg.solve(ima.transpose(), C.transpose()).transpose()
+    ad = np.asarray(np.linalg.solve(ima, np.eye(n) + (1.0 - alpha) * T * A), dtype=np.float64)
+    bd = np.asarray(np.linalg.solve(ima, T * B), dtype=np.float64)
+    cd = np.asarray(np.linalg.solve(ima.transpose(), C.transpose()).transpose(), dtype=np.float64)
     return ad, bd, cd, D + alpha * np.dot(C, bd)
 
 
@@ -508,13 +508,11 @@ def _zoh(a_bytes: bytes, n: int, T: float) -> tuple[Array, Array]:
     """``(e^{A T}, int_0^T e^{A s} ds)`` of the ``n x n`` matrix ``A`` (given as bytes, for the cache: the
     plant's linear part does not depend on its input gain, so a batch of plants that differ in beta
     shares one exponential)."""
-    from scipy import linalg
-
     a = np.frombuffer(a_bytes).reshape(n, n)
     gen = np.zeros((2 * n, 2 * n))
     gen[:n, :n] = a * T
     gen[:n, n:] = np.eye(n) * T
-    ex = linalg.expm(gen)
+    ex = expm(gen)
     return ex[:n, :n], ex[:n, n:]
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nestedctl import _signals, blocks, engine
+from nestedctl._expm import expm
 from nestedctl.blocks import IDEAL, Hardware
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
@@ -436,12 +437,10 @@ def _reference_generator(loop: ClosedLoop, omega: float, amp: float, h: float) -
 
 
 def _reference_steps(generators: Array) -> Array:
-    """The exact one-step transitions of a stack of :func:`_reference_generator` matrices: one call
-    of scipy's ``expm``, which takes each matrix of the stack on its own (the figures of one call
-    per matrix)."""
-    from scipy import linalg  # here, not at import: scipy.linalg costs a tenth of a second of every start
-
-    return np.asarray(linalg.expm(generators))
+    """The exact one-step transitions of a stack of :func:`_reference_generator` matrices
+    (:func:`nestedctl._expm.expm`: numpy alone, since importing scipy.linalg would cost more of a
+    Table II sweep than its runs)."""
+    return expm(generators)
 
 
 def simulate(runs: Sequence[Run], record_every: int | None = None,

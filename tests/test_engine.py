@@ -183,3 +183,58 @@ def test_the_cli_says_to_reinstall_when_the_kernel_is_missing(tmp_path: Path) ->
                                                    "missing"), done.stderr
     assert lines[0].endswith("pip install -e .")
     assert not (tmp_path / "out").exists()
+
+
+# --- the matrix exponential of the run path (numpy alone) --------------------------------------
+
+def test_expm_agrees_with_scipy_on_the_engines_matrices_and_on_random_ones() -> None:
+    from scipy import linalg
+
+    from nestedctl import blocks
+    from nestedctl._expm import expm
+    from nestedctl.loops import closed_loop
+
+    design = nested_design()
+    loop = closed_loop("nested-observer", design, 1.3)
+    mats = [simulate_module._reference_generator(loop, 2 * np.pi * f, 0.05, h)
+            for f in (0.2, 2.0) for h in (1e-4, 1e-2)]
+    ctrl = blocks.controller_block("nested-observer", design)
+    n, m = ctrl.B.shape
+    zoh = np.zeros((n + m, n + m))
+    zoh[:n, :n], zoh[:n, n:] = ctrl.A, ctrl.B
+    mats += [T * zoh for T in (1e-3, 2e-2)]  # a sampled controller's hold: norms up to about 10
+    rng = np.random.default_rng(3)
+    mats += list(rng.standard_normal((40, 6, 6)) * rng.uniform(0.01, 3.0, (40, 1, 1)))
+    extended = np.finfo(np.longdouble).eps < 1e-17  # x86's 80-bit long double, or a quad
+    for a in mats:
+        size = np.max(np.abs(linalg.expm(a)))
+        # scipy's expm itself is off by up to 2e-13 of the largest entry on the random ones
+        assert np.max(np.abs(expm(a) - linalg.expm(a))) <= 1e-12 * size
+        if extended:  # against a Taylor series in extended precision, scaled much further down
+            assert np.max(np.abs(expm(a) - _expm_extended(a))) <= 2e-14 * size
+    stack = np.stack(mats[-40:])  # a stack gives each matrix its own scaling
+    assert np.array_equal(expm(stack), np.stack([expm(a) for a in stack]))
+    assert np.array_equal(expm(np.zeros((3, 3))), np.eye(3))
+
+
+def _expm_extended(a: np.ndarray) -> np.ndarray:
+    """e^a by a 30-term Taylor series in long double, scaled to a 1-norm below 0.05 and squared back."""
+    b = a.astype(np.longdouble)
+    s = max(0, int(np.ceil(np.log2(float(np.max(np.sum(np.abs(b), axis=0))) / 0.05))))
+    b = b / np.longdouble(2) ** s
+    eye = np.eye(len(a), dtype=np.longdouble)
+    e = eye.copy()
+    for k in range(30, 0, -1):
+        e = eye + (b @ e) / k
+    for _ in range(s):
+        e = e @ e
+    return e
+
+
+@pytest.mark.parametrize(("a", "message"), [(np.zeros((2, 3)), r"square matrix .* shape \(2, 3\)"),
+                                             (np.array([[np.nan]]), "non-finite entries")])
+def test_expm_refuses_what_it_cannot_take(a: np.ndarray, message: str) -> None:
+    from nestedctl._expm import expm
+
+    with pytest.raises(ValueError, match=message):
+        expm(a)

@@ -255,14 +255,17 @@ def test_a_bad_run_in_a_later_chunk_is_named_by_its_index_in_the_batch(monkeypat
 
 
 def test_the_reference_steps_of_a_stack_equal_those_one_by_one() -> None:
-    # one expm call for a chunk's reference models: it must give each matrix's own figures
+    # one expm call for a chunk's reference models: it must give each matrix's own figures, bit for
+    # bit, and scipy's to rounding
     from scipy import linalg
 
     from nestedctl import simulate as sim
+    from nestedctl._expm import expm
 
     runs = build_runs(load_spec(CONFIGS / "table2.yaml"))
     gens = np.stack([sim._reference_generator(closed_loop(r.system, r.design, r.plant_beta), 2 * math.pi * r.freq,
                                               r.amplitude, r.step) for r in runs])
     many = sim._reference_steps(gens)
     for g, m in zip(gens, many, strict=True):
-        assert np.array_equal(m, linalg.expm(g))
+        assert np.array_equal(m, expm(g))
+        assert np.max(np.abs(m - linalg.expm(g))) <= 1e-14
