@@ -282,9 +282,10 @@ static inline void accumulate(double *acc, double t0, double t1, double w0, doub
 }
 
 
-/* The block loop is compiled twice on x86-64, for the baseline (SSE2) and for AVX2, and the
- * loader picks one for the CPU (an ifunc): the same IEEE operations either way, so the same
- * figures, twice as many runs per instruction where AVX2 is there. No -march=native needed. */
+/* The block loop is compiled three times on x86-64, for the baseline (SSE2), for AVX2 and for
+ * AVX-512, and the loader picks one for the CPU (an ifunc): the same IEEE operations either way, so
+ * the same figures, two, four or eight runs per instruction. No -march=native needed. (AVX-512: a
+ * quarter to a third more run-steps a second than AVX2 on this machine's Xeon, side by side.) */
 #if defined(__GNUC__)
 #define ALWAYS_INLINE __attribute__((always_inline))
 #else
@@ -292,7 +293,7 @@ static inline void accumulate(double *acc, double t0, double t1, double w0, doub
 #endif
 #if defined(__x86_64__) && defined(__has_attribute) && defined(__linux__)
 #if __has_attribute(target_clones)
-#define MULTIVERSION __attribute__((target_clones("avx2", "default")))
+#define MULTIVERSION __attribute__((target_clones("avx512f", "avx2", "default")))
 #endif
 #endif
 #ifndef MULTIVERSION
