@@ -5,6 +5,13 @@ Run as ``python benchmarks/bench_sim.py`` (``--quick`` for a 1,000-sample Monte 
 with every figure. Wall times are single measurements on a shared machine: compare them side by
 side within one run, not across machines.
 
+- **Reference C build** (``benchmarks/ref_kernel.c``, ``--no-reference`` to skip): the kernel
+  batch's loop written in C for that one case (dense 6-state loop, the saturated-sign Stribeck
+  friction, nothing general), compiled here with ``-O3 -march=native`` and again with
+  ``-ffast-math`` (the "C limit" of issue 12, whose 40 M target is about 60 % of it), run on the
+  same batch on every core, alternating with the kernel. The kernel's and the Monte Carlo's
+  figures are also printed as shares of that limit: on this shared machine, whose speed varies
+  by a factor of two from hour to hour, a share measured side by side is the figure to compare.
 - **Kernel:** run-steps/s of the C kernel (on every core) against the numba kernel nestedctl had
   before (``benchmarks/numba_engine.py``, a verbatim copy, also on every core), on the same
   batch: the nested loop with observer, the Table II friction (configs/table2.yaml), 1 ms
@@ -101,11 +108,13 @@ else:
     runs = [replace(base, plant_beta=1.3 * rng.uniform(0.7, 1.3), duration=8.0) for _ in range(n)]
 spent = [0.0]
 integrate = engine.integrate
+captured = []
 
 def timed(batch, k0, k1):
     t = time.perf_counter()
     integrate(batch, k0, k1)
     spent[0] += time.perf_counter() - t
+    captured[:] = [batch]
 
 engine.integrate = timed
 t = time.perf_counter()
@@ -114,6 +123,24 @@ wall = time.perf_counter() - t
 steps = sum(round(r.duration / r.step) for r in runs)
 FIGURES = {"runs": len(runs), "run_steps": steps, "wall_s": wall, "kernel_s": spent[0],
            "kernel_run_steps_per_s": steps / spent[0], "run_steps_per_s": steps / wall, "F": [r.F for r in res[:24]]}
+if which == "mc" and os.environ.get("BENCH_REF"):
+    # the reference C build on the same batch, alternating with ours twice (the machine's speed drifts);
+    # each figure the mean of its two rounds
+    sys.path.insert(0, os.environ["BENCH_DIR"])
+    import ref_kernel
+    rounds = []
+    for i in range(2):
+        if i:
+            spent[0] = 0.0
+            simulate(runs)
+        rounds.append((steps / spent[0], ref_kernel.measure(captured[0], os.environ["BENCH_REF"], [r.F for r in res])))
+    FIGURES["kernel_rounds"] = [k for k, _ in rounds]
+    FIGURES["kernel_run_steps_per_s"] = sum(k for k, _ in rounds) / len(rounds)
+    FIGURES["reference"] = {name: {"run_steps_per_s": sum(r[name]["run_steps_per_s"] for _, r in rounds) / len(rounds),
+                                   "rounds": [r[name]["run_steps_per_s"] for _, r in rounds],
+                                   "max_abs_F_difference": max(r[name]["max_abs_F_difference"] for _, r in rounds),
+                                   "all_finite": all(r[name]["all_finite"] for _, r in rounds)}
+                            for name in os.environ["BENCH_REF"].split(",")}
 """
 
 _MC_SPEC = """\
@@ -194,6 +221,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="1,000-sample Monte Carlo instead of 10,000")
     ap.add_argument("--baseline-runs", type=int, default=24, help="python-control runs (24: the Table II grid)")
+    ap.add_argument("--no-reference", action="store_true", help="skip the reference C builds (need a C compiler)")
     args = ap.parse_args()
     from nestedctl.simulate import simulate
     from nestedctl.spec import build_runs, load_spec
@@ -202,8 +230,9 @@ def main() -> None:
     figures: dict[str, Any] = {"numba_installed": HAVE_NUMBA}
 
     # 1. the kernel, on the same batch, each in a fresh process on every core
-    for k in kernels:
-        figures[f"kernel_{k}"] = run_process(_KERNEL, k, ["mc", str(KERNEL_RUNS), str(TABLE2)])
+    for k in kernels:  # the reference C builds beside the C kernel, in its process
+        with_ref = {"BENCH_REF": "plain,fast"} if k == "c" and not args.no_reference else None
+        figures[f"kernel_{k}"] = run_process(_KERNEL, k, ["mc", str(KERNEL_RUNS), str(TABLE2)], with_ref)
     # 2. the Monte Carlo through nestedctl sweep, minus the 20-sample run's fixed start-up
     n_mc = 1_000 if args.quick else 10_000
     with tempfile.TemporaryDirectory() as tmp:
@@ -260,9 +289,25 @@ def main() -> None:
     kc = figures["kernel_c"]
     mc = figures["mc_sweep_c"]
     t2 = figures["table2_sweep_c"]
+    ref = kc.get("reference")
+    limit = ref["fast"]["run_steps_per_s"] if ref else None
+
+    def share(x: float) -> str:
+        return f"{100.0 * x / limit:.0f} %" if limit else "-"
+
     rows = [
         ("kernel, run-steps/s (all cores)", _m(kc["kernel_run_steps_per_s"]),
          base("kernel_numba", "kernel_run_steps_per_s", _m), "-"),
+    ]
+    if ref:
+        rows += [
+            ("reference C build, -O3 -march=native", _m(ref["plain"]["run_steps_per_s"]), "-", "-"),
+            ("reference C build, + -ffast-math (C limit)", _m(limit), "-", "-"),
+            ("kernel / C limit", share(kc["kernel_run_steps_per_s"]), "-", "-"),
+            (f"Monte Carlo {'1,000' if args.quick else '10,000'} via sweep / C limit", share(mc["run_steps_per_s"]),
+             "-", ">= 60 %"),
+        ]
+    rows += [
         (f"Monte Carlo {n_mc:,} via sweep, run-steps/s", _m(mc["run_steps_per_s"]),
          base("mc_sweep_numba", "run_steps_per_s", _m), ">= 40 M"),
         (f"Monte Carlo {n_mc:,} via sweep, wall", f"{mc['wall_s']:.2f} s",
@@ -289,6 +334,10 @@ def main() -> None:
         print(f"{name:<46} {new:>14} {old:>26} {target:>9}")
     print(f"(python-control: largest |F difference| {dF:.2g} points over {len(base_runs)} runs, "
           f"rtol {BASELINE_RTOL:g}, atol {BASELINE_ATOL:g})")
+    if ref:
+        print(f"(reference C: the same batch, alternating with the kernel twice; largest |F difference| from the "
+              f"kernel's {max(ref[k]['max_abs_F_difference'] for k in ref):.2g} points; "
+              f"benchmarks/ref_kernel.c says what it leaves out)")
     print(json.dumps({"step_s": DEFAULT_STEP, **figures}))
 
 
