@@ -339,13 +339,22 @@ def belt_plant(beta: float, belt: Belt) -> PlantBlock:
     ``r_m vm' = beta u - kappa (xm - xc) - gamma (vm - vc) - F_m``,
     ``r_c vc' = kappa (xm - xc) + gamma (vm - vc) - F_c``; the output is the cart position ``xc``.
     """
+    A, r_m, sites = _belt_linear(belt)
+    at_motor = belt.measure == "motor"
+    return PlantBlock(A, np.array([0.0, beta / r_m, 0.0, 0.0]), 2, 0 if at_motor else 2, 1 if at_motor else 3,
+                      sites, ("xm", "vm", "xc", "vc"), belt)
+
+
+@functools.lru_cache(maxsize=256)
+def _belt_linear(belt: Belt) -> tuple[Array, float, tuple[tuple[int, int, float], ...]]:
+    """What a belt's plant blocks share whatever their beta: ``A`` (read-only), ``r_m`` and the friction sites."""
     r_m, r_c, kappa, gamma = belt_coefficients(belt)
     A = np.zeros((4, 4))
     A[0, 1] = 1.0
     A[2, 3] = 1.0
     A[1] = np.array([-kappa, -gamma, kappa, gamma]) / r_m
     A[3] = np.array([kappa, gamma, -kappa, -gamma]) / r_c
-    b = np.array([0.0, beta / r_m, 0.0, 0.0])
+    A.flags.writeable = False
     sites: list[tuple[int, int, float]] = []
     if belt.friction_on in ("motor", "both"):
         share = 1.0 if belt.friction_on == "motor" else belt.friction_split
@@ -353,9 +362,7 @@ def belt_plant(beta: float, belt: Belt) -> PlantBlock:
     if belt.friction_on in ("cart", "both"):
         share = 1.0 if belt.friction_on == "cart" else 1.0 - belt.friction_split
         sites.append((3, 3, share / r_c))
-    at_motor = belt.measure == "motor"
-    return PlantBlock(A, b, 2, 0 if at_motor else 2, 1 if at_motor else 3, tuple(sites), ("xm", "vm", "xc", "vc"),
-                      belt)
+    return A, r_m, tuple(sites)
 
 
 def plant_block(beta: float, belt: Belt | None) -> PlantBlock:
@@ -433,6 +440,24 @@ def loop_matrix(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocit
     (``difference``: the previous measured position is a state; ``filtered``: so is the filter's),
     a one-sample ``delay`` (the held input is a state).
     """
+    m: Array = with_inputs(loop_parts(plant, slopes, ctrl, velocity, tau, delay), plant.b[None, :])[0]
+    return m
+
+
+@dataclass(frozen=True)
+class LoopParts:
+    """A linearized loop's matrix without the plant's input gain: ``M = base``, plus in the plant's rows
+    ``(gain b) (x) right``, where ``gain`` is the hold's integral (sampled) or None (continuous: b itself).
+    Plants that differ only in their input column ``b`` (in beta) share the parts."""
+
+    base: Array
+    gain: Array | None
+    right: Array
+
+
+def loop_parts(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocity: str = "ideal",
+               tau: float | None = None, delay: int = 0) -> LoopParts:
+    """The parts of :func:`loop_matrix` that do not depend on the plant's input column."""
     a = plant.linear(slopes)
     npl = plant.n
     if not ctrl.dt:
@@ -442,14 +467,12 @@ def loop_matrix(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocit
         cm = np.zeros((2, npl))  # measured y, v over the plant's states
         cm[0, plant.imy] = 1.0
         cm[1, plant.imv] = 1.0
-        big[:npl, :npl] += np.outer(plant.b, ctrl.D[0, 1:] @ cm)
-        big[:npl, npl:] = np.outer(plant.b, ctrl.C[0])
         big[npl:, :npl] = ctrl.B[:, 1:] @ cm
         big[npl:, npl:] = ctrl.A
-        return big
+        # u = D (y, v) + C xc: in the plant's rows b u, over (plant, controller)
+        return LoopParts(big, None, np.concatenate([ctrl.D[0, 1:] @ cm, ctrl.C[0]]))
     T = ctrl.dt
     phi, integral = _zoh(a.tobytes(), npl, T)
-    gam = integral @ plant.b
     nc = len(ctrl.states)
     # the loop's state at a sample: plant, controller, then the optional ones
     extra = []
@@ -479,8 +502,7 @@ def loop_matrix(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocit
     u = ctrl.C[0] @ xc + ctrl.D[0, 1] * ym + ctrl.D[0, 2] * vm  # the controller's output (r = 0)
     applied = _unit_n(n, ix["uprev"]) if delay else u
     nxt = np.zeros((n, n))
-    nxt[:npl] = np.outer(gam, applied)
-    nxt[:npl, :npl] += phi
+    nxt[:npl, :npl] = phi  # the held input enters through (integral b) applied
     nxt[npl:npl + nc] = ctrl.A @ xc + np.outer(ctrl.B[:, 1], ym) + np.outer(ctrl.B[:, 2], vm)
     if "yprev" in ix:
         nxt[ix["yprev"]] = ym
@@ -488,7 +510,23 @@ def loop_matrix(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocit
         nxt[ix["vf"]] = vm
     if delay:
         nxt[ix["uprev"]] = u
-    return nxt
+    return LoopParts(nxt, integral, applied)
+
+
+def with_inputs(parts: LoopParts, b: Array) -> Array:
+    """The loop matrices of :func:`loop_parts` for a stack of plant input columns ``b`` (k, n_plant):
+    ``(k, n, n)``, in elementwise arithmetic (no BLAS), so that a loop's matrix is the same bit for bit
+    whatever stack it is in."""
+    k, npl = b.shape
+    if parts.gain is None:
+        col = b
+    else:  # gain @ b, term by term in a fixed order
+        col = b[:, 0, None] * parts.gain[None, :, 0]
+        for j in range(1, npl):
+            col = col + b[:, j, None] * parts.gain[None, :, j]
+    m = np.repeat(parts.base[None], k, axis=0)
+    m[:, :npl] += col[:, :, None] * parts.right[None, None, :]
+    return m
 
 
 def loop_eigenvalues(plant: PlantBlock, slopes: Array, ctrl: ControllerBlock, velocity: str = "ideal",

@@ -192,29 +192,32 @@ def _check_run(i: int, run: Run, linear: tuple[complex, float],
                unstable: Callable[[str], None] | None = None) -> None:
     """Raise :class:`SimulationError` naming run ``i`` for a bad step, frequency or duration, a step too
     large for the model, or an unstable loop (``unstable(note)``, when given, is told of that instead)."""
-    where = f"run {i} ({run.describe()})"
+
+    def where() -> str:  # only for a message (describe() is most of the cost of a check that passes)
+        return f"run {i} ({run.describe()})"
+
     if not (math.isfinite(run.step) and run.step > 0):
-        raise SimulationError(f"{where}: step {run.step!r} must be a positive number of seconds")
+        raise SimulationError(f"{where()}: step {run.step!r} must be a positive number of seconds")
     if run.signal is None and not (math.isfinite(run.freq) and run.freq > 0):
-        raise SimulationError(f"{where}: frequency {run.freq!r} must be > 0 Hz")
+        raise SimulationError(f"{where()}: frequency {run.freq!r} must be > 0 Hz")
     n = run.duration / run.step
     if abs(n - round(n)) > 1e-6:
-        raise SimulationError(f"{where}: step {run.step:g} s does not divide the duration {run.duration:g} s")
+        raise SimulationError(f"{where()}: step {run.step:g} s does not divide the duration {run.duration:g} s")
     need = run.settling + (1.0 / run.freq if run.signal is None else 0.0)
     if run.duration < need - 1e-9:
-        raise SimulationError(f"{where}: duration {run.duration:g} s is shorter than the settling time "
+        raise SimulationError(f"{where()}: duration {run.duration:g} s is shorter than the settling time "
                               f"plus one period ({need:g} s)")
     worst, lam = linear
     if worst.real > UNSTABLE_TOL:
         note = (f"the closed loop is unstable with this plant (linearized pole {worst.real:.4g}{worst.imag:+.4g}j); "
                 "check the plant and model parameters")
         if unstable is None:
-            raise SimulationError(f"{where}: {note}")
+            raise SimulationError(f"{where()}: {note}")
         unstable(note)
         return
     if run.step * lam > MAX_H_LAMBDA:
         raise SimulationError(
-            f"{where}: step {run.step:g} s is too large for this model (fastest dynamics "
+            f"{where()}: step {run.step:g} s is too large for this model (fastest dynamics "
             f"{lam:.4g} 1/s; RK4 needs step <= {MAX_H_LAMBDA / lam:.3g} s)")
 
 
@@ -229,6 +232,22 @@ def _failing(h: Array, freq: Array, duration: Array, settling: Array, worst: Arr
         bad |= worst.real > UNSTABLE_TOL
         bad |= h * lam > MAX_H_LAMBDA
     return bad
+
+
+_LAYOUT_AT = {name: i for i, name in enumerate(engine.LAYOUT)}  # the layout's and hw's columns by name
+_HW_AT = {name: i for i, name in enumerate(engine.HW)}
+
+
+@dataclass(frozen=True)
+class _Proto:
+    """What the runs of one kind (design, system, rig, step) share in the engine's arrays."""
+
+    layout: NDArray[np.int64]
+    coef: Array
+    hw: Array
+    hardware: Hardware  # the rig as run (a discrete design's at its own period)
+    continuous: bool
+    problem: str | None
 
 
 class _Hardware:
@@ -257,6 +276,7 @@ class _Hardware:
         self._checks: dict[tuple[Any, ...], int] = {}  # a loop's key -> its index in _pending
         self._pending: list[tuple[Run, blocks.PlantBlock, blocks.ControllerBlock, float, float]] = []
         self._check_of: dict[int, int] = {}  # run -> its loop in _pending
+        self._protos: dict[tuple[Any, ...], _Proto] = {}
 
     def arrays(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("layout", "bu", "coef", "hw", "cA", "cB", "cC", "cD", "seed")}
@@ -271,56 +291,27 @@ class _Hardware:
 
     def build(self, i: int, offset: int, run: Run, M: Array, nvec: Array, urow: Array, x3row: Array, fbrow: Array,
               viscous: float, steepest: float) -> None:
-        hw = run.hardware
-        L = engine.LAYOUT.index
-        H = engine.HW.index
-        plant = blocks.plant_block(run.plant_beta, hw.belt)
+        plant = blocks.plant_block(run.plant_beta, run.hardware.belt)
         ctrl = self.controller(run)
-        continuous = hw.sample_period is None
-        if blocks.is_discrete(run.design) and hw.sample_period != _period(run.design):
-            self.problems[i] = (f"a discrete design (T = {_period(run.design):g} s) runs sampled at its own period; "
-                                f"the run's controller sample period is {hw.sample_period}")
-            hw = dataclasses.replace(hw, sample_period=_period(run.design))
-            continuous = False
-        nx = blocks.state_count(plant, continuous)
-        lay = self.layout[i]
-        lay[L("iy")] = plant.iy
-        lay[L("imy")], lay[L("imv")] = plant.imy, plant.imv
-        lay[L("sites")] = len(plant.sites)
-        for s, (vel, row, coef) in enumerate(plant.sites):
-            lay[L(f"iv{s}")], lay[L(f"ir{s}")] = vel, row
-            lay[L(f"iz{s}")] = blocks.friction_state(plant, s, continuous)
-            self.coef[i, s] = coef
-        if len(plant.sites) == 1:
-            lay[L("iv1")], lay[L("ir1")], lay[L("iz1")] = lay[L("iv0")], lay[L("ir0")], lay[L("iz0")]
-        if hw.u_max is not None:
-            self.hw[i, H("u_max")] = hw.u_max
+        kind = (id(run.design), run.system, run.hardware, run.step)
+        proto = self._protos.get(kind)
+        if proto is None:  # what the runs that differ only in beta share: built once
+            proto = self._protos[kind] = self._proto(run, plant, ctrl)
+        hw, continuous, problem = proto.hardware, proto.continuous, proto.problem
+        self.layout[i], self.coef[i], self.hw[i] = proto.layout, proto.coef, proto.hw
+        if problem is not None:
+            self.problems[i] = problem
         if continuous:
-            saturated = hw.u_max is not None
-            loop = blocks.interconnect(plant, ctrl, nx, saturated)
+            nx = blocks.state_count(plant, continuous)
+            loop = blocks.interconnect(plant, ctrl, nx, hw.u_max is not None)
             M[i, :nx, :nx] = loop.M
             nvec[i, :nx], urow[i, :nx], x3row[i, :nx], fbrow[i, :nx] = loop.n, loop.urow, loop.x3row, loop.fbrow
             self.bu[i, :nx] = loop.bu
-            lay[L("sat")] = int(saturated)
         else:
-            T = float(hw.sample_period)  # type: ignore[arg-type]
-            ns = round(T / run.step)
-            if ns < 1 or abs(T / run.step - ns) > 1e-6:
-                self.problems[i] = (f"the controller's sample period {T:g} s is not a whole number of steps "
-                                    f"({run.step:g} s)")
-                ns = max(ns, 1)
             M[i, :plant.n, :plant.n] = plant.A
             self.bu[i, :plant.n] = plant.b
             nc = len(ctrl.states)
             self.cA[i, :nc, :nc], self.cB[i, :nc], self.cC[i, :, :nc], self.cD[i] = ctrl.A, ctrl.B, ctrl.C, ctrl.D
-            lay[L("ns")], lay[L("nxc")], lay[L("delay")] = ns, nc, hw.delay
-            lay[L("vel")] = engine.VEL_CODES[hw.velocity]
-            self.hw[i, H("T")] = T
-            self.hw[i, H("dac")] = hw.dac or 0.0
-            self.hw[i, H("q_pos")] = hw.position_resolution or 0.0
-            if hw.velocity == "filtered":
-                self.hw[i, H("vf_a")] = math.exp(-T / float(hw.velocity_tau or T))
-            self.hw[i, H("noise_y")], self.hw[i, H("noise_v")] = hw.noise_position, hw.noise_velocity
         if hw.noise_position or hw.noise_velocity:
             text = repr((hw.seed, run.system, run.freq, run.amplitude, run.label)).encode()
             self.seed[i] = int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "little")
@@ -330,17 +321,68 @@ class _Hardware:
             self._pending.append((run, plant, ctrl, viscous, steepest))
         self._check_of[i] = self._checks[key]
 
+    def _proto(self, run: Run, plant: blocks.PlantBlock, ctrl: blocks.ControllerBlock) -> _Proto:
+        """The layout, hardware figures and problem of a run's kind (all but its plant's beta)."""
+        hw = run.hardware
+        L = _LAYOUT_AT.__getitem__
+        H = _HW_AT.__getitem__
+        lay = engine.default_layout()
+        coef = np.ones(2)
+        hwrow = engine.default_hw()
+        problem = None
+        continuous = hw.sample_period is None
+        if blocks.is_discrete(run.design) and hw.sample_period != _period(run.design):
+            problem = (f"a discrete design (T = {_period(run.design):g} s) runs sampled at its own period; "
+                       f"the run's controller sample period is {hw.sample_period}")
+            hw = dataclasses.replace(hw, sample_period=_period(run.design))
+            continuous = False
+        lay[L("iy")] = plant.iy
+        lay[L("imy")], lay[L("imv")] = plant.imy, plant.imv
+        lay[L("sites")] = len(plant.sites)
+        for s, (vel, row, c) in enumerate(plant.sites):
+            lay[L(f"iv{s}")], lay[L(f"ir{s}")] = vel, row
+            lay[L(f"iz{s}")] = blocks.friction_state(plant, s, continuous)
+            coef[s] = c
+        if len(plant.sites) == 1:
+            lay[L("iv1")], lay[L("ir1")], lay[L("iz1")] = lay[L("iv0")], lay[L("ir0")], lay[L("iz0")]
+        if hw.u_max is not None:
+            hwrow[H("u_max")] = hw.u_max
+        if continuous:
+            lay[L("sat")] = int(hw.u_max is not None)
+        else:
+            T = float(hw.sample_period)  # type: ignore[arg-type]
+            ns = round(T / run.step)
+            if ns < 1 or abs(T / run.step - ns) > 1e-6:
+                problem = (f"the controller's sample period {T:g} s is not a whole number of steps "
+                           f"({run.step:g} s)")
+                ns = max(ns, 1)
+            lay[L("ns")], lay[L("nxc")], lay[L("delay")] = ns, len(ctrl.states), hw.delay
+            lay[L("vel")] = engine.VEL_CODES[hw.velocity]
+            hwrow[H("T")] = T
+            hwrow[H("dac")] = hw.dac or 0.0
+            hwrow[H("q_pos")] = hw.position_resolution or 0.0
+            if hw.velocity == "filtered":
+                hwrow[H("vf_a")] = math.exp(-T / float(hw.velocity_tau or T))
+            hwrow[H("noise_y")], hwrow[H("noise_v")] = hw.noise_position, hw.noise_velocity
+        return _Proto(lay, coef, hwrow, hw, continuous, problem)
+
     def finish(self) -> None:
         """The linear checks of every distinct loop built, their eigenvalues in one call per matrix size."""
         mats: list[tuple[int, str, Array]] = []  # (pending index, what, matrix)
+        # the loops grouped by their parts (everything but the plant's input column, i.e. beta): one
+        # loop_parts a group, its matrices for all of the group's plants at once
+        groups: dict[tuple[Any, ...], list[int]] = {}
         for j, (run, plant, ctrl, viscous, steepest) in enumerate(self._pending):
-            hw, sites = run.hardware, len(plant.sites)
-            if ctrl.dt:
-                mats.append((j, "z", blocks.loop_matrix(plant, np.full(sites, viscous), ctrl, hw.velocity,
-                                                        hw.velocity_tau, hw.delay)))
-            else:
-                mats.append((j, "poles", blocks.loop_matrix(plant, np.full(sites, viscous), ctrl)))
-                mats.append((j, "fast", blocks.loop_matrix(plant, np.full(sites, steepest), ctrl)))
+            hw = run.hardware
+            rest = (hw.velocity, hw.velocity_tau, hw.delay) if ctrl.dt else ()
+            for what, slope in (("z", viscous),) if ctrl.dt else (("poles", viscous), ("fast", steepest)):
+                key = (what, plant.A.tobytes(), plant.sites, plant.imy, plant.imv, id(ctrl), slope, *rest)
+                groups.setdefault(key, []).append(j)
+        for key, js in groups.items():
+            _, plant, ctrl, _, _ = self._pending[js[0]]
+            parts = blocks.loop_parts(plant, np.full(len(plant.sites), key[6]), ctrl, *key[7:])
+            stack = blocks.with_inputs(parts, np.stack([self._pending[j][1].b for j in js]))
+            mats.extend((j, key[0], m) for j, m in zip(js, stack, strict=True))
         eig: dict[tuple[int, str], NDArray[np.complex128]] = {}
         by_shape: dict[int, list[int]] = {}
         for k, (_, _, m) in enumerate(mats):
@@ -374,8 +416,7 @@ class _Hardware:
             if problem is None and big >= 1.0 - 1e-9:
                 problem = (f"the sampled loop is unstable (largest |z| = {big:.6g} at T = {ctrl.dt:g} s, "
                            f"{ctrl.method}{', one-sample delay' if hw.delay else ''}); shorten the sample period")
-            stiff = plant.linear(np.full(len(plant.sites), steepest))
-            fastest = _spectral_radius(stiff.tobytes(), plant.n)
+            fastest = _stiff_radius(plant.A.tobytes(), plant.n, plant.sites, steepest)
             return (0j, max(fastest, steepest)), problem
         poles = eig[(j, "poles")]
         worst = complex(poles[np.argmax(poles.real)])
@@ -404,10 +445,13 @@ def _discrete_reference(run: Run, n: int, ns: int) -> Array:
 
 
 @functools.lru_cache(maxsize=4096)
-def _spectral_radius(a_bytes: bytes, n: int) -> float:
-    """The largest |eigenvalue| of an ``n x n`` matrix given as bytes (cached: plants that differ only
-    in their input gain share it)."""
-    return float(np.max(np.abs(np.linalg.eigvals(np.frombuffer(a_bytes).reshape(n, n)))))
+def _stiff_radius(a_bytes: bytes, n: int, sites: tuple[tuple[int, int, float], ...], slope: float) -> float:
+    """The largest |eigenvalue| of a plant's linear part with its friction replaced by ``slope`` (the
+    fastest dynamics under a held input; plants that differ only in beta share it)."""
+    a = np.frombuffer(a_bytes).reshape(n, n).copy()
+    for vel, row, coef in sites:
+        a[row, vel] -= coef * slope
+    return float(np.max(np.abs(np.linalg.eigvals(a))))
 
 
 def _stage_inputs(signal: Any, h: float, n: int) -> Array:
