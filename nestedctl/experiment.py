@@ -5,6 +5,7 @@ This is the orchestration the CLI commands call; it knows nothing of Typer.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import io
@@ -13,7 +14,7 @@ import math
 import platform
 import subprocess
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib import metadata, resources
 from pathlib import Path
@@ -384,12 +385,13 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
     jobs = jobs if jobs is not None else int(spec.executor.get("jobs", 1))
     rig = any(k.startswith(("plant.belt.", "controller.sample_period")) and v != (None,)
               for k, v in spec.values.items()) or spec.design_period is not None
-    if jobs == 1 and scheduler is None and not timeseries and not rig:
-        # metrics only, here, on the ideal loop: the runs built and simulated a block at a time, each
-        # block's Run and RunResult objects dropped once its rows are made (memory: the table only)
+    if not timeseries and not rig:
+        # metrics only, on the ideal loop (here, in local processes or on Dask): the runs built and
+        # simulated a block at a time, each block's Run and RunResult objects dropped once its rows are
+        # made (memory: the table only)
         runs: list[Run] = []
         results: list[RunResult] = []
-        df, n_runs = _streamed_frame(spec, progress)
+        df, n_runs = _streamed_frame(spec, progress, jobs, scheduler)
     else:
         runs = build_runs(spec)
         n_runs = len(runs)
@@ -493,28 +495,31 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
 STREAM_BLOCK = 4096
 
 
-def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None) -> tuple[pd.DataFrame, int]:
-    """The runs' table (:func:`results_frame`), the runs built, simulated and tabled a block at a time."""
-    from nestedctl.simulate import simulate
+def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None, jobs: int = 1,
+                    scheduler: str | None = None) -> tuple[pd.DataFrame, int]:
+    """The runs' table (:func:`results_frame`), the runs built, simulated and tabled a block at a time
+    (:data:`STREAM_BLOCK` runs; with ``jobs`` processes or a Dask ``scheduler``, the next block is
+    simulated while this one is tabled)."""
+    from nestedctl.parallel import execute_blocks
+
+    def blocks() -> Iterator[list[Run]]:
+        block: list[Run] = []
+        for run in iter_runs(spec):
+            block.append(run)
+            if len(block) == STREAM_BLOCK:
+                yield block
+                block = []
+        if block:
+            yield block
 
     frames: list[pd.DataFrame] = []
     done = 0
-    block: list[Run] = []
-
-    def flush() -> None:
-        nonlocal done
-        start = done
-        update = None if progress is None else (lambda n: progress(start + n))
-        frames.append(results_frame(simulate(block, progress=update)))
-        done += len(block)
-        block.clear()
-
-    for run in iter_runs(spec):
-        block.append(run)
-        if len(block) == STREAM_BLOCK:
-            flush()
-    if block or not frames:
-        flush()
+    with contextlib.closing(execute_blocks(blocks(), jobs, scheduler, progress=progress)) as stream:
+        for results in stream:
+            frames.append(results_frame(results))
+            done += len(results)
+    if not frames:
+        frames.append(results_frame([]))
     df = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
     return df, done
 

@@ -11,15 +11,17 @@ KeyboardInterrupt), terminates them and returns at once, so that no worker is le
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
 import os
 import re
 import signal
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Generator, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
+from typing import Any
 
 from nestedctl import engine
 from nestedctl.errors import NestedCtlError
@@ -81,40 +83,85 @@ def _simulate_batch(batch: list[Run], record_every: int | None) -> list[RunResul
 def execute(runs: Sequence[Run], jobs: int = 1, scheduler: str | None = None, record_every: int | None = None,
             progress: Callable[[int], None] | None = None) -> list[RunResult]:
     """Simulate ``runs`` here (``jobs = 1``), in ``jobs`` local processes, or on the Dask ``scheduler``."""
+    with contextlib.closing(execute_blocks([runs], jobs, scheduler, record_every, progress)) as blocks:
+        return [r for block in blocks for r in block]
+
+
+#: Blocks handed out ahead of the one whose results are awaited (the workers never wait for the caller).
+AHEAD = 1
+
+
+def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: str | None = None,
+                   record_every: int | None = None, progress: Callable[[int], None] | None = None
+                   ) -> Generator[list[RunResult], None, None]:
+    """Simulate each block of runs as :func:`execute` would, yielding each block's results in order.
+
+    The blocks are drawn from ``blocks`` only as the work needs them (at most :data:`AHEAD` beyond the
+    one being awaited), so a caller that builds the blocks lazily and keeps only each block's table
+    holds a few blocks of runs whatever their number. ``progress`` is told the runs finished so far
+    over all the blocks. One pool of local processes (or one Dask client) serves the whole stream.
+    """
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ExecutorError(f"--jobs: {jobs!r} must be a whole number >= 1")
     if scheduler is not None:
         check_address(scheduler)
-        return _dask(runs, scheduler, record_every, progress)
-    if jobs == 1 or len(runs) < 2:
-        return simulate(runs, record_every=record_every, progress=progress)
-    batches = _batches(runs, min(jobs, cores()))
-    if len(batches) < 2:
-        return simulate(runs, record_every=record_every, progress=progress)
-    results: list[list[RunResult] | None] = [None] * len(batches)
+        yield from _dask_blocks(blocks, scheduler, record_every, progress)
+        return
+    n = min(jobs, cores())
     done = 0
-    pool = ProcessPoolExecutor(max_workers=min(jobs, cores(), len(batches)), mp_context=get_context("spawn"),
-                               initializer=_init_worker)
-    try:
-        futures: dict[Future[list[RunResult]], int] = {pool.submit(_simulate_batch, b, record_every): i
-                                                       for i, b in enumerate(batches)}
+    pool: ProcessPoolExecutor | None = None
+    ahead: collections.deque[tuple[list[list[Run]], list[Future[list[RunResult]]]]] = collections.deque()
+
+    def local(block: Sequence[Run]) -> list[RunResult]:  # a block too small to split: here
+        start = done
+        return simulate(block, record_every=record_every,
+                        progress=None if progress is None else (lambda k: progress(start + k)))
+
+    def collect() -> list[RunResult]:
+        nonlocal done
+        batches, futures = ahead.popleft()
+        index = {f: i for i, f in enumerate(futures)}
+        results: list[list[RunResult] | None] = [None] * len(batches)
         pending = set(futures)
         while pending:  # a timed wait: the main thread sees Ctrl-C and SIGTERM at least every POLL s
             finished, pending = wait(pending, timeout=POLL, return_when=FIRST_COMPLETED)
             for fut in finished:
-                results[futures[fut]] = fut.result()
-                done += len(batches[futures[fut]])
+                results[index[fut]] = fut.result()
+                done += len(batches[index[fut]])
                 if progress is not None:
                     progress(done)
+        return [r for batch in results if batch is not None for r in batch]
+
+    try:
+        for block in blocks:
+            batches = _batches(block, n) if n > 1 and len(block) > 1 else []
+            if len(batches) < 2:
+                while ahead:
+                    yield collect()
+                results = local(block)
+                done += len(block)
+                yield results
+                continue
+            if pool is None:
+                pool = ProcessPoolExecutor(max_workers=min(n, len(batches)), mp_context=get_context("spawn"),
+                                           initializer=_init_worker)
+            ahead.append((batches, [pool.submit(_simulate_batch, b, record_every) for b in batches]))
+            while len(ahead) > AHEAD:
+                yield collect()
+        while ahead:
+            yield collect()
     except BrokenProcessPool:
-        _stop(pool)
+        if pool is not None:
+            _stop(pool)
         raise ExecutorError("--jobs: a worker process ended abruptly (killed, or out of memory?); "
                             "nothing was computed") from None
-    except BaseException:
-        _stop(pool)
+    except BaseException:  # Ctrl-C, SIGTERM, an error, or the caller closing the stream early
+        if pool is not None:
+            _stop(pool)
         raise
-    pool.shutdown()
-    return [r for batch in results if batch is not None for r in batch]
+    if pool is not None:
+        pool.shutdown()
+
 
 def check_address(address: str) -> None:
     """Refuse what cannot be a Dask scheduler address, before any attempt to connect."""
@@ -133,8 +180,8 @@ def _abandon(client: object) -> None:
         client._loop_runner.stop()  # type: ignore[attr-defined]
 
 
-def _dask(runs: Sequence[Run], address: str, record_every: int | None,
-          progress: Callable[[int], None] | None) -> list[RunResult]:
+def _dask_blocks(blocks: Iterable[Sequence[Run]], address: str, record_every: int | None,
+                 progress: Callable[[int], None] | None) -> Generator[list[RunResult], None, None]:
     try:
         from dask.distributed import Client
         from dask.distributed import as_completed as dask_completed
@@ -156,18 +203,29 @@ def _dask(runs: Sequence[Run], address: str, record_every: int | None,
         raise
     try:
         n_workers = max(1, sum(client.nthreads().values()))
-        batches = _batches(runs, 4 * n_workers)
-        futures = client.map(_simulate_batch, batches, record_every=record_every, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        results: list[list[RunResult] | None] = [None] * len(batches)
         done = 0
-        with client.as_current():
-            for fut in dask_completed(futures):
-                i = index[fut.key]
-                results[i] = fut.result()
-                done += len(batches[i])
-                if progress is not None:
-                    progress(done)
+        ahead: collections.deque[tuple[list[list[Run]], list[Any]]] = collections.deque()
+
+        def collect() -> list[RunResult]:
+            nonlocal done
+            batches, futures = ahead.popleft()
+            index = {f.key: i for i, f in enumerate(futures)}
+            results: list[list[RunResult] | None] = [None] * len(batches)
+            with client.as_current():
+                for fut in dask_completed(futures):
+                    i = index[fut.key]
+                    results[i] = fut.result()
+                    done += len(batches[i])
+                    if progress is not None:
+                        progress(done)
+            return [r for batch in results if batch is not None for r in batch]
+
+        for block in blocks:
+            batches = _batches(block, 4 * n_workers)
+            ahead.append((batches, client.map(_simulate_batch, batches, record_every=record_every, pure=False)))
+            while len(ahead) > AHEAD:
+                yield collect()
+        while ahead:
+            yield collect()
     finally:
         client.close()
-    return [r for batch in results if batch is not None for r in batch]

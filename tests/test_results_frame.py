@@ -69,6 +69,43 @@ def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.Monke
     pd.testing.assert_frame_equal(df, whole)
 
 
+def test_a_streamed_sweep_in_local_processes_tables_the_runs_as_one_batch_and_draws_blocks_lazily(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With --jobs the blocks go to one pool of processes, one block ahead of the one awaited: the same
+    table as all runs at once here, and never more than AHEAD + 1 blocks of runs drawn unanswered."""
+    from nestedctl import experiment, parallel
+    from nestedctl.simulate import simulate
+    from nestedctl.spec import build_runs, parse_spec
+
+    spec = parse_spec({"samples": 7, "plant": {"beta": {"distribution": "uniform", "low": 1.0, "high": 1.6},
+                                                "friction": {"model": "stribeck"}},
+                       "model": {"beta": 1.3}, "systems": ["standard", "nested-reduced"],
+                       "reference": {"freqs": [0.5, 1.0]}, "simulation": {"duration": 8.0}})
+    monkeypatch.setattr(parallel, "cores", lambda: 2)
+    monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
+    seen: list[int] = []
+    df, n = experiment._streamed_frame(spec, seen.append, jobs=2)
+    whole = experiment.results_frame(simulate(build_runs(spec)))
+    assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
+    pd.testing.assert_frame_equal(df, whole)
+
+    runs = build_runs(spec)
+    drawn: list[int] = []
+
+    def blocks():  # type: ignore[no-untyped-def]
+        for i in range(0, len(runs), 4):
+            drawn.append(i)
+            yield runs[i:i + 4]
+
+    outstanding = []  # blocks drawn and not yet answered, at each answer
+    got = []
+    for k, results in enumerate(parallel.execute_blocks(blocks(), jobs=2)):
+        outstanding.append(len(drawn) - k)
+        got.extend(results)
+    assert [r.F for r in got] == [r.F for r in simulate(runs)]
+    assert max(outstanding) == parallel.AHEAD + 1  # the awaited block and the one ahead, no more
+
+
 def test_write_csv_writes_what_pandas_writes(tmp_path: Path) -> None:
     """The fast CSV writer against pandas' own to_csv, byte for byte: floats (NaN, -0, inf, tiny, big),
     strings that need quoting, booleans, integers; and a column it does not handle goes to pandas."""
