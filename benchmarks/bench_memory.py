@@ -27,9 +27,13 @@ SPEC = _MC_SPEC.replace("freqs: [0.5]", "freqs: [2.0]").replace("duration: 8.0",
 assert SPEC.count("freqs: [2.0]") == 1 and SPEC.count("duration: 4.0") == 1
 
 
-def peak_rss(n: int, tmp: Path, jobs: int = 1) -> float:
+# --rig: the same runs on the rig's blocks (a controller sampled at 1 ms, a 20 um encoder, a differenced velocity)
+RIG = "controller: {sample_period: 1.0e-3}\nsensors: {position_resolution: 2.0e-5, velocity: difference}\n"
+
+
+def peak_rss(n: int, tmp: Path, jobs: int = 1, rig: bool = False) -> float:
     spec = tmp / f"mc{n}.yaml"
-    spec.write_text(SPEC.format(n=n, out=tmp / "out"))
+    spec.write_text(SPEC.format(n=n, out=tmp / "out") + (RIG if rig else ""))
     more = ["--jobs", str(jobs)] if jobs > 1 else []
     figures = run_process(_CLI, "c", ["sweep", str(spec), "-q", "--out", str(tmp / f"out{n}-{jobs}"), *more])
     return float(figures["peak_rss_mb"])
@@ -40,13 +44,15 @@ def main() -> None:
     ap.add_argument("--samples", type=int, nargs="+", default=[1_000, 10_000, 50_000])
     ap.add_argument("--jobs", type=int, default=1, help="the sweep in this many local processes (the figure: the "
                     "main process's peak; each worker holds one batch of at most 4,096 runs)")
+    ap.add_argument("--rig", action="store_true", help="the runs on the rig's blocks (sampled controller, encoder)")
     args = ap.parse_args()
     figures: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for n in sorted(args.samples):
-            figures[str(n)] = peak_rss(n, Path(tmp), args.jobs)
+            figures[str(n)] = peak_rss(n, Path(tmp), args.jobs, args.rig)
     ns = sorted(args.samples)
-    print(f"--jobs {args.jobs}" if args.jobs > 1 else "in one process")
+    where = f"--jobs {args.jobs}" if args.jobs > 1 else "in one process"
+    print(where + (", on the rig's blocks" if args.rig else ""))
     print(f"{'runs':>8} {'peak RSS':>10} {'growth per run since the previous case':>40}")
     for i, n in enumerate(ns):
         growth = "" if i == 0 else (f"{(figures[str(n)] - figures[str(ns[i - 1])]) * 1024 * 1024 / (n - ns[i - 1]):.0f}"

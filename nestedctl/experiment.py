@@ -385,28 +385,25 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
     jobs = jobs if jobs is not None else int(spec.executor.get("jobs", 1))
     rig = any(k.startswith(("plant.belt.", "controller.sample_period")) and v != (None,)
               for k, v in spec.values.items()) or spec.design_period is not None
-    if not timeseries and not rig:
-        # metrics only, on the ideal loop (here, in local processes or on Dask): the runs built and
-        # simulated a block at a time, each block's Run and RunResult objects dropped once its rows are
-        # made (memory: the table only)
-        runs: list[Run] = []
+    params = spec.varied
+    listed = spec.swept
+    modes: pd.DataFrame | None = None
+    if not timeseries:
+        # metrics only (here, in local processes or on Dask): the runs built and simulated a block at a
+        # time, each block's Run and RunResult objects dropped once its rows (and, on the rig, its
+        # continuous twins and loop modes) are made: memory holds the tables only
         results: list[RunResult] = []
-        df, n_runs = _streamed_frame(spec, progress, jobs, scheduler)
+        df, n_runs, modes = _streamed_frame(spec, progress, jobs, scheduler, params if rig else None,
+                                            with_modes=not spec.samples)
     else:
         runs = build_runs(spec)
         n_runs = len(runs)
-        results = execute(runs, jobs, scheduler, record_every=spec.record_every if timeseries else None,
-                          progress=progress)
+        results = execute(runs, jobs, scheduler, record_every=spec.record_every, progress=progress)
         df = results_frame(results)
-        if not timeseries:
-            results = []
-    params = spec.varied
-    listed = spec.swept
-    sampled = any(r.hardware.sample_period is not None for r in runs)
-    if sampled:  # beside each sampled run, the same loop under the continuous controller
-        twins, of = studies.continuous_twins(runs)
-        if twins:
-            df = studies.with_continuous(df, execute(twins, jobs, scheduler), of)
+        if any(r.hardware.sample_period is not None for r in runs):
+            df = _with_twins(df, runs, jobs, scheduler)
+        if any(r.hardware.belt is not None for r in runs) and not spec.samples:
+            modes = studies.belt_modes(runs, df, params)
     robust = robustness_frame(df, listed) if spec.samples else None
     if robust is not None:  # the paper's layout of the medians
         med = robust.rename(columns={"F_q50": "F", "P_mm_q50": "P_mm"})
@@ -459,8 +456,7 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
                 "T_unstable_ms: the first swept period at which the loop is unstable.\n\n"
                 + _md(samp, general=[c for c in samp.columns if c.startswith("T_")]))
             studies.sampling_plots(df, listed, tmp, spec.name)
-        if any(r.hardware.belt is not None for r in runs) and robust is None:
-            modes = studies.belt_modes(runs, df, params)
+        if modes is not None and robust is None:
             write_csv(modes, tmp / "belt_modes.csv")
             belt = studies.belt_summary(modes, bandwidth_frame(df, params) if params else None)
             if not belt.empty:
@@ -495,11 +491,22 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
 STREAM_BLOCK = 4096
 
 
+def _with_twins(df: pd.DataFrame, runs: Sequence[Run], jobs: int, scheduler: str | None) -> pd.DataFrame:
+    """``df`` with, beside each sampled run, its loop under the continuous controller (studies)."""
+    from nestedctl.parallel import execute
+
+    twins, of = studies.continuous_twins(runs)
+    return studies.with_continuous(df, execute(twins, jobs, scheduler), of) if twins else df
+
+
 def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None, jobs: int = 1,
-                    scheduler: str | None = None) -> tuple[pd.DataFrame, int]:
+                    scheduler: str | None = None, rig_params: list[str] | None = None, with_modes: bool = True
+                    ) -> tuple[pd.DataFrame, int, pd.DataFrame | None]:
     """The runs' table (:func:`results_frame`), the runs built, simulated and tabled a block at a time
     (:data:`STREAM_BLOCK` runs; with ``jobs`` processes or a Dask ``scheduler``, the next block is
-    simulated while this one is tabled)."""
+    simulated while this one is tabled). With ``rig_params`` (the swept keys of a spec with rig keys):
+    each sampled run's continuous twin beside it, and (``with_modes``) the belt loops' modes (None: no
+    belt)."""
     from nestedctl.parallel import execute_blocks
 
     def blocks() -> Iterator[list[Run]]:
@@ -513,15 +520,25 @@ def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None, jo
             yield block
 
     frames: list[pd.DataFrame] = []
+    modes: list[pd.DataFrame] = []
+    seen: set[tuple[Any, ...]] = set()
     done = 0
     with contextlib.closing(execute_blocks(blocks(), jobs, scheduler, progress=progress)) as stream:
         for results in stream:
-            frames.append(results_frame(results))
+            frame = results_frame(results)
+            if rig_params is not None:
+                runs = [r.run for r in results]
+                if any(r.hardware.sample_period is not None for r in runs):
+                    frame = _with_twins(frame, runs, jobs, scheduler)
+                if with_modes and any(r.hardware.belt is not None for r in runs):
+                    modes.append(studies.belt_modes(runs, frame, rig_params, seen))
+            frames.append(frame)
             done += len(results)
     if not frames:
         frames.append(results_frame([]))
+    mode_frame = None if not modes else modes[0] if len(modes) == 1 else pd.concat(modes, ignore_index=True)
     df = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
-    return df, done
+    return df, done, mode_frame
 
 
 #: The most lines a plot against frequency shows (one colour each, never recycled).

@@ -170,12 +170,14 @@ def sampling_plots(df: pd.DataFrame, params: Sequence[str], folder: Path, name: 
     return written
 
 
-def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
+def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str],
+               seen: set[tuple[Any, ...]] | None = None) -> pd.DataFrame:
     """The least damped mode of each run's linearized loop (friction at its viscous slope): damping
     ratio and frequency (Hz) for a continuous controller, |z| for a sampled one; one row per distinct
-    parameter point and system (frequencies apart)."""
+    parameter point and system (frequencies apart). ``seen``: the points and systems already given (by
+    the earlier blocks of a streamed sweep), which it adds to."""
     rows = []
-    seen: set[tuple[Any, ...]] = set()
+    seen = set() if seen is None else seen
     for run, (_, row) in zip(runs, df.iterrows(), strict=True):
         key = (*(row[p] for p in params), run.system)
         if key in seen:

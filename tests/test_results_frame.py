@@ -63,7 +63,7 @@ def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.Monke
                        "reference": {"freqs": [0.5, 1.0]}})
     seen: list[int] = []
     monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
-    df, n = experiment._streamed_frame(spec, seen.append)
+    df, n, _ = experiment._streamed_frame(spec, seen.append)
     whole = experiment.results_frame(simulate(build_runs(spec)))
     assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
     pd.testing.assert_frame_equal(df, whole)
@@ -84,7 +84,7 @@ def test_a_streamed_sweep_in_local_processes_tables_the_runs_as_one_batch_and_dr
     monkeypatch.setattr(parallel, "cores", lambda: 2)
     monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
     seen: list[int] = []
-    df, n = experiment._streamed_frame(spec, seen.append, jobs=2)
+    df, n, _ = experiment._streamed_frame(spec, seen.append, jobs=2)
     whole = experiment.results_frame(simulate(build_runs(spec)))
     assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
     pd.testing.assert_frame_equal(df, whole)
