@@ -28,8 +28,8 @@ partial first interval interpolated), so memory does not grow with the number of
 Time series are recorded only when asked, decimated by ``rec_every``.
 
 The kernel is compiled ahead of time, at ``pip install``, by the machine's C compiler (see
-``setup.py``), and loaded with ctypes, which releases the GIL during a call: a batch is
-split across :data:`threads` Python threads (one per core), each integrating its own blocks.
+``setup.py``), and loaded with ctypes, which releases the GIL during a call: the blocks of a
+batch are taken one at a time, from a shared counter, by :data:`threads` Python threads (one per core).
 Runs are integrated in lockstep blocks of :data:`LANES` runs with the same step count,
 friction model and pattern of ``M`` (:func:`make_blocks`), so that the compiler vectorizes
 across the runs of a block; each run's arithmetic is the one of the run alone.
