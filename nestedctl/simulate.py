@@ -371,18 +371,18 @@ class _Hardware:
         mats: list[tuple[int, str, Array]] = []  # (pending index, what, matrix)
         # the loops grouped by their parts (everything but the plant's input column, i.e. beta): one
         # loop_parts a group, its matrices for all of the group's plants at once
-        groups: dict[tuple[Any, ...], list[int]] = {}
+        groups: dict[tuple[Any, ...], tuple[str, float, tuple[Any, ...], list[int]]] = {}
         for j, (run, plant, ctrl, viscous, steepest) in enumerate(self._pending):
             hw = run.hardware
-            rest = (hw.velocity, hw.velocity_tau, hw.delay) if ctrl.dt else ()
+            sensing = (hw.velocity, hw.velocity_tau, hw.delay) if ctrl.dt else ()
             for what, slope in (("z", viscous),) if ctrl.dt else (("poles", viscous), ("fast", steepest)):
-                key = (what, plant.A.tobytes(), plant.sites, plant.imy, plant.imv, id(ctrl), slope, *rest)
-                groups.setdefault(key, []).append(j)
-        for key, js in groups.items():
+                key = (what, plant.A.tobytes(), plant.sites, plant.imy, plant.imv, id(ctrl), slope, sensing)
+                groups.setdefault(key, (what, slope, sensing, []))[3].append(j)
+        for what, slope, sensing, js in groups.values():
             _, plant, ctrl, _, _ = self._pending[js[0]]
-            parts = blocks.loop_parts(plant, np.full(len(plant.sites), key[6]), ctrl, *key[7:])
+            parts = blocks.loop_parts(plant, np.full(len(plant.sites), slope), ctrl, *sensing)
             stack = blocks.with_inputs(parts, np.stack([self._pending[j][1].b for j in js]))
-            mats.extend((j, key[0], m) for j, m in zip(js, stack, strict=True))
+            mats.extend((j, what, m) for j, m in zip(js, stack, strict=True))
         eig: dict[tuple[int, str], NDArray[np.complex128]] = {}
         by_shape: dict[int, list[int]] = {}
         for k, (_, _, m) in enumerate(mats):
