@@ -510,6 +510,20 @@ def _pyplot() -> Any:
     return _Agg
 
 
+def save_figure(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = None) -> None:
+    """Lay ``fig`` out tightly and write it as a PNG (110 dpi).
+
+    ``tight_layout`` leaves a placeholder layout engine on the figure, which makes ``savefig`` draw
+    the whole figure once more, without output, before drawing it for the PNG; the engine is dropped
+    first (the subplot positions are set by then): the same pixels, in half the drawing time."""
+    if rect is None:
+        fig.tight_layout()
+    else:
+        fig.tight_layout(rect=rect)
+    fig.set_layout_engine(None)
+    fig.savefig(path, dpi=110)
+
+
 def _finish(fig: Any, ax: Any, xlabel: str, ylabel: str, title: str, path: Path, legend: bool = True) -> None:
     """Label, grid, legend, save and close a one-axes figure."""
     ax.set_xlabel(xlabel)
@@ -518,8 +532,7 @@ def _finish(fig: Any, ax: Any, xlabel: str, ylabel: str, title: str, path: Path,
     ax.grid(True, lw=0.3)
     if legend:
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     _pyplot().close(fig)
 
 
@@ -548,8 +561,7 @@ def plot_timeseries(result: RunResult, path: Path, title: str) -> None:
         ax.grid(True, lw=0.3)
     fig.suptitle(f"{title}\nF = {result.F:.2f} %, P = {result.P_mm:.3g} mm (shaded: the metric window)",
                  fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -575,8 +587,7 @@ def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np
         ax.axvspan(window[0], window[1], color="0.92", zorder=0)
         ax.grid(True, lw=0.3)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -630,8 +641,7 @@ def plot_robustness(runs: pd.DataFrame, path: Path, title: str) -> None:
         ax.grid(True, lw=0.3)
     axes[0][0].set_ylabel("Figure of merit F (%)")
     fig.suptitle(title + " (boxes 25-75 %, whiskers 5-95 %, dotted: 95 %)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -682,6 +692,5 @@ def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
            Line2D([], [], color="k", ls="-", marker="o", ms=4, lw=1.4, label="fitted")]
     fig.legend(handles=key, loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, rect=(0, 0.05, 1, 1))
     plt.close(fig)

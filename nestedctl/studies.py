@@ -23,7 +23,7 @@ import pandas as pd
 
 from nestedctl import blocks
 from nestedctl.friction import viscous_slope
-from nestedctl.outputs import subplots
+from nestedctl.outputs import save_figure, subplots
 from nestedctl.simulate import Run, RunResult
 
 PERIOD = "controller.sample_period"
@@ -149,8 +149,7 @@ def plot_sampling(df: pd.DataFrame, params: Sequence[str], path: Path, title: st
     fixed_text = ", ".join(f"{k.split('.')[-1]} {v}" for k, v in fixed.items())
     fig.suptitle(f"{title}{' (' + fixed_text + ')' if fixed_text else ''}; dotted: a loss of 0.1 and 1 point; "
                  "x: unstable", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
 
 
 def sampling_plots(df: pd.DataFrame, params: Sequence[str], folder: Path, name: str) -> list[str]:
@@ -229,8 +228,7 @@ def plot_belt_modes(modes: pd.DataFrame, param: str, path: Path, title: str, sty
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=7, ncol=2 if len(values) > 1 else 1)
     fig.suptitle(title + " (dotted: 0.1; below 0: unstable)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
 
 
 def sampling_summary(table: pd.DataFrame) -> pd.DataFrame:
@@ -301,5 +299,4 @@ def plot_responses(results: Sequence[RunResult], path: Path, title: str) -> None
     bottom.set_xlabel("time (s)")
     bottom.grid(True, lw=0.3)
     fig.suptitle(title + " (solid: position; dashed: its reference model)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
