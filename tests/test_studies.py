@@ -138,3 +138,30 @@ def test_table3_fresh_run_equals_the_committed_results(table3: Path) -> None:
     fresh = pd.read_csv(table3 / "runs.csv")
     committed = pd.read_csv(ROOT / "results" / "table3" / "runs.csv")
     assert ((fresh[["F", "P_mm"]] - committed[["F", "P_mm"]]).abs() <= PRINTED).all().all()
+
+
+def test_a_streamed_rig_sweep_gives_the_same_tables_in_blocks_and_in_processes(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The rig's keys streamed block by block (each block's continuous twins and belt modes made with it),
+    here in blocks of 5 and in two local processes: the very tables of the whole sweep at once."""
+    from nestedctl import experiment, parallel, studies
+    from nestedctl.simulate import simulate
+    from nestedctl.spec import build_runs, parse_spec
+
+    spec = parse_spec({"plant": {"friction": {"model": "stribeck"},
+                                 "belt": {"f_res": 40.0, "zeta": 0.1, "mass_ratio": 1.0, "measure": "cart"}},
+                       "controller": {"sample_period": [1e-3, 5e-3]}, "design": {"tsv": [0.25, 0.3]},
+                       "systems": ["standard", "nested-reduced"], "reference": {"freqs": [0.5, 1.0]},
+                       "simulation": {"duration": 8.0, "step": 5e-4}})
+    runs = build_runs(spec)
+    whole = studies.with_continuous(experiment.results_frame(simulate(runs)),
+                                    simulate(studies.continuous_twins(runs)[0]), studies.continuous_twins(runs)[1])
+    modes = studies.belt_modes(runs, whole, spec.varied)
+    monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
+    monkeypatch.setattr(parallel, "cores", lambda: 2)
+    for jobs in (1, 2):
+        df, n, got_modes = experiment._streamed_frame(spec, None, jobs, None, spec.varied)
+        assert n == len(runs) == 16
+        pd.testing.assert_frame_equal(df, whole)
+        assert got_modes is not None
+        pd.testing.assert_frame_equal(got_modes, modes)
