@@ -1,10 +1,14 @@
 """Build of the C kernel (nestedctl/_engine.c) as an extension; the metadata is in pyproject.toml.
 
 The kernel is plain C99 loaded with ctypes (nestedctl/engine.py), compiled here by the machine's
-C compiler at ``pip install`` (also ``pip install -e .``). Flags: -O3 and the IEEE-safe
--fno-math-errno -fno-trapping-math; no -ffast-math (it would make isfinite(NaN) true and break
-the divergence check), no fused multiply-add contraction (the same figures on every machine),
-no -march=native (the build must run on any machine of its architecture).
+C compiler at ``pip install`` (also ``pip install -e .``). Flags: -O2 with the vectorizer's full
+cost model (-fvect-cost-model=dynamic, as at -O3) and the IEEE-safe -fno-math-errno
+-fno-trapping-math; no -ffast-math (it would make isfinite(NaN) true and break the divergence
+check), no fused multiply-add contraction (the same figures on every machine), no -march=native
+(the build must run on any machine of its architecture). -O2 rather than -O3: the build takes 9 s
+instead of 23 s here (12 s with debug information, which -g0 leaves out) (nine copies of the block loop: three lane widths, three instruction sets) for
+the same speed (the kernel benchmark's batch alternating six times: 39.5 M run-steps/s against
+-O3's 37.9 M on average, within the machine's noise).
 
 Before compiling, the friction models' forces are generated into nestedctl/_friction_models.h
 from nestedctl/friction.py (each model class's CODE and C_FORCE, and the module's CODE_* and P_*
@@ -86,7 +90,9 @@ if not HEADER.exists() or HEADER.read_text(encoding="utf-8") != text:
 if sys.platform == "win32":
     flags = ["/O2", "/fp:precise"]
 else:
-    flags = ["-std=c99", "-O3", "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off"]
+    # -g0: Python's own CFLAGS ask for debug information, a quarter of the build's time and most of its size
+    flags = ["-std=c99", "-O2", "-fvect-cost-model=dynamic", "-fno-math-errno", "-fno-trapping-math",
+             "-ffp-contract=off", "-g0"]
 
 setup(ext_modules=[Extension("nestedctl._engine", sources=["nestedctl/_engine.c"],
                              depends=["nestedctl/_friction_models.h"], extra_compile_args=flags,
