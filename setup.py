@@ -5,10 +5,11 @@ C compiler at ``pip install`` (also ``pip install -e .``). Flags: -O2 with the v
 cost model (-fvect-cost-model=dynamic, as at -O3) and the IEEE-safe -fno-math-errno
 -fno-trapping-math; no -ffast-math (it would make isfinite(NaN) true and break the divergence
 check), no fused multiply-add contraction (the same figures on every machine), no -march=native
-(the build must run on any machine of its architecture). -O2 rather than -O3: the build takes 9 s
-instead of 23 s here (12 s with debug information, which -g0 leaves out) (nine copies of the block loop: three lane widths, three instruction sets) for
-the same speed (the kernel benchmark's batch alternating six times: 39.5 M run-steps/s against
--O3's 37.9 M on average, within the machine's noise).
+(the build must run on any machine of its architecture). -O2 rather than -O3: the build (nine
+copies of the block loop: three lane widths, three instruction sets) takes 9 s instead of 23 s
+here, and 12 s with the debug information -g0 leaves out, for the same speed (the kernel
+benchmark's batch alternating six times: 39.5 M run-steps/s against -O3's 37.9 M on average,
+within the machine's noise).
 
 Before compiling, the friction models' forces are generated into nestedctl/_friction_models.h
 from nestedctl/friction.py (each model class's CODE and C_FORCE, and the module's CODE_* and P_*
