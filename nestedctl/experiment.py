@@ -5,6 +5,7 @@ This is the orchestration the CLI commands call; it knows nothing of Typer.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import datetime as _dt
 import hashlib
@@ -505,35 +506,56 @@ def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None, jo
     """The runs' table (:func:`results_frame`), the runs built, simulated and tabled a block at a time
     (:data:`STREAM_BLOCK` runs; with ``jobs`` processes or a Dask ``scheduler``, the next block is
     simulated while this one is tabled). With ``rig_params`` (the swept keys of a spec with rig keys):
-    each sampled run's continuous twin beside it, and (``with_modes``) the belt loops' modes (None: no
-    belt)."""
+    each sampled run's continuous twin beside it (simulated with its block, on the same executor), and
+    (``with_modes``) the belt loops' modes (None: no belt)."""
     from nestedctl.parallel import execute_blocks
+
+    # per block handed out, in order: its runs, and its twins' indices (studies.continuous_twins)
+    handed: collections.deque[tuple[list[Run], list[int]]] = collections.deque()
+    sizes: list[tuple[int, int]] = []  # (runs, runs + twins) of each block, for the progress in runs
 
     def blocks() -> Iterator[list[Run]]:
         block: list[Run] = []
         for run in iter_runs(spec):
             block.append(run)
             if len(block) == STREAM_BLOCK:
-                yield block
+                yield with_twins(block)
                 block = []
         if block:
-            yield block
+            yield with_twins(block)
+
+    def with_twins(block: list[Run]) -> list[Run]:
+        twins, of = studies.continuous_twins(block) if rig_params is not None else ([], [])
+        handed.append((block, of if twins else []))
+        sizes.append((len(block), len(block) + len(twins)))
+        return block + twins
+
+    def runs_done(simulated: int) -> None:  # the stream counts the twins too; the caller's total does not
+        assert progress is not None
+        runs = 0
+        for n, total in sizes:
+            if simulated < total:
+                progress(runs + simulated * n // total)
+                return
+            runs += n
+            simulated -= total
+        progress(runs)
 
     frames: list[pd.DataFrame] = []
     modes: list[pd.DataFrame] = []
     seen: set[tuple[Any, ...]] = set()
     done = 0
-    with contextlib.closing(execute_blocks(blocks(), jobs, scheduler, progress=progress)) as stream:
+    with contextlib.closing(execute_blocks(blocks(), jobs, scheduler,
+                                           progress=None if progress is None else runs_done)) as stream:
         for results in stream:
-            frame = results_frame(results)
-            if rig_params is not None:
-                runs = [r.run for r in results]
-                if any(r.hardware.sample_period is not None for r in runs):
-                    frame = _with_twins(frame, runs, jobs, scheduler)
-                if with_modes and any(r.hardware.belt is not None for r in runs):
-                    modes.append(studies.belt_modes(runs, frame, rig_params, seen))
+            runs, of = handed.popleft()
+            frame = results_frame(results[:len(runs)])
+            if of:
+                frame = studies.with_continuous(frame, results[len(runs):], of)
+            if rig_params is not None and with_modes and any(r.hardware.belt is not None for r in runs):
+                modes.append(studies.belt_modes(runs, frame, rig_params, seen))
             frames.append(frame)
-            done += len(results)
+            done += len(runs)
     if not frames:
         frames.append(results_frame([]))
     mode_frame = None if not modes else modes[0] if len(modes) == 1 else pd.concat(modes, ignore_index=True)

@@ -142,8 +142,9 @@ def test_table3_fresh_run_equals_the_committed_results(table3: Path) -> None:
 
 def test_a_streamed_rig_sweep_gives_the_same_tables_in_blocks_and_in_processes(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The rig's keys streamed block by block (each block's continuous twins and belt modes made with it),
-    here in blocks of 5 and in two local processes: the very tables of the whole sweep at once."""
+    """The rig's keys streamed block by block (each block's continuous twins simulated with it, its belt
+    modes made with it), here in blocks of 5 and in two local processes: the very tables of the whole
+    sweep at once, and a progress in runs."""
     from nestedctl import experiment, parallel, studies
     from nestedctl.simulate import simulate
     from nestedctl.spec import build_runs, parse_spec
@@ -160,8 +161,10 @@ def test_a_streamed_rig_sweep_gives_the_same_tables_in_blocks_and_in_processes(
     monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
     monkeypatch.setattr(parallel, "cores", lambda: 2)
     for jobs in (1, 2):
-        df, n, got_modes = experiment._streamed_frame(spec, None, jobs, None, spec.varied)
+        seen: list[int] = []  # the progress counts the runs, not their twins
+        df, n, got_modes = experiment._streamed_frame(spec, seen.append, jobs, None, spec.varied)
         assert n == len(runs) == 16
+        assert seen == sorted(seen) and seen[-1] == 16 and max(seen) == 16
         pd.testing.assert_frame_equal(df, whole)
         assert got_modes is not None
         pd.testing.assert_frame_equal(got_modes, modes)
