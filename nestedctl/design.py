@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -387,8 +387,29 @@ def reduced_order_observer(Ao: ArrayLike, bo: ArrayLike, pole: float,
     return ReducedOrderObserver(_frozen(Ao), _frozen(np.asarray(bo, dtype=float).ravel()), p, l_gain)
 
 
+class _NestedGains:
+    """What a nested design (continuous, or discrete in nestedctl.discrete) reads off its two loops."""
+
+    inner: Any
+    outer: Any
+
+    @property
+    def L1v(self) -> float:
+        return float(self.inner.L1[0])
+
+    @property
+    def L2v(self) -> float:
+        return float(self.inner.L2)
+
+    @property
+    def reference_model(self) -> control.StateSpace:
+        """The nested system's reference model from r to y: the outer loop's (eq. 11; for a discrete
+        design, dt = T and the state [x1, x2, x3, xa])."""
+        return self.outer.reference_model
+
+
 @dataclass(frozen=True)
-class NestedDesign:
+class NestedDesign(_NestedGains):
     """The nested tracking system of Sec. III.
 
     Attributes
@@ -414,19 +435,6 @@ class NestedDesign:
     outer: TrackingDesign
     observer: FullOrderObserver
     reduced: ReducedOrderObserver
-
-    @property
-    def L1v(self) -> float:
-        return float(self.inner.L1[0])
-
-    @property
-    def L2v(self) -> float:
-        return self.inner.L2
-
-    @property
-    def reference_model(self) -> control.StateSpace:
-        """The nested system's reference model (eq. 11) as a ``StateSpace`` from r to y."""
-        return self.outer.reference_model
 
     @property
     def inner_loop(self) -> control.StateSpace:

@@ -48,6 +48,7 @@ from nestedctl.design import (
     NestedDesign,
     ReducedOrderObserver,
     TrackingDesign,
+    _NestedGains,
     full_order_observer,
     integral_tracking,
     nested_design,
@@ -289,7 +290,7 @@ def _standard_from(cont: TrackingDesign, alpha: float, beta: float, T: float) ->
 
 
 @dataclass(frozen=True)
-class DiscreteNestedDesign:
+class DiscreteNestedDesign(_NestedGains):
     """The nested tracking system of Sec. III designed for sample period ``T``.
 
     Attributes
@@ -321,19 +322,6 @@ class DiscreteNestedDesign:
     reduced: ReducedOrderObserver
     observer_s_poles: CArray
     reduced_s_pole: float
-
-    @property
-    def L1v(self) -> float:
-        return float(self.inner.L1[0])
-
-    @property
-    def L2v(self) -> float:
-        return self.inner.L2
-
-    @property
-    def reference_model(self) -> control.StateSpace:
-        """The discrete reference model (dt = T) from r to y, state [x1, x2, x3, xa]."""
-        return self.outer.reference_model
 
     @property
     def Ar(self) -> Array:
