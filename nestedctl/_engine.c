@@ -31,7 +31,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define NC_ABI 4
+#define NC_ABI 5
 #define NC_LANES 16
 #define NC_NARROW 4 /* the narrow blocks are run_block_4: change both together */
 #define NX 10
@@ -335,29 +335,20 @@ static int run_block(const nc_batch *B, const int64_t *idx, int64_t k_start, int
 }
 
 /* Integrate steps [k_start, k_stop) of every run in the blocks blocks[0:n_blocks]. A run that has
- * failed, or has done its steps, is left as it is. Returns 0, or -1 if a block's live runs do not
- * share one step count (nothing of that block done). */
-int nc_integrate(const nc_batch *B, const int64_t *blocks, int64_t n_blocks, int64_t k_start, int64_t k_stop)
-{
-    int rc = 0;
-    for (int64_t i = 0; i < n_blocks; i++)
-        if (run_block(B, blocks + i * NC_LANES, k_start, k_stop) != 0)
-            rc = -1;
-    return rc;
-}
-
-/* The same, called by several threads at once on the same blocks: each takes the next block not yet
- * taken (*next, shared, starting at 0), so that a thread slowed by the machine's other work takes
- * fewer blocks instead of holding the others up. Each block is integrated once, by one thread, with
- * the same arithmetic whichever thread it is. */
+ * failed, or has done its steps, is left as it is. Several threads may call it at once on the same
+ * blocks with the same counter *next (starting at 0): each takes the next block not yet taken, so that
+ * a thread slowed by the machine's other work takes fewer blocks instead of holding the others up; one
+ * caller with a counter of its own integrates every block, in order. Each block is integrated once,
+ * by one thread, with the same arithmetic whichever thread it is. Returns 0, or -1 if a block's live
+ * runs do not share one step count (nothing of that block done). */
 #if defined(_MSC_VER)
 #include <intrin.h>
 #define NC_TAKE(p) (_InterlockedExchangeAdd64((volatile long long *)(p), 1))
 #else
 #define NC_TAKE(p) (__atomic_fetch_add((p), 1, __ATOMIC_RELAXED))
 #endif
-int nc_integrate_shared(const nc_batch *B, const int64_t *blocks, int64_t n_blocks, int64_t k_start,
-                        int64_t k_stop, int64_t *next)
+int nc_integrate(const nc_batch *B, const int64_t *blocks, int64_t n_blocks, int64_t k_start, int64_t k_stop,
+                 int64_t *next)
 {
     int rc = 0;
     for (;;) {

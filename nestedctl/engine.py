@@ -135,7 +135,7 @@ class KernelMissingError(NestedCtlError, RuntimeError):
 
 
 #: The kernel's interface version (``NC_ABI`` in _engine.c): a stale build is refused.
-ABI = 4
+ABI = 5
 _I64P = ctypes.POINTER(ctypes.c_int64)
 _F64P = ctypes.POINTER(ctypes.c_double)
 _U64P = ctypes.POINTER(ctypes.c_uint64)
@@ -182,11 +182,8 @@ def kernel() -> ctypes.CDLL:
                 raise KernelMissingError(f"the compiled simulation kernel is out of date (interface {abi}, this "
                                          f"source needs {ABI}); reinstall nestedctl to rebuild it: pip install -e .")
             lib.nc_integrate.argtypes = [ctypes.POINTER(_CBatch), _I64P, ctypes.c_int64, ctypes.c_int64,
-                                         ctypes.c_int64]
+                                         ctypes.c_int64, _I64P]
             lib.nc_integrate.restype = ctypes.c_int
-            lib.nc_integrate_shared.argtypes = [ctypes.POINTER(_CBatch), _I64P, ctypes.c_int64, ctypes.c_int64,
-                                                ctypes.c_int64, _I64P]
-            lib.nc_integrate_shared.restype = ctypes.c_int
             lib.nc_friction.argtypes = [ctypes.c_int64, _F64P, _F64P, _F64P, ctypes.c_int64, _F64P, _F64P,
                                         ctypes.c_double, ctypes.c_double, ctypes.c_double, _F64P]
             lib.nc_friction.restype = ctypes.c_double
@@ -443,13 +440,9 @@ threads = _cores()
 _pool: list[ThreadPoolExecutor] = []
 
 
-def _call(batch: Batch, k_start: int, k_stop: int, nxt: NDArray[np.int64] | None) -> None:
+def _call(batch: Batch, k_start: int, k_stop: int, nxt: NDArray[np.int64]) -> None:
     blocks = batch.blocks
-    if nxt is None:
-        rc = kernel().nc_integrate(ctypes.byref(batch._c), _i64(blocks), len(blocks), k_start, k_stop)
-    else:
-        rc = kernel().nc_integrate_shared(ctypes.byref(batch._c), _i64(blocks), len(blocks), k_start, k_stop,
-                                          _i64(nxt))
+    rc = kernel().nc_integrate(ctypes.byref(batch._c), _i64(blocks), len(blocks), k_start, k_stop, _i64(nxt))
     if rc != 0:
         raise RuntimeError("nc_integrate: a block's runs do not share one step count")
 
@@ -461,15 +454,15 @@ def integrate(batch: Batch, k_start: int, k_stop: int) -> None:
     taken one at a time by as many threads (this one and a pool's) as :data:`threads`, the GIL
     released in the kernel: a thread the machine slows down takes fewer blocks.
     """
+    nxt = np.zeros(1, dtype=np.int64)  # the next block to take, shared by the threads
     n_threads = max(1, min(threads, len(batch.blocks)))
     if n_threads == 1:
-        _call(batch, k_start, k_stop, None)
+        _call(batch, k_start, k_stop, nxt)
         return
     if not _pool:
         with _lock:
             if not _pool:
                 _pool.append(ThreadPoolExecutor(max_workers=max(1, _cores() - 1), thread_name_prefix="nestedctl"))
-    nxt = np.zeros(1, dtype=np.int64)  # the next block to take, shared by the threads
     futures: list[Future[None]] = [_pool[0].submit(_call, batch, k_start, k_stop, nxt) for _ in range(n_threads - 1)]
     _call(batch, k_start, k_stop, nxt)
     for f in futures:
