@@ -309,10 +309,16 @@ class PlantBlock:
 
     def linear(self, slopes: Array) -> Array:
         """``A`` with each site's friction replaced by the slope ``slopes[s]`` (per unit coefficient)."""
-        a = self.A.copy()
-        for (vel, row, coef), s in zip(self.sites, slopes, strict=True):
-            a[row, vel] -= coef * s
-        return a
+        return linearized(self.A, self.sites, slopes)
+
+
+def linearized(A: Array, sites: tuple[tuple[int, int, float], ...], slopes: Array) -> Array:
+    """A copy of a plant's ``A`` with each friction site ``(velocity, row, coefficient)`` replaced by its
+    slope ``slopes[s]`` (:meth:`PlantBlock.linear`)."""
+    a = A.copy()
+    for (vel, row, coef), s in zip(sites, slopes, strict=True):
+        a[row, vel] -= coef * s
+    return a
 
 
 def rigid_plant(beta: float) -> PlantBlock:

@@ -448,9 +448,7 @@ def _discrete_reference(run: Run, n: int, ns: int) -> Array:
 def _stiff_radius(a_bytes: bytes, n: int, sites: tuple[tuple[int, int, float], ...], slope: float) -> float:
     """The largest |eigenvalue| of a plant's linear part with its friction replaced by ``slope`` (the
     fastest dynamics under a held input; plants that differ only in beta share it)."""
-    a = np.frombuffer(a_bytes).reshape(n, n).copy()
-    for vel, row, coef in sites:
-        a[row, vel] -= coef * slope
+    a = blocks.linearized(np.frombuffer(a_bytes).reshape(n, n), sites, np.full(len(sites), slope))
     return float(np.max(np.abs(np.linalg.eigvals(a))))
 
 
