@@ -6,15 +6,28 @@ any moment gives one line and exit code 130 instead of a traceback (see nestedct
 
 from __future__ import annotations
 
+import sys
+
 from nestedctl import _signals
 
 
 def main() -> None:
-    """Console-script entry point."""
-    _signals.install()
-    from nestedctl.cli import main as cli_main
+    """Console-script entry point.
 
-    cli_main()
+    For ``nestedctl sweep``, the figures' worker process is started here, before Typer and the
+    rest are imported (it imports matplotlib on the second core meanwhile: nestedctl.figures);
+    a worker the command did not take is stopped when the command ends, or on an interrupt."""
+    _signals.install()
+    from nestedctl import figures  # the standard library only, after the handlers
+
+    _signals.before_exit.append(figures.stop_early)
+    figures.start_early(sys.argv)
+    try:
+        from nestedctl.cli import main as cli_main
+
+        cli_main()
+    finally:
+        figures.stop_early()
 
 
 if __name__ == "__main__":  # pragma: no cover

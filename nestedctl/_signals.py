@@ -13,13 +13,16 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import FrameType
 
 #: The signals received, in order.
 received: list[int] = []
 #: "starting" (before the command), "running" or "finished".
 phase = "starting"
+#: Called (in order) before the handler exits at once outside a command's body: stop what was
+#: started before the command (the figures' worker started early, nestedctl.figures).
+before_exit: list[Callable[[], None]] = []
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
@@ -29,6 +32,9 @@ def _handler(signum: int, frame: FrameType | None) -> None:
     name = signal.Signals(signum).name
     tail = "; nothing was written" if phase == "starting" else " after the command had finished"
     os.write(2, f"error: interrupted ({name}){tail}\n".encode())
+    for stop in before_exit:
+        with contextlib.suppress(Exception):
+            stop()
     os._exit(128 + signum)
 
 

@@ -11,12 +11,15 @@ from collections.abc import Callable, Iterator
 from enum import StrEnum
 from functools import wraps
 from pathlib import Path
-from typing import Annotated, Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeVar
 
 import typer
 
 from nestedctl import _signals
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
+
+if TYPE_CHECKING:
+    from nestedctl.figures import Plotter
 
 # The engine runs one thread per core; OpenBLAS's threads (idle spinning after each small
 # LAPACK call of the set-up) would only compete with them. Before numpy is first imported.
@@ -606,13 +609,22 @@ def sweep(
     """Run every run of a spec; write runs.csv, table.csv/.md (Table II layout), merit.png, peak_error.png,
     manifest.json and, when the spec names a published table, comparison.csv/.md with the paper's claims.
     """
-    from nestedctl.experiment import claims_skipped, run_sweep
-    from nestedctl.spec import load_spec
-
     if jobs is not None and jobs < 1:
         raise fail(f"--jobs: {jobs} must be >= 1")
     if jobs is not None and scheduler is not None:
         raise fail("--jobs: give either --jobs or --scheduler, not both")
+    from nestedctl.figures import plotter
+
+    # the figures' worker first: it imports matplotlib while pandas, numpy and the spec load here
+    with plotter(quiet) as plots:
+        _sweep(config, out, timeseries, quiet, jobs, scheduler, force, plots)
+
+
+def _sweep(config: Path, out: Path | None, timeseries: bool, quiet: bool, jobs: int | None, scheduler: str | None,
+           force: bool, plots: Plotter) -> None:
+    from nestedctl.experiment import claims_skipped, run_sweep
+    from nestedctl.spec import load_spec
+
     if scheduler is not None:
         from nestedctl.parallel import check_address
 
@@ -623,7 +635,8 @@ def sweep(
     update, close = _progress(spec.n_runs, quiet, f"{spec.name}: {spec.n_runs} runs")
     try:
         outcome = run_sweep(spec, folder, timeseries or spec.timeseries, progress=update, jobs=jobs,
-                            scheduler=scheduler, what=_target_names(out)[0], name_what=_target_names(out)[1])
+                            scheduler=scheduler, what=_target_names(out)[0], name_what=_target_names(out)[1],
+                            plotter=plots)
     except OutputError as exc:  # the target itself: the message says what was (not) written
         close()
         raise fail(str(exc)) from None

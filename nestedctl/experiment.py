@@ -26,6 +26,7 @@ import pandas as pd
 
 from nestedctl import __version__, studies
 from nestedctl.errors import ConfigError
+from nestedctl.figures import Plotter
 from nestedctl.loops import ARCHITECTURES, NESTED
 from nestedctl.metrics import STEADY_TOL
 from nestedctl.outputs import (
@@ -360,19 +361,22 @@ def robustness_frame(runs: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
 
 def run_sweep(spec: Experiment, out: Path, timeseries: bool = False,
               progress: Callable[[int], None] | None = None, jobs: int | None = None,
-              scheduler: str | None = None, what: str = "outputs.dir", name_what: str = "name") -> SweepOutcome:
+              scheduler: str | None = None, what: str = "outputs.dir", name_what: str = "name",
+              plotter: Plotter | None = None) -> SweepOutcome:
     """Run every run of ``spec``; write runs.csv, table.csv/.md, plots, comparison, manifest into ``out``.
 
     ``jobs`` / ``scheduler`` (default: the spec's ``executor``) say where the batches run. ``out`` is
     checked and locked before the first run (:func:`nestedctl.outputs.reserve`); ``what`` /
-    ``name_what`` name it in messages (``--out`` when the user gave it).
+    ``name_what`` name it in messages (``--out`` when the user gave it). ``plotter`` draws the
+    figures against frequency (:func:`nestedctl.figures.plotter`, whose worker the command line
+    starts before its imports); by default every figure is drawn here.
     """
     with reserve(out, "sweep", what, name_what):
-        return _run_sweep(spec, out, timeseries, progress, jobs, scheduler)
+        return _run_sweep(spec, out, timeseries, progress, jobs, scheduler, plotter or Plotter())
 
 
 def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable[[int], None] | None,
-               jobs: int | None, scheduler: str | None) -> SweepOutcome:
+               jobs: int | None, scheduler: str | None, plotter: Plotter) -> SweepOutcome:
     from nestedctl.parallel import execute
 
     started = time.time()
@@ -414,10 +418,9 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         table = paper_layout(df, params)
     comp = comparison(table, paper) if paper is not None and not params else None
     claims = paper_claims(table) if claims_skipped(spec) is None else []
-    with staged_dir(out, command="sweep") as tmp:
-        write_csv(df, tmp / "runs.csv")
-        write_csv(table, tmp / "table.csv")
-        (tmp / "table.md").write_text(table_markdown(table, spec))
+    # the figures first: a worker draws them while the tables are written (plotter.pending waits for
+    # them before the folder is moved into place, and stops the worker if anything fails)
+    with staged_dir(out, command="sweep") as tmp, plotter.pending():
         label = {"table2": "Table II", "table3": "Table III"}.get(spec.compare or "", str(spec.compare))
         source, group, held = _plottable(med if robust is not None else df,
                                          ["system", *(listed if robust is not None else params)])
@@ -425,12 +428,15 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
                               f"{spec.name}: figure of merit" + (" (median over the samples)" if spec.samples
                                                                  else "") + held,
                               threshold=THRESHOLD, paper=paper if not params else None, group=group,
-                              paper_label=label)
+                              paper_label=label, plotter=plotter)
         nested = source[source["system"] != "standard"]
         if not nested.empty:
             plot_versus_frequency(nested, "P_mm", tmp / "peak_error.png", "Peak tracking error P (mm)",
                                   f"{spec.name}: peak tracking error" + held, paper=paper if not params else None,
-                                  group=group, paper_label=label)
+                                  group=group, paper_label=label, plotter=plotter)
+        write_csv(df, tmp / "runs.csv")
+        write_csv(table, tmp / "table.csv")
+        (tmp / "table.md").write_text(table_markdown(table, spec))
         if robust is not None:
             write_csv(robust, tmp / "robustness.csv")
             plot_robustness(df, tmp / "robustness.png", f"{spec.name}: F over {spec.samples} samples")
@@ -440,7 +446,7 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
             if len(params) == 1:
                 plot_parameter(bw, params[0], "bandwidth_hz", tmp / "bandwidth.png",
                                "Usable bandwidth (Hz), F >= 95 %",
-                               f"{spec.name}: usable bandwidth against {params[0]}")
+                               f"{spec.name}: usable bandwidth against {params[0]}", plotter=plotter)
         if studies.PERIOD in listed and robust is None:
             samp = studies.sampling_frame(df, listed)
             write_csv(samp, tmp / "sampling.csv")

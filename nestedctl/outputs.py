@@ -20,7 +20,7 @@ wrote it (``{"written_by": "nestedctl", "command": "sweep"}``). Writing takes tw
    interrupt (every BaseException) removes the staging folder and leaves the earlier result
    untouched; an OSError while writing (a full disk, ...) becomes a one-line :class:`OutputError`.
 
-Matplotlib is imported here only, with the Agg backend.
+Figures are drawn by :mod:`nestedctl.figures` (matplotlib's Figure on the Agg canvas, no pyplot).
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ import pandas as pd
 
 from nestedctl import _signals
 from nestedctl.errors import OutputError
+from nestedctl.figures import Chart, Plotter, save_figure, subplots
 
 if TYPE_CHECKING:
     from nestedctl.simulate import RunResult, Series
@@ -485,17 +486,6 @@ def series_frame(series: Series) -> pd.DataFrame:
     return df
 
 
-def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kwargs: Any) -> tuple[Any, Any]:
-    """pyplot's ``subplots`` on matplotlib's Figure and Agg canvas: importing pyplot (its backend machinery)
-    costs about half a second of every command that draws; the PNGs are the same."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize)
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(*args, **kwargs)
-
-
 class _Agg:
     """The two calls of pyplot the plots use (:func:`subplots`, and ``close``, which only clears)."""
 
@@ -508,20 +498,6 @@ class _Agg:
 
 def _pyplot() -> Any:
     return _Agg
-
-
-def save_figure(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = None) -> None:
-    """Lay ``fig`` out tightly and write it as a PNG (110 dpi).
-
-    ``tight_layout`` leaves a placeholder layout engine on the figure, which makes ``savefig`` draw
-    the whole figure once more, without output, before drawing it for the PNG; the engine is dropped
-    first (the subplot positions are set by then): the same pixels, in half the drawing time."""
-    if rect is None:
-        fig.tight_layout()
-    else:
-        fig.tight_layout(rect=rect)
-    fig.set_layout_engine(None)
-    fig.savefig(path, dpi=110)
 
 
 def _finish(fig: Any, ax: Any, xlabel: str, ylabel: str, title: str, path: Path, legend: bool = True) -> None:
@@ -591,38 +567,46 @@ def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np
     plt.close(fig)
 
 
-def plot_versus_frequency(df: pd.DataFrame, value: str, path: Path, ylabel: str, title: str,
-                          threshold: float | None = None, paper: pd.DataFrame | None = None,
-                          group: Sequence[str] = ("system",), paper_label: str = "Table II") -> None:
+def chart_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: str, threshold: float | None = None,
+                           paper: pd.DataFrame | None = None, group: Sequence[str] = ("system",),
+                           paper_label: str = "Table II") -> Chart:
     """``value`` against frequency, one line per group; optionally the paper's points and a threshold."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    chart = Chart("Reference frequency (Hz)", ylabel, title, size=(7, 4.5))
     for i, (key, sub) in enumerate(df.groupby(list(group), sort=False)):
         name = ", ".join(str(k) for k in (key if isinstance(key, tuple) else (key,)))
         sub = sub.sort_values("freq_hz")
-        ax.plot(sub["freq_hz"], sub[value], "o-", color=f"C{i % 10}", label=name, lw=1.3, ms=4)
+        chart.plot(sub["freq_hz"], sub[value], "o-", color=f"C{i % 10}", label=name, lw=1.3, ms=4)
         if paper is not None and len(group) == 1:
             sysname = key[0] if isinstance(key, tuple) else key
             col = f"{value.split('_')[0]}_{str(sysname).replace('-', '_')}"
             if value == "P_mm":
                 col = f"P_{str(sysname).replace('-', '_')}_mm"
             if col in paper:
-                ax.plot(paper["freq_hz"], paper[col], "x", color=f"C{i % 10}", ms=7, mew=1.5)
+                chart.plot(paper["freq_hz"], paper[col], "x", color=f"C{i % 10}", ms=7, mew=1.5)
     if threshold is not None:
-        ax.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
+        chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
     if paper is not None:
-        ax.plot([], [], "kx", label=f"paper ({paper_label})")
-    _finish(fig, ax, "Reference frequency (Hz)", ylabel, title, path)
+        chart.plot([], [], "kx", label=f"paper ({paper_label})")
+    return chart
 
 
-def plot_parameter(df: pd.DataFrame, param: str, value: str, path: Path, ylabel: str, title: str) -> None:
+def plot_versus_frequency(df: pd.DataFrame, value: str, path: Path, ylabel: str, title: str,
+                          threshold: float | None = None, paper: pd.DataFrame | None = None,
+                          group: Sequence[str] = ("system",), paper_label: str = "Table II",
+                          plotter: Plotter | None = None) -> None:
+    """Draw :func:`chart_versus_frequency` into ``path`` (by ``plotter``, else here and now)."""
+    chart = chart_versus_frequency(df, value, ylabel, title, threshold, paper, group, paper_label)
+    (plotter or Plotter()).draw(chart, path)
+
+
+def plot_parameter(df: pd.DataFrame, param: str, value: str, path: Path, ylabel: str, title: str,
+                   plotter: Plotter | None = None) -> None:
     """``value`` against a swept parameter, one line per system."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    chart = Chart(param, ylabel, title, size=(7, 4.5))
     for i, (system, sub) in enumerate(df.groupby("system", sort=False)):
         sub = sub.sort_values(param)
-        ax.plot(sub[param], sub[value], "o-", color=f"C{i % 10}", label=str(system), lw=1.3, ms=4)
-    _finish(fig, ax, param, ylabel, title, path)
+        chart.plot(sub[param], sub[value], "o-", color=f"C{i % 10}", label=str(system), lw=1.3, ms=4)
+    (plotter or Plotter()).draw(chart, path)
 
 
 def plot_robustness(runs: pd.DataFrame, path: Path, title: str) -> None:

@@ -22,8 +22,8 @@ import numpy as np
 import pandas as pd
 
 from nestedctl import blocks
+from nestedctl.figures import save_figure, subplots
 from nestedctl.friction import viscous_slope
-from nestedctl.outputs import save_figure, subplots
 from nestedctl.simulate import Run, RunResult
 
 PERIOD = "controller.sample_period"

@@ -1,0 +1,356 @@
+"""Drawing the PNGs: matplotlib's ``Figure`` on the Agg canvas (no pyplot, no backend machinery),
+here or in a worker process that imports matplotlib beside the sweep's own imports.
+
+Importing matplotlib takes about 0.3 s and drawing a figure a tenth or so; a warm
+``nestedctl sweep configs/table2.yaml`` spends half its time there (the 24 runs take 0.05 s). So
+the command line starts a :class:`Plotter` with a worker (:func:`plotter`) before its slow imports:
+the worker (``python -m nestedctl.figures``) imports matplotlib and draws a warm-up figure into
+memory on the second core meanwhile, then draws each :class:`Chart` record as it is sent, each in
+a process forked for it (the Table II sweep's two figures side by side, while the sweep writes its
+tables), and the sweep waits for it before its results folder is moved into place. Where no worker
+is worth it (matplotlib already imported, one core, no core free) or one cannot start or fails,
+the charts are drawn in this process, and a failure there is the error the user sees. The
+worker runs in its own process group: stopping the Plotter stops the worker and its figures'
+processes at once (an error or an interrupt of the command).
+
+Only the standard library is imported at the top of this module (the worker's start must not
+wait for numpy or pandas); matplotlib is imported on the first drawing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import io
+import os
+import pickle
+import select
+import signal
+import subprocess
+import sys
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+#: Resolution of every PNG (dots per inch).
+DPI = 110
+#: At most this long for the worker to finish its figures once it has them (seconds); then here.
+WORKER_TIMEOUT = 120.0
+#: A worker is started only while the load average (1 min) is below the cores minus this: it
+#: gains only where a core is free, and on a busy machine it costs a little more than drawing here.
+FREE_CORE = 0.5
+#: ``NESTEDCTL_FIGURES=here`` draws every figure in the command's own process (no worker);
+#: ``worker`` starts one whatever the load average (benchmarks); unset or ``auto``: as above.
+ENV = "NESTEDCTL_FIGURES"
+
+
+def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kwargs: Any) -> tuple[Any, Any]:
+    """pyplot's ``subplots`` on matplotlib's Figure and Agg canvas: importing pyplot (its backend machinery)
+    costs about half a second of every command that draws; the PNGs are the same."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*args, **kwargs)
+
+
+def save_figure(fig: Any, path: Path | BinaryIO, rect: tuple[float, float, float, float] | None = None) -> None:
+    """Lay ``fig`` out tightly and write it as a PNG (:data:`DPI`).
+
+    ``tight_layout`` leaves a placeholder layout engine on the figure, which makes ``savefig`` draw
+    the whole figure once more, without output, before drawing it for the PNG; the engine is dropped
+    first (the subplot positions are set by then): the same pixels, in half the drawing time."""
+    if rect is None:
+        fig.tight_layout()
+    else:
+        fig.tight_layout(rect=rect)
+    fig.set_layout_engine(None)
+    fig.savefig(path, dpi=DPI, format="png")
+
+
+#: The Axes methods a :class:`Chart` draws.
+_METHODS = ("plot", "axhline", "axvline")
+
+
+@dataclass
+class Chart:
+    """A one-axes figure as plain data (lists of floats and strings), so that it pickles small and
+    draws without pandas: lines and markers, reference lines, labels, an optional legend."""
+
+    xlabel: str
+    ylabel: str
+    title: str
+    size: tuple[float, float] = (7.0, 4.5)
+    legend: bool = True
+    #: ``(Axes method, positional arguments, keyword arguments)``, drawn in this order (the legend's)
+    artists: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = field(default_factory=list)
+
+    def plot(self, x: Iterable[Any], y: Iterable[Any], fmt: str = "-", **kwargs: Any) -> None:
+        """Like ``Axes.plot(x, y, fmt, **kwargs)``."""
+        self.artists.append(("plot", ([float(v) for v in x], [float(v) for v in y], fmt), kwargs))
+
+    def axhline(self, y: float, **kwargs: Any) -> None:
+        self.artists.append(("axhline", (float(y),), kwargs))
+
+    def axvline(self, x: float, **kwargs: Any) -> None:
+        self.artists.append(("axvline", (float(x),), kwargs))
+
+
+def draw(chart: Chart, path: Path | BinaryIO) -> None:
+    """Draw ``chart`` into the PNG file ``path`` (or a binary file object)."""
+    for method, _, _ in chart.artists:
+        if method not in _METHODS:
+            raise ValueError(f"a chart draws {', '.join(_METHODS)}, not {method!r}")
+    fig, ax = subplots(figsize=chart.size)
+    for method, args, kwargs in chart.artists:
+        getattr(ax, method)(*args, **kwargs)
+    ax.set_xlabel(chart.xlabel)
+    ax.set_ylabel(chart.ylabel)
+    ax.set_title(chart.title, fontsize=10)
+    ax.grid(True, lw=0.3)
+    if chart.legend:
+        ax.legend(fontsize=8)
+    save_figure(fig, path)
+    fig.clear()
+
+
+def font_cache_missing() -> bool:
+    """Whether matplotlib has no font cache yet (its first import then scans the system's fonts).
+
+    Looks where matplotlib keeps it (``MPLCONFIGDIR``, else ``$XDG_CACHE_HOME/matplotlib``, else
+    ``~/.cache/matplotlib``) without importing matplotlib.
+    """
+    env = os.environ.get("MPLCONFIGDIR")
+    if env:
+        folder = Path(env)
+    else:
+        cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        folder = Path(cache) / "matplotlib"
+    try:
+        return not any(folder.glob("fontlist-v*.json"))
+    except OSError:
+        return True
+
+
+FONT_CACHE_NOTE = "note: matplotlib is building its font cache (once, on its first use here); the figures follow"
+
+
+class Plotter:
+    """Draws charts, by its worker process if it has one, else in this process.
+
+    :meth:`draw` sends a chart to the worker at once (it draws while this process goes on) or,
+    without one, draws it here; :meth:`finish` waits for the worker's figures, and draws them
+    here if the worker failed; :meth:`close` stops the worker at once (its figures unfinished).
+    :meth:`pending` is the span of a folder's figures: finished on success, stopped on any error.
+    """
+
+    def __init__(self, worker: subprocess.Popen[bytes] | None = None, quiet: bool = False) -> None:
+        self.worker = worker
+        self.quiet = quiet
+        self.sent: list[tuple[Chart, Path]] = []  # drawn here should the worker fail
+        self.failed = False
+
+    def draw(self, chart: Chart, path: Path) -> None:
+        if self.worker is None:
+            self._note()
+            draw(chart, path)
+            return
+        item = (chart, Path(os.path.abspath(path)))
+        self.sent.append(item)
+        if not self.failed:
+            try:
+                assert self.worker.stdin is not None
+                pickle.dump(item, self.worker.stdin)
+                self.worker.stdin.flush()
+            except OSError:  # it ended: the figures are drawn here by finish()
+                self.failed = True
+
+    def _note(self) -> None:
+        if not self.quiet and "matplotlib.font_manager" not in sys.modules and font_cache_missing():
+            print(FONT_CACHE_NOTE, file=sys.stderr, flush=True)
+
+    def finish(self) -> None:
+        """Every chart sent is in its file when this returns (or its error is raised); the worker is done."""
+        sent, self.sent = self.sent, []
+        worker, self.worker = self.worker, None
+        if worker is None:
+            return
+        ok = False
+        try:
+            assert worker.stdin is not None
+            worker.stdin.close()
+            ok = worker.wait(timeout=WORKER_TIMEOUT) == 0 and not self.failed
+        except (OSError, subprocess.TimeoutExpired):
+            ok = False
+        finally:
+            _stop(worker)
+        if not ok:  # drawn here: a failure is raised where the user sees it (a full disk, say)
+            for chart, path in sent:
+                draw(chart, path)
+
+    def close(self) -> None:
+        worker, self.worker = self.worker, None
+        self.sent = []
+        if worker is not None:
+            _stop(worker)
+
+    @contextlib.contextmanager
+    def pending(self) -> Iterator[Plotter]:
+        """Finish the figures when the body completes; stop the worker (before the caller removes
+        the folder it draws into) on any error or interrupt."""
+        try:
+            yield self
+        except BaseException:
+            self.close()
+            raise
+        self.finish()
+
+
+def _stop(worker: subprocess.Popen[bytes]) -> None:
+    """Stop ``worker`` and the processes it forked (its process group), and reap it."""
+    with contextlib.suppress(OSError):
+        if worker.stdin is not None:
+            worker.stdin.close()
+    if worker.poll() is None:
+        with contextlib.suppress(OSError):  # its group: the worker and a figure's process
+            if os.getpgid(worker.pid) == worker.pid:
+                os.killpg(worker.pid, signal.SIGKILL)
+        with contextlib.suppress(OSError):
+            worker.kill()
+    with contextlib.suppress(OSError):
+        worker.wait()
+
+
+def _worth_a_worker() -> bool:
+    """A worker gains only where matplotlib is not imported yet and a second core is free."""
+    choice = os.environ.get(ENV, "auto")
+    if choice == "here" or "matplotlib.figure" in sys.modules or not sys.executable:
+        return False
+    if choice == "worker":
+        return True
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        load = 0.0
+    return cores >= 2 and load < cores - FREE_CORE
+
+
+def _start(quiet: bool) -> subprocess.Popen[bytes] | None:
+    args = [sys.executable, "-m", "nestedctl.figures"] + (["--quiet"] if quiet else [])
+    try:
+        return subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, process_group=0)
+    except OSError:
+        return None
+
+
+_STOPS = {signal.SIGINT, signal.SIGTERM}
+#: The worker :func:`start_early` started, until :func:`plotter` takes it (or :func:`stop_early` stops it).
+_early: subprocess.Popen[bytes] | None = None
+
+
+def start_early(argv: Sequence[str]) -> None:
+    """Start the worker now, before the command line imports Typer, pydantic and the rest (0.1-0.2 s
+    sooner than the command itself could), where ``argv`` is a ``sweep`` that draws and a worker is
+    worth it. The console entry point calls this; :func:`plotter` takes the worker."""
+    global _early
+    args = list(argv[1:])
+    if _early is None and args[:1] == ["sweep"] and not {"--help", "-h"} & set(args) and _worth_a_worker():
+        # Ctrl-C / SIGTERM held back until the worker is recorded (the handler then stops it), so
+        # that no signal between the fork and the assignment leaves it to run on its own
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)
+        try:
+            _early = _start(quiet=bool({"--quiet", "-q"} & set(args)))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
+def stop_early() -> None:
+    """Stop a worker :func:`start_early` started that no :func:`plotter` took (a command that failed
+    before drawing, an interrupt before it started)."""
+    global _early
+    worker, _early = _early, None
+    if worker is not None:
+        _stop(worker)
+
+
+@contextlib.contextmanager
+def plotter(quiet: bool = False, worker: bool = True) -> Iterator[Plotter]:
+    """A :class:`Plotter` with a worker process (the one :func:`start_early` started, else one
+    started now) if ``worker`` and it is worth one; the worker is stopped on exit (and on any error
+    or interrupt, at once)."""
+    global _early
+    proc, _early = _early, None
+    if proc is not None and not worker:
+        _stop(proc)
+        proc = None
+    if proc is None and worker and _worth_a_worker():
+        proc = _start(quiet)
+    p = Plotter(proc, quiet)
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def _warm_up_chart() -> Chart:
+    chart = Chart("Reference frequency (Hz)", "Figure of merit F (%)", "warm-up: 0123456789")
+    chart.plot([0.2, 1.0, 2.0], [99.0, 95.5, 90.0], "o-", color="C0", label="standard", lw=1.3, ms=4)
+    chart.plot([0.2, 1.0, 2.0], [98.0, 96.0, 91.0], "x", color="C1", ms=7, mew=1.5)
+    chart.axhline(95.0, color="k", ls=":", lw=1, label="95 % threshold")
+    return chart
+
+
+def _worker_main(argv: Sequence[str]) -> int:
+    """The worker: import matplotlib, then draw each pickled ``(chart, path)`` read from stdin, each
+    in a process forked for it (the figures side by side, once the sweep's own work is done).
+
+    Exit 0 when every file is written; 1 (silently) on any failure: the parent then draws them
+    itself. Ctrl-C is the parent's to handle: it stops the worker's process group.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOPS)  # a mask held by start_early is inherited
+    forked: list[int] = []
+    ok = True
+    try:
+        if "--quiet" not in argv and font_cache_missing():
+            print(FONT_CACHE_NOTE, file=sys.stderr, flush=True)
+        # matplotlib imported, and (unless a chart is already waiting) a figure drawn into memory
+        # (fonts, glyphs, ticks loaded for the processes forked below), while the parent imports and runs
+        from matplotlib.figure import Figure  # noqa: F401
+        if not select.select([sys.stdin.buffer], [], [], 0)[0]:
+            draw(_warm_up_chart(), io.BytesIO())
+        gc.freeze()  # the forked processes' collections then leave the shared pages alone (no copies)
+        while True:
+            try:
+                chart, path = pickle.load(sys.stdin.buffer)
+            except EOFError:
+                break
+            pid = os.fork()
+            if pid == 0:  # the figure's process
+                code = 1
+                try:
+                    draw(chart, path)
+                    code = 0
+                finally:
+                    os._exit(code)
+            forked.append(pid)
+    except BaseException:
+        ok = False
+    for pid in forked:
+        try:
+            ok = os.waitpid(pid, 0)[1] == 0 and ok
+        except OSError:
+            ok = False
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    code = _worker_main(sys.argv[1:])
+    sys.stderr.flush()
+    os._exit(code)  # not the interpreter's tear-down of matplotlib's modules: 0.1-0.2 s the sweep would wait
