@@ -21,9 +21,14 @@ side within one run, not across machines.
   plant viscous term (sigma), beta and Fs drawn, one system, 8 s runs), minus the same spec's 20-sample run
   (the fixed start-up: imports, design, plots), as run-steps/s; the baseline is the same path
   with the numba kernel swapped in.
-- **Start-up:** a cold first run (fresh process, empty matplotlib and numba caches) and a warm
-  run of ``nestedctl sweep configs/table2.yaml``; the baseline is the numba kernel, cold
-  (compiling) and warm (from its cache).
+- **Start-up:** a cold first run (fresh process, empty matplotlib and numba caches) and warm
+  runs of ``nestedctl sweep configs/table2.yaml`` through the console entry point; the baseline
+  is the numba kernel, cold (compiling) and warm (from its cache). The warm figure is the median
+  of ``--warm-repeats`` runs of the command as a user runs it, alternating with the same sweep
+  with its figures forced onto the worker process (``NESTEDCTL_FIGURES=worker``: the command
+  itself starts one only while the load average leaves a core free) and forced into the main
+  process (``here``: how the figures were drawn before), and with the floor of drawing them: a
+  fresh process that imports matplotlib and draws the sweep's two charts, nothing else.
 - **Peak RSS:** of each process on its own, read from ``VmHWM`` in ``/proc/self/status`` at
   exit (a new address space per exec; ``ru_maxrss`` would be inherited from the parent).
 - **python-control:** the Table II grid with ``control.input_output_response`` (scipy's RK45
@@ -84,9 +89,19 @@ atexit.register(_report)
 """
 
 _CLI = _PRELUDE + r"""
-from nestedctl.cli import main
+from nestedctl.__main__ import main  # the console entry point (it starts the figures' worker early)
 sys.argv = ["nestedctl", *sys.argv[1:]]
 main()
+"""
+
+# The floor of drawing the Table II sweep's two figures: a fresh process that imports matplotlib and
+# draws the pickled charts (the sweep's own, recorded by _record_charts), nothing else.
+_DRAW = _PRELUDE + r"""
+import pickle
+from nestedctl.figures import draw
+with open(sys.argv[1], "rb") as f:
+    for chart, path in pickle.load(f):
+        draw(chart, path)
 """
 
 _KERNEL = _PRELUDE + r"""
@@ -185,6 +200,37 @@ def run_process(script: str, kernel: str, args: list[str], env: dict[str, str] |
     return {"process_wall_s": wall, **figures}
 
 
+#: The warm Table II sweep's ways of drawing its figures (nestedctl.figures.ENV), and the floor.
+WARM_MODES = ("worker", "here", "auto", "floor")
+FIG_ENV = "NESTEDCTL_FIGURES"
+
+
+def _draw_floor(tmp: Path, caches: dict[str, str]) -> float:
+    """Wall time of a fresh process that only imports matplotlib and draws the Table II sweep's two charts."""
+    charts = tmp / "charts.pickle"
+    if not charts.exists():
+        charts.write_bytes(_record_charts(tmp))
+    return float(run_process(_DRAW, "c", [str(charts)], caches)["process_wall_s"])
+
+
+def _record_charts(tmp: Path) -> bytes:
+    """The charts the Table II sweep draws, recorded (not drawn) by a sweep in this process."""
+    import pickle
+
+    from nestedctl.experiment import run_sweep
+    from nestedctl.figures import Chart, Plotter
+    from nestedctl.spec import load_spec
+
+    recorded: list[tuple[Chart, Path]] = []
+
+    class Recorder(Plotter):
+        def draw(self, chart: Chart, path: Path) -> None:
+            recorded.append((chart, tmp / f"floor-{path.name}"))
+
+    run_sweep(load_spec(TABLE2), tmp / "t2-recorded", plotter=Recorder())
+    return pickle.dumps(recorded)
+
+
 def python_control_run(run: Any) -> tuple[float, float]:
     """One run with control.input_output_response; returns (F, wall seconds)."""
     import control
@@ -213,6 +259,11 @@ def python_control_run(run: Any) -> tuple[float, float]:
     return figure_of_merit(t, np.asarray(resp.outputs).ravel(), np.asarray(yr).ravel(), run.freq), wall
 
 
+def _spread(walls: list[float]) -> str:
+    """Median (min) of a few wall times."""
+    return f"{float(np.median(walls)):.2f} ({min(walls):.2f}) s"
+
+
 def _m(x: float) -> str:
     return f"{x / 1e6:.1f} M"
 
@@ -222,6 +273,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="1,000-sample Monte Carlo instead of 10,000")
     ap.add_argument("--baseline-runs", type=int, default=24, help="python-control runs (24: the Table II grid)")
     ap.add_argument("--no-reference", action="store_true", help="skip the reference C builds (need a C compiler)")
+    ap.add_argument("--warm-repeats", type=int, default=5, help="warm Table II sweeps of each kind (median)")
     args = ap.parse_args()
     from nestedctl.simulate import simulate
     from nestedctl.spec import build_runs, load_spec
@@ -249,15 +301,30 @@ def main() -> None:
                                         "startup_wall_s": small["process_wall_s"], "run_steps": steps,
                                         "run_steps_per_s": steps / extra, "peak_rss_mb": big["peak_rss_mb"],
                                         "startup_peak_rss_mb": small["peak_rss_mb"]}
-        # 3. cold first run and warm run of the Table II sweep
+        # 3. cold first run and warm runs of the Table II sweep; the warm ones alternating: the figures
+        # by the worker process (forced), drawn in the main process, and as the command chooses by
+        # itself (a worker only while the load average leaves a core free), and the floor of drawing
         for k in kernels:
             caches = {"MPLCONFIGDIR": str(Path(tmp) / f"mpl-{k}"), "NUMBA_CACHE_DIR": str(Path(tmp) / f"numba-{k}")}
             cold = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out", str(Path(tmp) / f"t2-{k}-cold")],
                                caches)
-            warm = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out", str(Path(tmp) / f"t2-{k}-warm")],
-                               caches)
-            figures[f"table2_sweep_{k}"] = {"cold_s": cold["process_wall_s"], "warm_s": warm["process_wall_s"],
-                                            "peak_rss_mb": warm["peak_rss_mb"]}
+            warm: dict[str, list[float]] = {mode: [] for mode in WARM_MODES}
+            peak: dict[str, float] = {}  # of the main process
+            loads = []
+            for i in range(args.warm_repeats if k == "c" else 1):
+                for mode in WARM_MODES if k == "c" else ("auto",):
+                    loads.append(os.getloadavg()[0])
+                    run = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out",
+                                                str(Path(tmp) / f"t2-{k}-{mode}-{i}")], {**caches, FIG_ENV: mode})
+                    warm[mode].append(run["process_wall_s"])
+                    peak[mode] = max(peak.get(mode, 0.0), run["peak_rss_mb"])
+                if k == "c":
+                    warm["floor"].append(_draw_floor(Path(tmp), caches))
+            figures[f"table2_sweep_{k}"] = {"cold_s": cold["process_wall_s"], "warm_s": float(np.median(warm["auto"])),
+                                            "peak_rss_mb": peak.get("here", peak["auto"]),
+                                            "peak_rss_mb_main_process": peak,
+                                            "warm_runs_s": {m: v for m, v in warm.items() if v},
+                                            "load_average_1min": [min(loads), max(loads)]}
     # 4. python-control on the Table II grid against simulate()
     table = build_runs(load_spec(TABLE2))
     simulate(table[:1])
@@ -289,6 +356,7 @@ def main() -> None:
     kc = figures["kernel_c"]
     mc = figures["mc_sweep_c"]
     t2 = figures["table2_sweep_c"]
+    wr = t2["warm_runs_s"]
     ref = kc.get("reference")
     limit = ref["fast"]["run_steps_per_s"] if ref else None
 
@@ -316,9 +384,12 @@ def main() -> None:
          base("mc_sweep_numba", "startup_wall_s", lambda x: f"{x:.2f} s"), "-"),
         ("table2 sweep, cold first run", f"{t2['cold_s']:.2f} s",
          base("table2_sweep_numba", "cold_s", lambda x: f"{x:.2f} s"), "< 5 s"),
-        ("table2 sweep, warm", f"{t2['warm_s']:.2f} s",
+        ("table2 sweep, warm (median)", f"{t2['warm_s']:.2f} s",
          base("table2_sweep_numba", "warm_s", lambda x: f"{x:.2f} s"), "< 1 s"),
-        ("peak RSS, table2 sweep", f"{t2['peak_rss_mb']:.0f} MB",
+        ("  figures by the worker (forced)", _spread(wr["worker"]), "-", "-"),
+        ("  figures in the main process", _spread(wr["here"]), "-", "-"),
+        ("  floor: import matplotlib, draw the 2 PNGs", _spread(wr["floor"]), "-", "-"),
+        ("peak RSS, table2 sweep (figures in-process)", f"{t2['peak_rss_mb']:.0f} MB",
          base("table2_sweep_numba", "peak_rss_mb", lambda x: f"{x:.0f} MB"), "-"),
         ("peak RSS, Monte Carlo 20 via sweep", f"{mc['startup_peak_rss_mb']:.0f} MB",
          base("mc_sweep_numba", "startup_peak_rss_mb", lambda x: f"{x:.0f} MB"), "-"),
@@ -334,6 +405,9 @@ def main() -> None:
         print(f"{name:<46} {new:>14} {old:>26} {target:>9}")
     print(f"(python-control: largest |F difference| {dF:.2g} points over {len(base_runs)} runs, "
           f"rtol {BASELINE_RTOL:g}, atol {BASELINE_ATOL:g})")
+    print(f"(warm table2 sweep: {args.warm_repeats} of each, alternating; 'auto' is the command as a user runs it, "
+          f"a figures' worker only while the 1-min load average is below the cores less 0.5; load average "
+          f"{t2['load_average_1min'][0]:.2f}-{t2['load_average_1min'][1]:.2f} during them)")
     if ref:
         print(f"(reference C: the same batch, alternating with the kernel twice; largest |F difference| from the "
               f"kernel's {max(ref[k]['max_abs_F_difference'] for k in ref):.2g} points; "
