@@ -312,7 +312,7 @@ def main() -> None:
             peak: dict[str, float] = {}  # of the main process
             loads = []
             for i in range(args.warm_repeats if k == "c" else 1):
-                for mode in WARM_MODES if k == "c" else ("auto",):
+                for mode in WARM_MODES[:-1] if k == "c" else ("auto",):  # the floor: not the command
                     loads.append(os.getloadavg()[0])
                     run = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out",
                                                 str(Path(tmp) / f"t2-{k}-{mode}-{i}")], {**caches, FIG_ENV: mode})
