@@ -1,17 +1,17 @@
 """Drawing the PNGs: matplotlib's ``Figure`` on the Agg canvas (no pyplot, no backend machinery),
 here or in a worker process that imports matplotlib beside the sweep's own imports.
 
-Importing matplotlib takes about 0.3 s and drawing a figure a tenth or so; a warm
-``nestedctl sweep configs/table2.yaml`` spends half its time there (the 24 runs take 0.05 s). So
-the command line starts a :class:`Plotter` with a worker (:func:`plotter`) before its slow imports:
-the worker (``python -m nestedctl.figures``) imports matplotlib and draws a warm-up figure into
-memory on the second core meanwhile, then draws each :class:`Chart` record as it is sent, each in
-a process forked for it (the Table II sweep's two figures side by side, while the sweep writes its
-tables), and the sweep waits for it before its results folder is moved into place. Where no worker
-is worth it (matplotlib already imported, one core, no core free) or one cannot start or fails,
-the charts are drawn in this process, and a failure there is the error the user sees. The
-worker runs in its own process group: stopping the Plotter stops the worker and its figures'
-processes at once (an error or an interrupt of the command).
+Importing matplotlib takes 0.45-0.65 s on the 2-core machine and drawing a figure 0.12-0.2 s: a
+warm ``nestedctl sweep configs/table2.yaml`` spent half its time there (the 24 runs take 0.05 s).
+So the console entry point starts the worker (:func:`start_early`, ``python -m nestedctl.figures``)
+for a sweep before its own slow imports, and the sweep's :class:`Plotter` (:func:`plotter`) takes
+it: the worker imports matplotlib on the second core meanwhile, then draws each :class:`Chart`
+record as it is sent, each in a process forked for it (the Table II sweep's two figures side by
+side, while the sweep writes its tables), and the sweep waits for it before its results folder is
+moved into place. Where no worker is worth it (matplotlib already imported, one core, no core
+free) or one cannot start or fails, the charts are drawn in this process, and a failure there is
+the error the user sees. The worker runs in its own process group: stopping the Plotter stops the
+worker and its figures' processes at once (an error or an interrupt of the command).
 
 Only the standard library is imported at the top of this module (the worker's start must not
 wait for numpy or pandas); matplotlib is imported on the first drawing.
@@ -21,10 +21,8 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import io
 import os
 import pickle
-import select
 import signal
 import subprocess
 import sys
@@ -298,14 +296,6 @@ def plotter(quiet: bool = False, worker: bool = True) -> Iterator[Plotter]:
         p.close()
 
 
-def _warm_up_chart() -> Chart:
-    chart = Chart("Reference frequency (Hz)", "Figure of merit F (%)", "warm-up: 0123456789")
-    chart.plot([0.2, 1.0, 2.0], [99.0, 95.5, 90.0], "o-", color="C0", label="standard", lw=1.3, ms=4)
-    chart.plot([0.2, 1.0, 2.0], [98.0, 96.0, 91.0], "x", color="C1", ms=7, mew=1.5)
-    chart.axhline(95.0, color="k", ls=":", lw=1, label="95 % threshold")
-    return chart
-
-
 def _worker_main(argv: Sequence[str]) -> int:
     """The worker: import matplotlib, then draw each pickled ``(chart, path)`` read from stdin, each
     in a process forked for it (the figures side by side, once the sweep's own work is done).
@@ -320,11 +310,12 @@ def _worker_main(argv: Sequence[str]) -> int:
     try:
         if "--quiet" not in argv and font_cache_missing():
             print(FONT_CACHE_NOTE, file=sys.stderr, flush=True)
-        # matplotlib imported, and (unless a chart is already waiting) a figure drawn into memory
-        # (fonts, glyphs, ticks loaded for the processes forked below), while the parent imports and runs
-        from matplotlib.figure import Figure  # noqa: F401
-        if not select.select([sys.stdin.buffer], [], [], 0)[0]:
-            draw(_warm_up_chart(), io.BytesIO())
+        # matplotlib imported while the parent imports and runs (a warm-up figure drawn into memory
+        # as well saved the forked processes below 0.01-0.02 s of their 0.12-0.13 s a figure: less
+        # than it cost whenever the charts came during it)
+        import matplotlib.backends.backend_agg
+        import matplotlib.figure  # noqa: F401
+
         gc.freeze()  # the forked processes' collections then leave the shared pages alone (no copies)
         while True:
             try:
