@@ -413,13 +413,9 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
     if robust is not None:  # the paper's layout of the medians
         med = robust.rename(columns={"F_q50": "F", "P_mm_q50": "P_mm"})
         med["steady"] = df.groupby([*listed, "system", "freq_hz"], sort=False)["steady"].all().to_numpy()
-        table = paper_layout(med, listed)
-    else:
-        table = paper_layout(df, params)
-    comp = comparison(table, paper) if paper is not None and not params else None
-    claims = paper_claims(table) if claims_skipped(spec) is None else []
-    # the figures first: a worker draws them while the tables are written (plotter.pending waits for
-    # them before the folder is moved into place, and stops the worker if anything fails)
+    # the figures first, as soon as the runs are tabled: a worker draws them while the tables are made
+    # and written (plotter.pending waits for them before the folder is moved into place, and stops the
+    # worker if anything fails)
     with staged_dir(out, command="sweep") as tmp, plotter.pending():
         label = {"table2": "Table II", "table3": "Table III"}.get(spec.compare or "", str(spec.compare))
         source, group, held = _plottable(med if robust is not None else df,
@@ -434,6 +430,9 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
             plot_versus_frequency(nested, "P_mm", tmp / "peak_error.png", "Peak tracking error P (mm)",
                                   f"{spec.name}: peak tracking error" + held, paper=paper if not params else None,
                                   group=group, paper_label=label, plotter=plotter)
+        table = paper_layout(med, listed) if robust is not None else paper_layout(df, params)
+        comp = comparison(table, paper) if paper is not None and not params else None
+        claims = paper_claims(table) if claims_skipped(spec) is None else []
         write_csv(df, tmp / "runs.csv")
         write_csv(table, tmp / "table.csv")
         (tmp / "table.md").write_text(table_markdown(table, spec))
