@@ -19,19 +19,10 @@ from pathlib import Path
 import pytest
 
 from nestedctl import parallel
-from tests.conftest import run_cli
+from tests.conftest import LONG_SPEC, live_processes, run_cli
 
-#: One run of 10^9 steps: minutes of work, so that only an interrupt ends it early.
-LONG = """
-name: long
-plant:
-  friction: {model: stribeck}
-reference: {freqs: [0.5]}
-systems: [nested-observer]
-simulation: {duration: 1.0e+6}
-"""
 #: Two runs of 10^9 steps, for two worker processes.
-LONG_TWO = LONG.replace("freqs: [0.5]", "freqs: [0.5, 1.0]")
+LONG_TWO = LONG_SPEC.replace("freqs: [0.5]", "freqs: [0.5, 1.0]")
 QUICK = """
 name: long
 plant:
@@ -54,7 +45,7 @@ def earlier(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A folder holding a complete earlier result (this also leaves the engine compiled in the cache)."""
     root = tmp_path_factory.mktemp("interrupts")
     (root / "quick.yaml").write_text(QUICK)
-    (root / "long.yaml").write_text(LONG)
+    (root / "long.yaml").write_text(LONG_SPEC)
     (root / "long2.yaml").write_text(LONG_TWO)
     code, _, err = run_cli("sweep", str(root / "quick.yaml"), "--out", str(root / "results"), "-q")
     assert code == 0, err
@@ -69,18 +60,6 @@ def _session_alive(pgid: int) -> bool:
     return True
 
 
-def _session_members(pgid: int) -> list[int]:
-    pids = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == pgid and fields[0] != "Z":
-            pids.append(int(stat.parent.name))
-    return pids
-
-
 def _interrupt(root: Path, spec: str, sig: signal.Signals, *extra: str, to_group: bool = False,
                workers: int = 0) -> tuple[int, str]:
     before = _digest(root / "results")
@@ -90,9 +69,9 @@ def _interrupt(root: Path, spec: str, sig: signal.Signals, *extra: str, to_group
     try:
         if workers:  # wait until the workers run (main, resource tracker and the workers)
             deadline = time.monotonic() + 60
-            while len(_session_members(proc.pid)) < workers + 2 and time.monotonic() < deadline:
+            while len(live_processes(2, proc.pid)) < workers + 2 and time.monotonic() < deadline:
                 time.sleep(0.2)
-            assert len(_session_members(proc.pid)) >= workers + 2
+            assert len(live_processes(2, proc.pid)) >= workers + 2
         time.sleep(START_WAIT)
         assert proc.poll() is None, proc.communicate()
         if to_group:
@@ -107,7 +86,7 @@ def _interrupt(root: Path, spec: str, sig: signal.Signals, *extra: str, to_group
     deadline = time.monotonic() + GONE_WITHIN
     while _session_alive(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not _session_alive(proc.pid), f"left behind: {_session_members(proc.pid)}"
+    assert not _session_alive(proc.pid), f"left behind: {live_processes(2, proc.pid)}"
     assert _digest(root / "results") == before
     assert [p.name for p in root.iterdir() if p.name.startswith(".")] == []
     return proc.returncode, err

@@ -16,6 +16,7 @@ import pytest
 
 import nestedctl.figures as figures
 from nestedctl.figures import FONT_CACHE_NOTE, Chart, Plotter, draw, font_cache_missing
+from tests.conftest import LONG_SPEC, live_processes
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -101,25 +102,11 @@ def test_pending_stops_the_worker_on_an_error(tmp_path: Path) -> None:
     assert busy.returncode is not None and plotter.worker is None
 
 
-def _members(field: int, value: int) -> list[int]:
-    """Live (not zombie) processes whose /proc stat field ``field`` (after the name: 2 process group,
-    3 session) is ``value``."""
-    pids = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[field]) == value and fields[0] != "Z":
-            pids.append(int(stat.parent.name))
-    return pids
-
-
 def _wait_gone(field: int, value: int, within: float = 10.0) -> list[int]:
     deadline = time.monotonic() + within  # a killed process of another parent is reaped by init
-    while _members(field, value) and time.monotonic() < deadline:
+    while live_processes(field, value) and time.monotonic() < deadline:
         time.sleep(0.05)
-    return _members(field, value)
+    return live_processes(field, value)
 
 
 needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
@@ -133,9 +120,9 @@ def test_close_stops_the_worker_and_its_figure_processes(tmp_path: Path) -> None
     slow.plot(range(400_000), [float(i % 7) for i in range(400_000)], "o-", ms=1)  # a second or so to draw
     plotter.draw(slow, tmp_path / "slow.png")
     deadline = time.monotonic() + 60
-    while len(_members(2, worker.pid)) < 2 and time.monotonic() < deadline:  # the worker and the figure's process
+    while len(live_processes(2, worker.pid)) < 2 and time.monotonic() < deadline:  # the worker and the figure's process
         time.sleep(0.01)
-    assert len(_members(2, worker.pid)) >= 2
+    assert len(live_processes(2, worker.pid)) >= 2
     plotter.close()
     assert worker.returncode is not None
     assert _wait_gone(2, worker.pid) == []
@@ -258,15 +245,6 @@ plant:
 reference: {freqs: [0.5, 1.0]}
 systems: [standard, nested-observer]
 """
-LONG = """
-name: long
-plant:
-  friction: {model: stribeck}
-reference: {freqs: [0.5]}
-systems: [nested-observer]
-simulation: {duration: 1.0e+6}
-"""
-
 
 def _sweep(spec: Path, out: Path, mode: str, **kwargs: object) -> subprocess.Popen[str]:
     """``nestedctl sweep`` through the console entry point's module (the worker started early)."""
@@ -288,13 +266,13 @@ def test_a_sweep_writes_the_same_figures_by_the_worker_as_here(tmp_path: Path) -
 @needs_proc
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_an_interrupted_sweep_leaves_no_worker(tmp_path: Path, sig: signal.Signals) -> None:
-    (tmp_path / "long.yaml").write_text(LONG)
+    (tmp_path / "long.yaml").write_text(LONG_SPEC)
     proc = _sweep(tmp_path / "long.yaml", tmp_path / "out", "worker", start_new_session=True)
     try:
         deadline = time.monotonic() + 60  # the sweep and its figures' worker (its own process group)
-        while len(_members(3, proc.pid)) < 2 and time.monotonic() < deadline:
+        while len(live_processes(3, proc.pid)) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert len(_members(3, proc.pid)) >= 2
+        assert len(live_processes(3, proc.pid)) >= 2
         time.sleep(3.0)  # into the long run
         assert proc.poll() is None
         proc.send_signal(sig)
