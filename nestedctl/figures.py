@@ -22,14 +22,13 @@ from __future__ import annotations
 import contextlib
 import gc
 import os
-import pickle
 import signal
 import subprocess
 import sys
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 #: Resolution of every PNG (dots per inch).
 DPI = 110
@@ -54,7 +53,7 @@ def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kwargs: A
     return fig, fig.subplots(*args, **kwargs)
 
 
-def save_figure(fig: Any, path: Path | BinaryIO, rect: tuple[float, float, float, float] | None = None) -> None:
+def save_figure(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = None) -> None:
     """Lay ``fig`` out tightly and write it as a PNG (:data:`DPI`).
 
     ``tight_layout`` leaves a placeholder layout engine on the figure, which makes ``savefig`` draw
@@ -65,7 +64,7 @@ def save_figure(fig: Any, path: Path | BinaryIO, rect: tuple[float, float, float
     else:
         fig.tight_layout(rect=rect)
     fig.set_layout_engine(None)
-    fig.savefig(path, dpi=DPI, format="png")
+    fig.savefig(path, dpi=DPI)
 
 
 #: The Axes methods a :class:`Chart` draws.
@@ -96,8 +95,8 @@ class Chart:
         self.artists.append(("axvline", (float(x),), kwargs))
 
 
-def draw(chart: Chart, path: Path | BinaryIO) -> None:
-    """Draw ``chart`` into the PNG file ``path`` (or a binary file object)."""
+def draw(chart: Chart, path: Path) -> None:
+    """Draw ``chart`` into the PNG file ``path``."""
     for method, _, _ in chart.artists:
         if method not in _METHODS:
             raise ValueError(f"a chart draws {', '.join(_METHODS)}, not {method!r}")
@@ -155,6 +154,8 @@ class Plotter:
             self._note()
             draw(chart, path)
             return
+        import pickle  # here: the other commands start without it
+
         item = (chart, Path(os.path.abspath(path)))
         self.sent.append(item)
         if not self.failed:
@@ -278,16 +279,13 @@ def stop_early() -> None:
 
 
 @contextlib.contextmanager
-def plotter(quiet: bool = False, worker: bool = True) -> Iterator[Plotter]:
+def plotter(quiet: bool = False) -> Iterator[Plotter]:
     """A :class:`Plotter` with a worker process (the one :func:`start_early` started, else one
-    started now) if ``worker`` and it is worth one; the worker is stopped on exit (and on any error
-    or interrupt, at once)."""
+    started now if it is worth one); the worker is stopped on exit (and on any error or interrupt,
+    at once)."""
     global _early
     proc, _early = _early, None
-    if proc is not None and not worker:
-        _stop(proc)
-        proc = None
-    if proc is None and worker and _worth_a_worker():
+    if proc is None and _worth_a_worker():
         proc = _start(quiet)
     p = Plotter(proc, quiet)
     try:
@@ -298,11 +296,13 @@ def plotter(quiet: bool = False, worker: bool = True) -> Iterator[Plotter]:
 
 def _worker_main(argv: Sequence[str]) -> int:
     """The worker: import matplotlib, then draw each pickled ``(chart, path)`` read from stdin, each
-    in a process forked for it (the figures side by side, once the sweep's own work is done).
+    in a process forked for it (the figures side by side, while the sweep makes and writes its tables).
 
     Exit 0 when every file is written; 1 (silently) on any failure: the parent then draws them
     itself. Ctrl-C is the parent's to handle: it stops the worker's process group.
     """
+    import pickle
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOPS)  # a mask held by start_early is inherited
     forked: list[int] = []
