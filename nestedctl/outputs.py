@@ -43,7 +43,7 @@ import pandas as pd
 
 from nestedctl import _signals
 from nestedctl.errors import OutputError
-from nestedctl.figures import Chart, Plotter, save_figure, subplots
+from nestedctl.figures import Chart, Plotter, draw, save_figure, subplots
 
 if TYPE_CHECKING:
     from nestedctl.simulate import RunResult, Series
@@ -500,18 +500,6 @@ def _pyplot() -> Any:
     return _Agg
 
 
-def _finish(fig: Any, ax: Any, xlabel: str, ylabel: str, title: str, path: Path, legend: bool = True) -> None:
-    """Label, grid, legend, save and close a one-axes figure."""
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, lw=0.3)
-    if legend:
-        ax.legend(fontsize=8)
-    save_figure(fig, path)
-    _pyplot().close(fig)
-
-
 def plot_timeseries(result: RunResult, path: Path, title: str) -> None:
     """The layout of the paper's Figs. 4, 5 and 8: plant input; yr (dashed) vs y (solid); error."""
     plt = _pyplot()
@@ -631,13 +619,12 @@ def plot_robustness(runs: pd.DataFrame, path: Path, title: str) -> None:
 
 def plot_friction(curves: Sequence[tuple[str, np.ndarray, np.ndarray]], path: Path, title: str) -> None:
     """Force against velocity, like the paper's Fig. 3."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    for label, v, f in curves:
-        ax.plot(v, f, lw=1.5, label=label)
-    ax.axhline(0, color="k", lw=0.5)
-    ax.axvline(0, color="k", lw=0.5)
-    _finish(fig, ax, "Velocity (m/s)", "Force (N)", title, path, legend=len(curves) > 1)
+    chart = Chart("Velocity (m/s)", "Force (N)", title, size=(6.5, 4.5), legend=len(curves) > 1)
+    for i, (label, v, f) in enumerate(curves):
+        chart.plot(v, f, "-", color=f"C{i % 10}", lw=1.5, label=label)
+    chart.axhline(0, color="k", lw=0.5)
+    chart.axvline(0, color="k", lw=0.5)
+    draw(chart, path)
 
 
 def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
