@@ -200,8 +200,8 @@ def run_process(script: str, kernel: str, args: list[str], env: dict[str, str] |
     return {"process_wall_s": wall, **figures}
 
 
-#: The warm Table II sweep's ways of drawing its figures (nestedctl.figures.ENV), and the floor.
-WARM_MODES = ("worker", "here", "auto", "floor")
+#: The warm Table II sweep's ways of drawing its figures (nestedctl.figures.ENV); beside them, the floor.
+WARM_MODES = ("worker", "here", "auto")
 FIG_ENV = "NESTEDCTL_FIGURES"
 
 
@@ -308,11 +308,11 @@ def main() -> None:
             caches = {"MPLCONFIGDIR": str(Path(tmp) / f"mpl-{k}"), "NUMBA_CACHE_DIR": str(Path(tmp) / f"numba-{k}")}
             cold = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out", str(Path(tmp) / f"t2-{k}-cold")],
                                caches)
-            warm: dict[str, list[float]] = {mode: [] for mode in WARM_MODES}
+            warm: dict[str, list[float]] = {mode: [] for mode in (*WARM_MODES, "floor")}
             peak: dict[str, float] = {}  # of the main process
             loads = []
             for i in range(args.warm_repeats if k == "c" else 1):
-                for mode in WARM_MODES[:-1] if k == "c" else ("auto",):  # the floor: not the command
+                for mode in WARM_MODES if k == "c" else ("auto",):
                     loads.append(os.getloadavg()[0])
                     run = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out",
                                                 str(Path(tmp) / f"t2-{k}-{mode}-{i}")], {**caches, FIG_ENV: mode})
