@@ -19,12 +19,12 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib import metadata, resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from nestedctl import __version__, studies
+from nestedctl._lazy import LazyModule
 from nestedctl.errors import ConfigError
 from nestedctl.figures import Plotter
 from nestedctl.loops import ARCHITECTURES, NESTED
@@ -42,6 +42,13 @@ from nestedctl.outputs import (
 from nestedctl.simulate import Run, RunResult
 from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, iter_runs, read_text, show
 
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from nestedctl.outputs import Columns
+else:  # imported on first use: a Table II sweep sends its figures before (nestedctl._lazy)
+    pd = LazyModule("pandas")
+
 #: The paper's threshold for "well described by its reference model" (Sec. III).
 THRESHOLD = 95.0
 #: Printed precision of runs.csv / table.csv (decimals): F in %, P in mm, u in V.
@@ -57,8 +64,8 @@ def _col(system: str) -> str:
 
 def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
     """One row per run: the varied parameters, system, frequency, F, P (mm), steady flag, peak input."""
-    names = tuple(k for k, _ in results[0].run.label) if results else ()
-    if not results or any(tuple(k for k, _ in res.run.label) != names for res in results):
+    cols = results_columns(results)
+    if cols is None:
         # runs with different parameters: one row each, the columns the union (missing values NaN)
         rows = []
         for res in results:
@@ -68,7 +75,15 @@ def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
                         "u_peak_V": res.u_peak})
             rows.append(row)
         return pd.DataFrame(rows).round(DECIMALS)
-    # every run with the same parameters (a spec's runs): the table column by column
+    return pd.DataFrame(cols).round(DECIMALS)
+
+
+def results_columns(results: Sequence[RunResult]) -> dict[str, Any] | None:
+    """The columns of :func:`results_frame` (before its rounding to :data:`DECIMALS`), without pandas,
+    when every run has the same parameters (a spec's runs); None otherwise."""
+    names = tuple(k for k, _ in results[0].run.label) if results else ()
+    if not results or any(tuple(k for k, _ in res.run.label) != names for res in results):
+        return None
     cols: dict[str, Any] = {k: [_plain(res.run.label[j][1]) for res in results] for j, k in enumerate(names)}
     F = np.array([res.F for res in results], dtype=float)
     F_prev = np.array([res.F_prev for res in results], dtype=float)
@@ -79,7 +94,12 @@ def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
     if any(res.status != "ok" for res in results):  # runs recorded as unstable (simulation.on_unstable: skip)
         cols["status"] = [res.status for res in results]
         cols["steady"] = cols["steady"] | np.isnan(F)
-    return pd.DataFrame(cols).round(DECIMALS)
+    return cols
+
+
+def rounded(cols: dict[str, Any]) -> dict[str, Any]:
+    """``cols`` with the numbers of :data:`DECIMALS` rounded as :func:`results_frame` rounds them."""
+    return {k: np.round(np.asarray(v, dtype=float), DECIMALS[k]) if k in DECIMALS else v for k, v in cols.items()}
 
 
 def _plain(v: Any) -> Any:
@@ -134,6 +154,16 @@ def load_paper_table(name: str, base: Path | None = None) -> pd.DataFrame:
                               + ("must be a frequency > 0 Hz" if col == "freq_hz" else "is not a number"))
         df[col] = num.astype(float)
     return df
+
+
+def paper_columns(name: str) -> dict[str, list[float]]:
+    """A published table shipped with the package (``table2`` / ``table3``) as columns of numbers, read
+    without pandas (a sweep sends its figures before importing it); the numbers of :func:`load_paper_table`."""
+    import csv
+
+    with resources.files("nestedctl.data").joinpath(PAPER_TABLES[name]).open() as fh:
+        head, *body = list(csv.reader(fh))
+    return {c: [float(row[j]) if row[j] else math.nan for row in body] for j, c in enumerate(head)}
 
 
 def comparison(ours: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
@@ -384,7 +414,6 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         raise ConfigError(f"--timeseries: the spec has {spec.n_runs:,} runs, which would write {2 * spec.n_runs:,} "
                           f"files (at most {MAX_TIMESERIES_RUNS} runs); use 'nestedctl simulate --system --freq' "
                           "for the runs you want to see")
-    paper = load_paper_table(spec.compare, spec.path.parent if spec.path else None) if spec.compare else None
     if scheduler is None and jobs is None:
         scheduler = spec.executor.get("dask")
     jobs = jobs if jobs is not None else int(spec.executor.get("jobs", 1))
@@ -392,12 +421,25 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
               for k, v in spec.values.items()) or spec.design_period is not None
     params = spec.varied
     listed = spec.swept
+    # one point (Table II, say), one block of runs: the figures are made from the results' columns and
+    # sent to the worker before pandas is imported (0.2 s), which then overlaps their drawing
+    early = (not timeseries and not rig and not spec.samples and not params and 1 <= spec.n_runs <= STREAM_BLOCK
+             and (spec.compare is None or spec.compare in PAPER_TABLES))
+    paper = (load_paper_table(spec.compare, spec.path.parent if spec.path else None)
+             if spec.compare and not early else None)
     modes: pd.DataFrame | None = None
-    if not timeseries:
+    cols: dict[str, Any] | None = None
+    if early:
+        results: list[RunResult] = []
+        got = execute(build_runs(spec), jobs, scheduler, progress=progress)
+        cols, n_runs = results_columns(got), len(got)
+        if cols is None:  # (a spec's runs share their parameters)
+            df = results_frame(got)
+    elif not timeseries:
         # metrics only (here, in local processes or on Dask): the runs built and simulated a block at a
         # time, each block's Run and RunResult objects dropped once its rows (and, on the rig, its
         # continuous twins and loop modes) are made: memory holds the tables only
-        results: list[RunResult] = []
+        results = []
         df, n_runs, modes = _streamed_frame(spec, progress, jobs, scheduler, params if rig else None,
                                             with_modes=not spec.samples)
     else:
@@ -409,7 +451,7 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
             df = _with_twins(df, runs, jobs, scheduler)
         if any(r.hardware.belt is not None for r in runs) and not spec.samples:
             modes = studies.belt_modes(runs, df, params)
-    robust = robustness_frame(df, listed) if spec.samples else None
+    robust = robustness_frame(df, listed) if spec.samples and not early else None
     if robust is not None:  # the paper's layout of the medians
         med = robust.rename(columns={"F_q50": "F", "P_mm_q50": "P_mm"})
         med["steady"] = df.groupby([*listed, "system", "freq_hz"], sort=False)["steady"].all().to_numpy()
@@ -418,18 +460,28 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
     # worker if anything fails)
     with staged_dir(out, command="sweep") as tmp, plotter.pending():
         label = {"table2": "Table II", "table3": "Table III"}.get(spec.compare or "", str(spec.compare))
-        source, group, held = _plottable(med if robust is not None else df,
-                                         ["system", *(listed if robust is not None else params)])
+        source: Columns
+        chart_paper: Columns | None
+        if cols is not None:  # the columns as runs.csv rounds them; the paper's table read without pandas
+            source, group, held = rounded(cols), ["system"], ""
+            chart_paper = paper_columns(spec.compare) if spec.compare else None
+        else:
+            source, group, held = _plottable(med if robust is not None else df,
+                                             ["system", *(listed if robust is not None else params)])
+            chart_paper = paper if not params else None
         plot_versus_frequency(source, "F", tmp / "merit.png", "Figure of merit F (%)",
                               f"{spec.name}: figure of merit" + (" (median over the samples)" if spec.samples
                                                                  else "") + held,
-                              threshold=THRESHOLD, paper=paper if not params else None, group=group,
-                              paper_label=label, plotter=plotter)
-        nested = source[source["system"] != "standard"]
-        if not nested.empty:
+                              threshold=THRESHOLD, paper=chart_paper, group=group, paper_label=label,
+                              plotter=plotter)
+        nested = _select(source, np.asarray(source["system"]) != "standard")
+        if len(nested["system"]):
             plot_versus_frequency(nested, "P_mm", tmp / "peak_error.png", "Peak tracking error P (mm)",
-                                  f"{spec.name}: peak tracking error" + held, paper=paper if not params else None,
-                                  group=group, paper_label=label, plotter=plotter)
+                                  f"{spec.name}: peak tracking error" + held, paper=chart_paper, group=group,
+                                  paper_label=label, plotter=plotter)
+        if cols is not None:  # pandas from here on, while the worker draws
+            df = pd.DataFrame(cols).round(DECIMALS)
+            paper = load_paper_table(spec.compare) if spec.compare else None
         table = paper_layout(med, listed) if robust is not None else paper_layout(df, params)
         comp = comparison(table, paper) if paper is not None and not params else None
         claims = paper_claims(table) if claims_skipped(spec) is None else []
@@ -570,6 +622,15 @@ def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None, jo
 
 #: The most lines a plot against frequency shows (one colour each, never recycled).
 MAX_LINES = 10
+
+
+def _select(table: Columns, mask: Any) -> Columns:
+    """The rows of ``table`` (a DataFrame, or columns as :func:`results_columns` makes them) where ``mask``."""
+    if not isinstance(table, dict):
+        selected: pd.DataFrame = table[mask]
+        return selected
+    idx = np.flatnonzero(mask)
+    return {k: v[idx] if isinstance(v, np.ndarray) else [v[i] for i in idx] for k, v in table.items()}
 
 
 def _plottable(df: pd.DataFrame, group: list[str]) -> tuple[pd.DataFrame, list[str], str]:

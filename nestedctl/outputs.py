@@ -28,25 +28,37 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import math
 import os
 import re
 import shutil
 import sys
 import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import pandas as pd
+from numpy.typing import NDArray
 
 from nestedctl import _signals
+from nestedctl._lazy import LazyModule
 from nestedctl.errors import OutputError
 from nestedctl.figures import Chart, Plotter, draw, save_figure, subplots
 
 if TYPE_CHECKING:
+    from typing import TypeAlias
+
+    import pandas as pd
+
     from nestedctl.simulate import RunResult, Series
+
+    #: A table as columns: a DataFrame, or a mapping of each column's name to its values (equal lengths),
+    #: such as a sweep's results before pandas is imported (nestedctl.experiment.results_columns).
+    Columns: TypeAlias = pd.DataFrame | Mapping[str, Any]
+else:  # imported on first use: a Table II sweep sends its figures before (nestedctl._lazy)
+    pd = LazyModule("pandas")
 
 try:
     import fcntl
@@ -555,17 +567,43 @@ def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np
     plt.close(fig)
 
 
-def chart_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: str, threshold: float | None = None,
-                           paper: pd.DataFrame | None = None, group: Sequence[str] = ("system",),
+def _missing(v: Any) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
+
+
+def groups(table: Columns, by: Sequence[str]) -> list[tuple[tuple[Any, ...], NDArray[np.int64]]]:
+    """The rows (their positions) of each distinct combination of the ``by`` columns, in the order the
+    combinations first appear, rows in order: ``DataFrame.groupby(by, sort=False)``, without pandas
+    (a row with a missing key is left out, as groupby's ``dropna`` does)."""
+    rows: dict[tuple[Any, ...], list[int]] = {}
+    for i, key in enumerate(zip(*(list(table[c]) for c in by), strict=True)):
+        if not any(_missing(k) for k in key):
+            rows.setdefault(key, []).append(i)
+    return [(key, np.array(idx, dtype=np.int64)) for key, idx in rows.items()]
+
+
+def sorted_rows(values: Any) -> NDArray[np.int64]:
+    """The order ``sort_values`` puts ``values`` in (numpy's quicksort, missing values last)."""
+    v = np.asarray(values, dtype=float)
+    nan = np.isnan(v)
+    idx = np.arange(len(v))
+    return np.concatenate([idx[~nan][v[~nan].argsort(kind="quicksort")], idx[nan]])
+
+
+def chart_versus_frequency(df: Columns, value: str, ylabel: str, title: str, threshold: float | None = None,
+                           paper: Columns | None = None, group: Sequence[str] = ("system",),
                            paper_label: str = "Table II") -> Chart:
-    """``value`` against frequency, one line per group; optionally the paper's points and a threshold."""
+    """``value`` against frequency, one line per group (in the order they appear, each sorted by frequency);
+    optionally the paper's points and a threshold. ``df`` and ``paper`` are tables as columns."""
     chart = Chart("Reference frequency (Hz)", ylabel, title, size=(7, 4.5))
-    for i, (key, sub) in enumerate(df.groupby(list(group), sort=False)):
-        name = ", ".join(str(k) for k in (key if isinstance(key, tuple) else (key,)))
-        sub = sub.sort_values("freq_hz")
-        chart.plot(sub["freq_hz"], sub[value], "o-", color=f"C{i % 10}", label=name, lw=1.3, ms=4)
+    freq = np.asarray(df["freq_hz"], dtype=float)
+    values = np.asarray(df[value], dtype=float)
+    for i, (key, rows) in enumerate(groups(df, list(group))):
+        name = ", ".join(str(k) for k in key)
+        rows = rows[sorted_rows(freq[rows])]
+        chart.plot(freq[rows], values[rows], "o-", color=f"C{i % 10}", label=name, lw=1.3, ms=4)
         if paper is not None and len(group) == 1:
-            sysname = key[0] if isinstance(key, tuple) else key
+            sysname = key[0]
             col = f"{value.split('_')[0]}_{str(sysname).replace('-', '_')}"
             if value == "P_mm":
                 col = f"P_{str(sysname).replace('-', '_')}_mm"
@@ -578,8 +616,8 @@ def chart_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: str
     return chart
 
 
-def plot_versus_frequency(df: pd.DataFrame, value: str, path: Path, ylabel: str, title: str,
-                          threshold: float | None = None, paper: pd.DataFrame | None = None,
+def plot_versus_frequency(df: Columns, value: str, path: Path, ylabel: str, title: str,
+                          threshold: float | None = None, paper: Columns | None = None,
                           group: Sequence[str] = ("system",), paper_label: str = "Table II",
                           plotter: Plotter | None = None) -> None:
     """Draw :func:`chart_versus_frequency` into ``path`` (by ``plotter``, else here and now)."""

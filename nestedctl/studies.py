@@ -16,15 +16,20 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from nestedctl import blocks
+from nestedctl._lazy import LazyModule
 from nestedctl.figures import save_figure, subplots
 from nestedctl.friction import viscous_slope
 from nestedctl.simulate import Run, RunResult
+
+if TYPE_CHECKING:
+    import pandas as pd
+else:  # imported on first use: a Table II sweep sends its figures before (nestedctl._lazy)
+    pd = LazyModule("pandas")
 
 PERIOD = "controller.sample_period"
 #: Losses of F (points) whose sample period the sampling table reports.
