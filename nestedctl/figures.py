@@ -294,6 +294,16 @@ def plotter(quiet: bool = False) -> Iterator[Plotter]:
         p.close()
 
 
+def _skip_property_docs() -> None:
+    """In the worker only: matplotlib's import writes a table of each Artist class's properties into the
+    docstrings (``matplotlib.artist.kwdoc``, some 120 calls, 0.09 s of its 0.45 s); nobody reads them
+    there, so they are left empty. Docstrings only: the PNGs are the same (tests/test_figures.py)."""
+    import matplotlib.artist
+
+    if callable(getattr(matplotlib.artist, "kwdoc", None)):
+        matplotlib.artist.kwdoc = lambda artist: ""
+
+
 def _worker_main(argv: Sequence[str]) -> int:
     """The worker: import matplotlib, then draw each pickled ``(chart, path)`` read from stdin, each
     in a process forked for it (the figures side by side, while the sweep makes and writes its tables).
@@ -313,6 +323,7 @@ def _worker_main(argv: Sequence[str]) -> int:
         # matplotlib imported while the parent imports and runs (a warm-up figure drawn into memory
         # as well saved the forked processes below 0.01-0.02 s of their 0.12-0.13 s a figure: less
         # than it cost whenever the charts came during it)
+        _skip_property_docs()
         import matplotlib.backends.backend_agg
         import matplotlib.figure  # noqa: F401
 

@@ -9,6 +9,7 @@ import pickle
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -287,3 +288,26 @@ def test_an_interrupted_sweep_leaves_no_worker(tmp_path: Path, sig: signal.Signa
     assert err == f"error: interrupted ({sig.name}); nothing was written to {tmp_path / 'out'}\n"
     assert _wait_gone(3, proc.pid) == []  # the session: the worker too
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.yaml"]
+
+
+def test_the_worker_skips_the_property_tables_and_draws_the_same_png(tmp_path: Path) -> None:
+    script = textwrap.dedent("""
+        import sys
+        from pathlib import Path
+        from nestedctl import figures
+        if sys.argv[1] == "skip":
+            figures._skip_property_docs()
+        from matplotlib.lines import Line2D
+        chart = figures.Chart("x", "y", "t")
+        chart.plot([0.0, 1.0, 2.0], [1.0, 3.0, 2.0], "o-", color="C0", label="a")
+        chart.axhline(2.0, color="k", ls=":", label="b")
+        figures.draw(chart, Path(sys.argv[2]))
+        print("Properties:" in (Line2D.set.__doc__ or ""))
+    """)
+    shown = {}
+    for how in ("skip", "full"):
+        done = subprocess.run([sys.executable, "-c", script, how, str(tmp_path / f"{how}.png")], capture_output=True,
+                              text=True, cwd=ROOT, check=True)
+        shown[how] = done.stdout.strip()
+    assert shown == {"skip": "False", "full": "True"}
+    assert (tmp_path / "skip.png").read_bytes() == (tmp_path / "full.png").read_bytes()
