@@ -6,6 +6,8 @@ any moment gives one line and exit code 130 instead of a traceback (see nestedct
 
 from __future__ import annotations
 
+import atexit
+import os
 import sys
 
 from nestedctl import _signals
@@ -16,7 +18,8 @@ def main() -> None:
 
     For ``nestedctl sweep``, the figures' worker process is started here, before Typer and the
     rest are imported (it imports matplotlib on the second core meanwhile: nestedctl.figures);
-    a worker the command did not take is stopped when the command ends, or on an interrupt."""
+    a worker the command did not take is stopped when the command ends, or on an interrupt.
+    The process then ends by :func:`leave`, not by the interpreter's tear-down."""
     _signals.install()
     from nestedctl import figures  # the standard library only, after the handlers
 
@@ -26,8 +29,37 @@ def main() -> None:
         from nestedctl.cli import main as cli_main
 
         cli_main()
+        code: str | int | None = 0
+    except SystemExit as done:  # how the command line ends (Click's standalone mode)
+        code = done.code
     finally:
         figures.stop_early()
+    leave(code)
+
+
+def leave(code: str | int | None) -> None:
+    """End the process as ``sys.exit(code)`` would, without tearing the interpreter down.
+
+    The command has finished by now: its files are written and closed, its output folder moved
+    into place, its worker processes stopped. What the interpreter's shutdown would still do is
+    run the ``atexit`` functions (run here), flush the standard streams (here) and then free
+    every module and object one by one: 0.1-0.2 s with numpy, pandas, pydantic and Typer loaded,
+    which every command waited for. Without ``atexit``'s runner (not CPython), it exits the
+    usual way.
+    """
+    run_exit_functions = getattr(atexit, "_run_exitfuncs", None)
+    if run_exit_functions is None:  # pragma: no cover
+        sys.exit(code)
+    if code is not None and not isinstance(code, int):  # a message: printed, status 1 (as Python does)
+        print(code, file=sys.stderr)
+        code = 1
+    run_exit_functions()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (nestedctl ... | head): Python's 120
+            code = code or 120
+    os._exit(code or 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
