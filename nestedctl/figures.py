@@ -8,8 +8,8 @@ for a sweep before its own slow imports, and the sweep's :class:`Plotter` (:func
 it: the worker imports matplotlib on the second core meanwhile, then draws each :class:`Chart`
 record as it is sent, each in a process forked for it (the Table II sweep's two figures side by
 side, while the sweep writes its tables), and the sweep waits for it before its results folder is
-moved into place. Where no worker is worth it (matplotlib already imported, one core, no core
-free) or one cannot start or fails, the charts are drawn in this process, and a failure there is
+moved into place. Where no worker is worth it (matplotlib already imported, one core) or one
+cannot start or fails, the charts are drawn in this process, and a failure there is
 the error the user sees. The worker runs in its own process group: stopping the Plotter stops the
 worker and its figures' processes at once (an error or an interrupt of the command).
 
@@ -34,11 +34,9 @@ from typing import Any
 DPI = 110
 #: At most this long for the worker to finish its figures once it has them (seconds); then here.
 WORKER_TIMEOUT = 120.0
-#: A worker is started only while the load average (1 min) is below the cores minus this: it
-#: gains only where a core is free, and on a busy machine it costs a little more than drawing here.
-FREE_CORE = 0.5
 #: ``NESTEDCTL_FIGURES=here`` draws every figure in the command's own process (no worker);
-#: ``worker`` starts one whatever the load average (benchmarks); unset or ``auto``: as above.
+#: ``worker`` starts one even on one core (benchmarks); unset or ``auto``: a worker where
+#: :func:`_worth_a_worker`.
 ENV = "NESTEDCTL_FIGURES"
 
 
@@ -223,7 +221,13 @@ def _stop(worker: subprocess.Popen[bytes]) -> None:
 
 
 def _worth_a_worker() -> bool:
-    """A worker gains only where matplotlib is not imported yet and a second core is free."""
+    """A worker gains where matplotlib is not imported yet and the process may use two cores.
+
+    However busy the machine: with one and with two other processes spinning on the two cores,
+    a warm Table II sweep took 1.43 and 1.73 s (median of 6-8) with the worker against 1.59 and
+    2.35 s with its figures drawn here (the worker's and the sweep's imports get their shares of
+    both cores side by side). An earlier version started none at a load average of 1.5 or more.
+    """
     choice = os.environ.get(ENV, "auto")
     if choice == "here" or "matplotlib.figure" in sys.modules or not sys.executable:
         return False
@@ -233,11 +237,7 @@ def _worth_a_worker() -> bool:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         cores = os.cpu_count() or 1
-    try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):
-        load = 0.0
-    return cores >= 2 and load < cores - FREE_CORE
+    return cores >= 2
 
 
 def _start(quiet: bool) -> subprocess.Popen[bytes] | None:

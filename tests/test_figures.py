@@ -162,15 +162,15 @@ def test_a_chart_draws_only_lines(tmp_path: Path) -> None:
     assert not (tmp_path / "a.png").exists()
 
 
-@pytest.mark.parametrize(("cores", "load", "env", "worth"),
-                         [(2, 0.3, None, True), (2, 1.8, None, False), (1, 0.0, None, False), (4, 2.9, None, True),
-                          (2, 1.8, "worker", True), (2, 0.3, "here", False), (2, 0.3, "auto", True)],
-                         ids=["idle", "busy", "one-core", "four", "forced", "here", "auto"])
-def test_a_worker_only_where_a_core_is_free(monkeypatch: pytest.MonkeyPatch, cores: int, load: float,
-                                            env: str | None, worth: bool) -> None:
+@pytest.mark.parametrize(("cores", "env", "worth"),
+                         [(2, None, True), (1, None, False), (4, None, True), (1, "worker", True), (2, "here", False),
+                          (2, "auto", True)],
+                         ids=["two", "one-core", "four", "forced", "here", "auto"])
+def test_a_worker_where_two_cores_are_there(monkeypatch: pytest.MonkeyPatch, cores: int, env: str | None,
+                                            worth: bool) -> None:
     monkeypatch.delitem(sys.modules, "matplotlib.figure", raising=False)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cores)))
-    monkeypatch.setattr(os, "getloadavg", lambda: (load, load, load))
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.9, 1.9, 1.9))  # a busy machine: a worker all the same
     if env is None:
         monkeypatch.delenv(figures.ENV, raising=False)
     else:
