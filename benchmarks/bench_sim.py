@@ -24,11 +24,10 @@ side within one run, not across machines.
 - **Start-up:** a cold first run (fresh process, empty matplotlib and numba caches) and warm
   runs of ``nestedctl sweep configs/table2.yaml`` through the console entry point; the baseline
   is the numba kernel, cold (compiling) and warm (from its cache). The warm figure is the median
-  of ``--warm-repeats`` runs of the command as a user runs it, alternating with the same sweep
-  with its figures forced onto the worker process (``NESTEDCTL_FIGURES=worker``: the command
-  itself starts one only while the load average leaves a core free) and forced into the main
-  process (``here``: how the figures were drawn before), and with the floor of drawing them: a
-  fresh process that imports matplotlib and draws the sweep's two charts, nothing else.
+  of ``--warm-repeats`` runs of the command as a user runs it (its figures by a worker process on
+  two cores or more), alternating with the same sweep with its figures forced into the main
+  process (``NESTEDCTL_FIGURES=here``: how they were drawn before), and with the floor of drawing them: the
+  figures' worker given the sweep's two charts at once, with nothing else to do.
 - **Peak RSS:** of each process on its own, read from ``VmHWM`` in ``/proc/self/status`` at
   exit (a new address space per exec; ``ru_maxrss`` would be inherited from the parent).
 - **python-control:** the Table II grid with ``control.input_output_response`` (scipy's RK45
@@ -92,16 +91,6 @@ _CLI = _PRELUDE + r"""
 from nestedctl.__main__ import main  # the console entry point (it starts the figures' worker early)
 sys.argv = ["nestedctl", *sys.argv[1:]]
 main()
-"""
-
-# The floor of drawing the Table II sweep's two figures: a fresh process that imports matplotlib and
-# draws the pickled charts (the sweep's own, recorded by _record_charts), nothing else.
-_DRAW = _PRELUDE + r"""
-import pickle
-from nestedctl.figures import draw
-with open(sys.argv[1], "rb") as f:
-    for chart, path in pickle.load(f):
-        draw(chart, path)
 """
 
 _KERNEL = _PRELUDE + r"""
@@ -200,17 +189,24 @@ def run_process(script: str, kernel: str, args: list[str], env: dict[str, str] |
     return {"process_wall_s": wall, **figures}
 
 
-#: The warm Table II sweep's ways of drawing its figures (nestedctl.figures.ENV); beside them, the floor.
-WARM_MODES = ("worker", "here", "auto")
+#: The warm Table II sweep's ways of drawing its figures (nestedctl.figures.ENV): as the command chooses,
+#: and in the main process; beside them, the floor.
+WARM_MODES = ("auto", "here")
 FIG_ENV = "NESTEDCTL_FIGURES"
 
 
 def _draw_floor(tmp: Path, caches: dict[str, str]) -> float:
-    """Wall time of a fresh process that only imports matplotlib and draws the Table II sweep's two charts."""
+    """The floor of drawing the Table II sweep's two figures: the wall time of the figures' worker
+    (``python -m nestedctl.figures``) given the sweep's two charts at once, with nothing else to do
+    (it starts, imports matplotlib, draws them in two processes side by side and exits)."""
     charts = tmp / "charts.pickle"
     if not charts.exists():
         charts.write_bytes(_record_charts(tmp))
-    return float(run_process(_DRAW, "c", [str(charts)], caches)["process_wall_s"])
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", **caches}
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "nestedctl.figures", "--quiet"], input=charts.read_bytes(), env=env,
+                   check=True, cwd=ROOT)
+    return time.perf_counter() - start
 
 
 def _record_charts(tmp: Path) -> bytes:
@@ -228,7 +224,7 @@ def _record_charts(tmp: Path) -> bytes:
             recorded.append((chart, tmp / f"floor-{path.name}"))
 
     run_sweep(load_spec(TABLE2), tmp / "t2-recorded", plotter=Recorder())
-    return pickle.dumps(recorded)
+    return b"".join(pickle.dumps(item) for item in recorded)  # the stream the worker reads
 
 
 def python_control_run(run: Any) -> tuple[float, float]:
@@ -260,8 +256,8 @@ def python_control_run(run: Any) -> tuple[float, float]:
 
 
 def _spread(walls: list[float]) -> str:
-    """Median (min) of a few wall times."""
-    return f"{float(np.median(walls)):.2f} ({min(walls):.2f}) s"
+    """Median (min-max) of a few wall times."""
+    return f"{float(np.median(walls)):.2f} ({min(walls):.2f}-{max(walls):.2f}) s"
 
 
 def _m(x: float) -> str:
@@ -273,7 +269,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="1,000-sample Monte Carlo instead of 10,000")
     ap.add_argument("--baseline-runs", type=int, default=24, help="python-control runs (24: the Table II grid)")
     ap.add_argument("--no-reference", action="store_true", help="skip the reference C builds (need a C compiler)")
-    ap.add_argument("--warm-repeats", type=int, default=5, help="warm Table II sweeps of each kind (median)")
+    ap.add_argument("--warm-repeats", type=int, default=7, help="warm Table II sweeps of each kind (median)")
     args = ap.parse_args()
     from nestedctl.simulate import simulate
     from nestedctl.spec import build_runs, load_spec
@@ -301,9 +297,9 @@ def main() -> None:
                                         "startup_wall_s": small["process_wall_s"], "run_steps": steps,
                                         "run_steps_per_s": steps / extra, "peak_rss_mb": big["peak_rss_mb"],
                                         "startup_peak_rss_mb": small["peak_rss_mb"]}
-        # 3. cold first run and warm runs of the Table II sweep; the warm ones alternating: the figures
-        # by the worker process (forced), drawn in the main process, and as the command chooses by
-        # itself (a worker only while the load average leaves a core free), and the floor of drawing
+        # 3. cold first run and warm runs of the Table II sweep; the warm ones alternating: as the command
+        # chooses by itself (a figures' worker on two cores or more), its figures drawn in the main
+        # process, and the floor of drawing them
         for k in kernels:
             caches = {"MPLCONFIGDIR": str(Path(tmp) / f"mpl-{k}"), "NUMBA_CACHE_DIR": str(Path(tmp) / f"numba-{k}")}
             cold = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out", str(Path(tmp) / f"t2-{k}-cold")],
@@ -384,11 +380,10 @@ def main() -> None:
          base("mc_sweep_numba", "startup_wall_s", lambda x: f"{x:.2f} s"), "-"),
         ("table2 sweep, cold first run", f"{t2['cold_s']:.2f} s",
          base("table2_sweep_numba", "cold_s", lambda x: f"{x:.2f} s"), "< 5 s"),
-        ("table2 sweep, warm (median)", f"{t2['warm_s']:.2f} s",
+        ("table2 sweep, warm: median (min-max)", _spread(wr["auto"]),
          base("table2_sweep_numba", "warm_s", lambda x: f"{x:.2f} s"), "< 1 s"),
-        ("  figures by the worker (forced)", _spread(wr["worker"]), "-", "-"),
         ("  figures in the main process", _spread(wr["here"]), "-", "-"),
-        ("  floor: import matplotlib, draw the 2 PNGs", _spread(wr["floor"]), "-", "-"),
+        ("  floor: the figures' worker alone, the 2 PNGs", _spread(wr["floor"]), "-", "-"),
         ("peak RSS, table2 sweep (figures in-process)", f"{t2['peak_rss_mb']:.0f} MB",
          base("table2_sweep_numba", "peak_rss_mb", lambda x: f"{x:.0f} MB"), "-"),
         ("peak RSS, Monte Carlo 20 via sweep", f"{mc['startup_peak_rss_mb']:.0f} MB",
@@ -405,8 +400,8 @@ def main() -> None:
         print(f"{name:<46} {new:>14} {old:>26} {target:>9}")
     print(f"(python-control: largest |F difference| {dF:.2g} points over {len(base_runs)} runs, "
           f"rtol {BASELINE_RTOL:g}, atol {BASELINE_ATOL:g})")
-    print(f"(warm table2 sweep: {args.warm_repeats} of each, alternating; 'auto' is the command as a user runs it, "
-          f"a figures' worker only while the 1-min load average is below the cores less 0.5; load average "
+    print(f"(warm table2 sweep: {args.warm_repeats} of each, alternating, median (min-max); the command as a user "
+          f"runs it, a figures' worker on two cores or more; load average "
           f"{t2['load_average_1min'][0]:.2f}-{t2['load_average_1min'][1]:.2f} during them)")
     if ref:
         print(f"(reference C: the same batch, alternating with the kernel twice; largest |F difference| from the "
