@@ -23,13 +23,8 @@ from tests.conftest import LONG_SPEC, live_processes, run_cli
 
 #: Two runs of 10^9 steps, for two worker processes.
 LONG_TWO = LONG_SPEC.replace("freqs: [0.5]", "freqs: [0.5, 1.0]")
-QUICK = """
-name: long
-plant:
-  friction: {model: stribeck}
-reference: {freqs: [0.5]}
-systems: [nested-observer]
-"""
+#: The same run at its default duration (seconds of work).
+QUICK = LONG_SPEC.replace("simulation: {duration: 1.0e+6}\n", "")
 EXIT_WITHIN = 10.0  # s, a generous bound on "stops within about 2 s"
 START_WAIT = 4.0  # s after the start: imports done, the (cached) engine loaded, the loop running
 GONE_WITHIN = 10.0  # s for every process of the session to be gone
