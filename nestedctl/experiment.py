@@ -433,8 +433,7 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         results: list[RunResult] = []
         got = execute(build_runs(spec), jobs, scheduler, progress=progress)
         cols, n_runs = results_columns(got), len(got)
-        if cols is None:  # (a spec's runs share their parameters)
-            df = results_frame(got)
+        assert cols is not None  # a spec's runs share their parameters, and there is one at least
     elif not timeseries:
         # metrics only (here, in local processes or on Dask): the runs built and simulated a block at a
         # time, each block's Run and RunResult objects dropped once its rows (and, on the rig, its
