@@ -140,7 +140,8 @@ def load_paper_table(name: str, base: Path | None = None) -> pd.DataFrame:
     try:
         df = pd.read_csv(io.StringIO(text))
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise ConfigError(f"outputs.compare: {name!r} is not a readable CSV table ({exc})") from None
+        reason = " ".join(str(exc).split())  # pandas ends its message with a newline: one line
+        raise ConfigError(f"outputs.compare: {name!r} is not a readable CSV table ({reason})") from None
     if "freq_hz" not in df.columns:
         raise ConfigError(f"outputs.compare: {name!r} needs a freq_hz column (and F_<system>, P_<system>_mm)")
     for col in df.columns:

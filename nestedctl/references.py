@@ -261,8 +261,8 @@ class Samples(_Piecewise):
         try:
             df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False)
         except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-            raise ConfigError(f"{where}: {str(path)!r} is not a readable CSV file ({exc})".replace("\n", " ")) \
-                from None
+            reason = " ".join(str(exc).split())  # pandas ends its message with a newline: one line
+            raise ConfigError(f"{where}: {str(path)!r} is not a readable CSV file ({reason})") from None
         cols = {c.strip(): c for c in df.columns}
         picked = []
         for names in (("t", "t_s"), ("r", "r_m")):
