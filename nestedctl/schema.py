@@ -265,6 +265,14 @@ def _name(v: Any, allowed: Sequence[str], what: str) -> str:
     return v
 
 
+def one_or_list(schema: dict[str, Any]) -> None:
+    """The JSON Schema of a list field whose validator also takes a single item (``freqs: 0.5``,
+    ``systems: standard``): an item or a list of items, as the tool reads it."""
+    items = schema.pop("items")
+    del schema["type"]
+    schema["anyOf"] = [items, {"items": items, "type": "array"}]
+
+
 # ----------------------------------------------------------------------------- sections
 
 Choice = str | list[str]
@@ -612,7 +620,7 @@ class Reference(_Strict):
         "file (a CSV trajectory t, r, linear between samples). Default sine."))
     amplitude: Sweepable = Field(PAPER_AMPLITUDE, description=(
         "Amplitude A of the sine, or the size of the step (m). Default 0.05."))
-    freqs: list[float] = Field(list(PAPER_FREQS), description=(
+    freqs: list[float] = Field(list(PAPER_FREQS), json_schema_extra=one_or_list, description=(
         "Reference frequencies f (Hz), each a run. Default the paper's 0.2, 0.5, 0.8, 1, 1.5, 2."))
     start: float = Field(0.0, description="When the step or the move starts (s). Default 0.")
     distance: float | None = Field(None, description="trapezoid: the move's distance (m, signed).")
@@ -625,7 +633,7 @@ class Reference(_Strict):
         "[start, end] (s): the window of F and P. Default the last whole period of a sine, from the signal's "
         "start to the end of the run otherwise."))
 
-    #: The parameters that belong to each signal (beyond amplitude, which every signal but file uses).
+    #: The parameters that belong to each signal (beyond amplitude, which the sine and the step use: idle_keys).
     PARAMETERS: ClassVar[dict[str, tuple[str, ...]]] = {
         "sine": (), "step": ("start",), "trapezoid": ("start", "distance", "speed", "acceleration"),
         "file": ("file",)}
@@ -1067,7 +1075,8 @@ class Spec(_Strict):
     actuator: Actuator = Field(Actuator(), description="The amplifier: saturation and DAC resolution.")
     sensors: Sensors = Field(Sensors(), description="The measurements: encoder, velocity estimate, noise.")
     outputs: Outputs = Field(Outputs(), description="Where results go, and the comparison table.")
-    systems: list[Literal[SYSTEMS]] = Field(list(SYSTEMS), description=(  # type: ignore[valid-type]
+    systems: list[Literal[SYSTEMS]] = Field(  # type: ignore[valid-type]
+        list(SYSTEMS), json_schema_extra=one_or_list, description=(
         "The architectures to run: standard (Sec. II), nested-measured (x3 measured), nested-observer "
         "(full-order observer of x3), nested-reduced (reduced-order observer). Default all four."))
     samples: int | None = Field(None, description=(
@@ -1199,8 +1208,7 @@ class Spec(_Strict):
         """The rig's keys against each other and the step (listed values; draws: nestedctl.spec)."""
         lines = hardware_errors(values_of(self.controller.sample_period) if self.controller.sample_period
                                 is not None else [None], values_of(self.simulation.step),
-                                values_of(self.plant.belt.f_res) if self.plant.belt is not None else [],
-                                self.sensors, self.actuator)
+                                values_of(self.plant.belt.f_res) if self.plant.belt is not None else [])
         if self.design.domain == "discrete":
             T, Tc = self.design.sample_period, self.controller.sample_period
             if T is None:
@@ -1211,14 +1219,11 @@ class Spec(_Strict):
                                 "a discrete design runs at its own period (leave controller.sample_period out)")
             else:
                 lines = hardware_errors([T], values_of(self.simulation.step),
-                                        values_of(self.plant.belt.f_res) if self.plant.belt is not None else [],
-                                        self.sensors, self.actuator)
+                                        values_of(self.plant.belt.f_res) if self.plant.belt is not None else [])
                 lines = [x.replace("controller.sample_period:", "design.sample_period:") for x in lines]
             if "method" in self.controller.model_fields_set:
                 lines.append("controller.method: a discrete design is not discretized (leave it out)")
-        if self.controller.sample_period is not None and isinstance(self.controller.sample_period,
-                                                                     DISTRIBUTION_TYPES):
-            lines = [x for x in lines if "needs a sampled controller" not in x]
+        lines.extend(idle_keys(self))
         if lines:
             raise _fail_lines(lines)
         return self
@@ -1259,10 +1264,9 @@ class Spec(_Strict):
         return n * (len(sign) if isinstance(sign, list) else 1)
 
 
-def hardware_errors(periods: Sequence[float | None], steps: Sequence[float], f_res: Sequence[float],
-                    sensors: Sensors | None = None, actuator: Actuator | None = None) -> list[str]:
+def hardware_errors(periods: Sequence[float | None], steps: Sequence[float], f_res: Sequence[float]) -> list[str]:
     """One line per problem of the rig's keys: a sample period that is not a whole number of steps, a
-    belt resonance the step cannot resolve, a sensor or DAC key without a sampled controller."""
+    belt resonance the step cannot resolve (keys that need a sampled controller: :func:`idle_keys`)."""
     lines: list[str] = []
     for T in periods:
         for h in steps:
@@ -1279,21 +1283,42 @@ def hardware_errors(periods: Sequence[float | None], steps: Sequence[float], f_r
                         f"(simulation.step <= {need:.3g} s: {STEPS_PER_RESONANCE} steps a period)")
                 if line not in lines:
                     lines.append(line)
-    if all(T is None for T in periods):
-        given = []
-        if sensors is not None:
-            if sensors.position_resolution is not None:
-                given.append("sensors.position_resolution")
-            if choices_of(sensors.velocity) != ["ideal"]:
-                given.append("sensors.velocity")
-            if values_of(sensors.position_noise) != [0.0] or isinstance(sensors.position_noise, DISTRIBUTION_TYPES):
-                given.append("sensors.position_noise")
-            if values_of(sensors.velocity_noise) != [0.0] or isinstance(sensors.velocity_noise, DISTRIBUTION_TYPES):
-                given.append("sensors.velocity_noise")
-        if actuator is not None and actuator.dac_resolution is not None:
-            given.append("actuator.dac_resolution")
-        lines.extend(f"{k}: needs a sampled controller (set controller.sample_period)" for k in given)
     return lines
+
+
+#: What the keys of a sampled controller's rig need (:func:`idle_keys`).
+NEEDS_SAMPLED = "a sampled controller (set controller.sample_period)"
+
+
+def _differs(value: Any, default: Any) -> bool:
+    """A key's value is not its default (a distribution always differs; ``[zoh]`` is ``zoh``)."""
+    return isinstance(value, DISTRIBUTION_TYPES) or choices_of(value) != choices_of(default)
+
+
+def idle_keys(spec: Spec) -> list[str]:
+    """``<key>: needs <what>`` for each key given (with a value other than its default) that does nothing
+    without another: a continuous controller has no discretization, delay, DAC or sensors; a belt splits
+    its friction only with ``friction_on: both``; only a sine has frequencies, only a sine or a step an amplitude."""
+    c, a, s, belt, ref = spec.controller, spec.actuator, spec.sensors, spec.plant.belt, spec.reference
+    sampled = c.sample_period is not None or spec.design.domain == "discrete"
+    both = belt is None or belt.friction_on == "both"
+    rules: list[tuple[str, Any, Any, bool, str]] = [  # (key, value, default, whether it acts, what it needs)
+        ("controller.method", c.method, "zoh", sampled, NEEDS_SAMPLED),
+        ("controller.delay", c.delay, 0, sampled, NEEDS_SAMPLED),
+        ("actuator.dac_resolution", a.dac_resolution, None, sampled, NEEDS_SAMPLED),
+        ("sensors.position_resolution", s.position_resolution, None, sampled, NEEDS_SAMPLED),
+        ("sensors.velocity", s.velocity, "ideal", sampled, NEEDS_SAMPLED),
+        ("sensors.position_noise", s.position_noise, 0.0, sampled, NEEDS_SAMPLED),
+        ("sensors.velocity_noise", s.velocity_noise, 0.0, sampled, NEEDS_SAMPLED),
+        ("plant.belt.friction_split", None if belt is None else belt.friction_split, 0.5, both,
+         "plant.belt.friction_on: both (the split of the friction between motor and cart)"),
+        ("reference.freqs", ref.freqs, list(PAPER_FREQS), ref.signal == "sine",
+         f"reference.signal: sine (a {ref.signal} reference has no frequency: one run per system)"),
+        ("reference.amplitude", ref.amplitude, PAPER_AMPLITUDE, ref.signal in ("sine", "step"),
+         "reference.signal: sine or step (a move's size is its distance; a file gives r itself)"),
+    ]
+    return [f"{key}: needs {needs}" for key, value, default, acts, needs in rules
+            if not acts and _differs(value, default)]
 
 
 def count_text(n: float) -> str:
@@ -1339,10 +1364,34 @@ def _plain_message(e: Any) -> str:
     return str(e["msg"]).lower()
 
 
-#: Allowed keys of each section, for the 'unknown key' message.
+#: The top-level sections, for the key table (:func:`section_model` finds any section's model).
 SECTIONS: dict[str, type[BaseModel]] = {"plant": Plant, "model": Model, "design": Design, "reference": Reference,
                                         "simulation": Simulation, "outputs": Outputs, "executor": Executor,
                                         "controller": Controller, "actuator": Actuator, "sensors": Sensors}
+
+
+def _model_in(ann: Any) -> type[BaseModel] | None:
+    """The model a field's annotation holds (through ``Annotated``, ``| None`` and unions), if one."""
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    members = [a for a in get_args(ann) if a is not type(None)]
+    if get_origin(ann) is Annotated:
+        members = members[:1]
+    found = [m for m in map(_model_in, members) if m is not None]
+    return found[0] if len(found) == 1 else None
+
+
+def section_model(loc: Sequence[str]) -> type[BaseModel]:
+    """The model of the section at ``loc`` (``["plant", "belt"]`` -> :class:`Belt`; ``[]`` -> :class:`Spec`),
+    whose keys an 'unknown key' message lists."""
+    model: type[BaseModel] = Spec
+    for part in loc:
+        field = model.model_fields.get(part)
+        inner = None if field is None else _model_in(field.annotation)
+        if inner is None:
+            break
+        model = inner
+    return model
 
 
 def format_errors(exc: ValidationError) -> list[str]:
@@ -1369,8 +1418,7 @@ def format_errors(exc: ValidationError) -> list[str]:
                 allowed = [k for k in FRICTION_MODELS[tag].model_fields if k != "model"]
                 lines = [f"{path}: unknown parameter for friction model {tag!r} (allowed: {', '.join(allowed)})"]
             else:
-                model: type[BaseModel] = SECTIONS.get(".".join(parent), Spec) if parent else Spec
-                lines = [f"{path}: unknown key (allowed: {', '.join(model.model_fields)})"]
+                lines = [f"{path}: unknown key (allowed: {', '.join(section_model(parent).model_fields)})"]
                 del key
         elif t == "union_tag_not_found":
             lines = [f"{path}.model: missing; choose one of {', '.join(FRICTION_MODELS)}"]
