@@ -120,6 +120,8 @@ class Experiment:
     noise_seed: int = 0
     on_unstable: str = "error"
     design_period: float | None = None  # a discrete design's sample period (design.domain: discrete)
+    #: A non-periodic reference's (start, last corner) in s: its step, its move, a file's first and last samples.
+    reference_span: tuple[float, float] = (0.0, 0.0)
 
     @property
     def varied(self) -> list[str]:
@@ -169,7 +171,7 @@ class Experiment:
 
     def step_points(self) -> Iterator[tuple[dict[str, Any], int]]:
         """The (step, duration, ts) combinations -- what a run's length depends on -- with their weights."""
-        return self.sub_points(("simulation.step", "simulation.duration", "design.ts"))
+        return self.sub_points(("simulation.step", "simulation.duration", "design.ts", "reference.window"))
 
     def run_steps(self, freqs: tuple[float, ...] | None = None, systems: tuple[str, ...] | None = None) -> float:
         """Total work: the sum over the runs of their steps ("run-steps"), optionally for a
@@ -177,7 +179,7 @@ class Experiment:
         freqs = self.freqs if freqs is None else freqs
         total = 0.0
         for point, weight in self.step_points():
-            total += weight * sum(_run_length(point, f)[1] for f in freqs)
+            total += weight * sum(_run_length(point, f, self.reference_span[1])[1] for f in freqs)
         return total * len(self.systems if systems is None else systems)
 
     def estimate(self) -> str:
@@ -377,12 +379,66 @@ def _expanded_nodes(root: yaml.Node) -> int | None:
 
 
 
+#: YAML 1.1 number forms that YAML 1.2 (and most readers of a spec) take for something else:
+#: ``0777`` is octal 511 (1.2: 777), ``1:30`` sexagesimal 90, ``1_3`` 13, ``0b101`` binary 5.
+_YAML11_NUMBERS = (
+    ("octal", re.compile(r"^[-+]?0[0-7_]+$")),
+    ("binary", re.compile(r"^[-+]?0b[0-1_]+$")),
+    ("sexagesimal", re.compile(r"^[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?$")),
+    ("digit-separated", re.compile(r"^[^_]+_")),  # (the scalar is already known to be a number)
+)
+_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+
+
+def _key_text(node: yaml.Node) -> str:
+    return str(node.value) if isinstance(node, yaml.ScalarNode) else f"<{type(node).__name__}>"
+
+
+def _ambiguities(loader: _Loader, root: yaml.Node, where: str) -> list[str]:
+    """Keys given twice in one mapping (YAML keeps the last silently) and plain scalars read as YAML 1.1
+    numbers that YAML 1.2 reads otherwise, one line each (in the file's order) with the key path and line."""
+    problems: list[tuple[int, str]] = []
+    seen: set[int] = set()
+    stack: list[tuple[yaml.Node, str]] = [(root, "")]
+    while stack:
+        node, path = stack.pop()
+        if id(node) in seen:  # an alias: checked where it was defined
+            continue
+        seen.add(id(node))
+        line = node.start_mark.line + 1
+        if isinstance(node, yaml.MappingNode):
+            first: dict[str, tuple[int, int]] = {}
+            for key, value in node.value:
+                name = _key_text(key)
+                sub = f"{path}.{name}" if path else name
+                at = (key.start_mark.line + 1, key.start_mark.column + 1)
+                if name in first and name != "<<":
+                    (l0, c0), (l1, c1) = first[name], at
+                    lines = f"lines {l0} and {l1}" if l0 != l1 else f"line {l0}, columns {c0} and {c1}"
+                    problems.append((l1, f"{where}: {sub}: given twice ({lines}); YAML would keep the last "
+                                         "silently; give it once"))
+                first.setdefault(name, at)
+                stack.append((value, sub))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((item, f"{path}[{i}]") for i, item in enumerate(node.value))
+        elif isinstance(node, yaml.ScalarNode) and node.style is None and node.tag in _NUMBER_TAGS:
+            text = str(node.value)
+            kind = next((k for k, pattern in _YAML11_NUMBERS if pattern.match(text)), None)
+            if kind is not None:
+                value = loader.construct_object(node)
+                shown = f"{value:g}" if isinstance(value, float) else str(value)
+                problems.append((line, f"{where}: {path or 'the document'}: {text!r} is a YAML 1.1 {kind} number "
+                                       f"({shown}); write {shown} or quote it (line {line})"))
+    return [text for _, text in sorted(problems, key=lambda p: p[0])]
+
 
 def load_yaml(text: str, where: str) -> Any:
     """Parse YAML with :class:`_Loader`, refusing documents that expand (through aliases) beyond
-    :data:`MAX_YAML_NODES` nodes or refer to themselves."""
-    loader = _Loader(text)
+    :data:`MAX_YAML_NODES` nodes or refer to themselves, keys given twice and YAML 1.1 numbers
+    (octal ``0777``, sexagesimal ``1:30``, ``1_3``) that a YAML 1.2 reader takes for other values."""
+    loader: _Loader | None = None
     try:
+        loader = _Loader(text)  # the reader refuses control characters (a NUL byte) here
         node = loader.get_single_node()
         if node is None:
             return None
@@ -392,7 +448,14 @@ def load_yaml(text: str, where: str) -> Any:
         if n > MAX_YAML_NODES:
             raise ConfigError(f"{where}: the document expands (through YAML aliases) to more than "
                               f"{MAX_YAML_NODES:,} values, more than a spec may hold")
+        problems = _ambiguities(loader, node, where)
+        if problems:
+            raise ConfigError(problems)
         return loader.construct_document(node)
+    except yaml.reader.ReaderError as exc:
+        raise ConfigError(f"{where}: not valid YAML (position {exc.position}): unacceptable character "
+                          f"#x{exc.character if isinstance(exc.character, int) else ord(exc.character):04x}: "
+                          f"{exc.reason}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
@@ -401,7 +464,8 @@ def load_yaml(text: str, where: str) -> Any:
     except RecursionError:
         raise ConfigError(f"{where}: the YAML is nested too deeply") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 
@@ -455,11 +519,11 @@ def parse_spec(data: dict[str, Any] | Spec, name: str = "experiment", base: Path
     else:
         raw = _apply_overrides(data, overrides)
         doc = Spec.validate_document(raw, base)
-    return resolve(doc, raw, name, path, force)
+    return resolve(doc, raw, name, path, force, base)
 
 
 def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path | None = None,
-            force: bool = False) -> Experiment:
+            force: bool = False, base: Path | None = None) -> Experiment:
     """Lists and draws of a validated document, checked point by point where draws are involved.
 
     Each check looks at the combinations of the values it depends on, not at every point.
@@ -507,11 +571,14 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
                      Path(doc.outputs.dir), doc.outputs.compare, doc.outputs.timeseries, raw, samples, doc.seed,
                      tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {},
                      doc.sensors.noise_seed, doc.simulation.on_unstable,
-                     doc.design.sample_period if doc.design.domain == "discrete" else None)
+                     doc.design.sample_period if doc.design.domain == "discrete" else None,
+                     reference_span(doc, base if base is not None else path.parent if path is not None else None))
     errors.extend(_alpha_checks(exp))
     errors.extend(_design_checks(exp))
     if not errors:
         errors.extend(_length_checks(exp))
+    if not errors:
+        errors.extend(_reference_checks(exp))
     if not errors and not force:
         errors.extend(budget_errors(exp))
     if not errors and random:
@@ -575,50 +642,99 @@ def _alpha_checks(spec: Experiment) -> list[str]:
 
 
 
-def _run_length(point: dict[str, Any], freq: float) -> tuple[float, float]:
-    """(duration s, steps) of one run, in floats (a tiny step or frequency must not overflow)."""
+def _run_length(point: dict[str, Any], freq: float, end: float = 0.0) -> tuple[float, float]:
+    """(duration s, steps) of one run, in floats (a tiny step or frequency must not overflow). ``end``: the
+    last corner of a non-periodic reference (:attr:`Experiment.reference_span`), which its default length
+    follows (``signal_duration``); a ``reference.window`` that ends earlier ends the run there."""
     step = point["simulation.step"]
     dur = point["simulation.duration"]
-    if dur is None and freq == NON_PERIODIC:  # about the length signal_duration gives (a file's: at least)
-        end = point.get("reference.start") or 0.0
-        if point.get("reference.signal") == "trapezoid":
-            d, a = abs(point["reference.distance"]), point["reference.acceleration"]
-            v = min(point["reference.speed"], math.sqrt(d * a))
-            end += 2 * v / a + max(d / v - v / a, 0.0)
+    if dur is None and freq == NON_PERIODIC:
         dur = max(MIN_DURATION, SETTLE_FACTOR * point["design.ts"] + end)
     elif dur is None:
         dur = max(MIN_DURATION, SETTLE_FACTOR * point["design.ts"] + 2.0 / freq)
+    window = point.get("reference.window")
+    if freq == NON_PERIODIC and window is not None:
+        dur = min(dur, window[1])
     return dur, dur / step
 
 
+def reference_span(spec: Spec, base: Path | None) -> tuple[float, float]:
+    """(start, last corner) of a validated spec's non-periodic reference (s): a step's time, a move's start
+    and end, a trajectory file's first and last samples (the file read again); (0, 0) for a sine."""
+    ref = spec.reference
+    if ref.signal == "sine":
+        return 0.0, 0.0
+    values = {f"reference.{k}": getattr(ref, k) for k in ("signal", "start", "distance", "speed", "acceleration",
+                                                           "file")}
+    signal = signal_of(values | {"reference.amplitude": 1.0}, None, base)
+    corners = getattr(signal, "breakpoints", ())
+    return float(signal.start), float(np.max(corners)) if len(corners) else float(signal.start)
+
+
+#: A run whose reference is tabulated -- a step, a move or a file, or a discrete design's sine -- holds r at
+#: the RK4 stages and yr at every step (32 bytes a step, and about 100 while they are computed): at most
+#: this many steps (about 2 GB at the peak; 5.6 h of simulated time at the default step).
+MAX_TABLED_STEPS = 2e7
+
+
+def _first(spec: Experiment, key: str) -> Any:
+    return spec.values[key][0] if key in spec.values else None
+
+
+def _too_long(spec: Experiment, point: dict[str, Any], f: float, dur: float, n: float, cap: float,
+              tail: str) -> str:
+    """The key that makes the longest run too long (``n`` steps of ``dur`` s, beyond ``cap``), in a message."""
+    step, ts = point["simulation.step"], point["design.ts"]
+    start, end = spec.reference_span
+    signal = _first(spec, "reference.signal")
+    how = f"so a run lasts {dur:.3g} s, {n:.3g} steps of {step:g} s, {tail}"
+    if dur <= cap * DEFAULT_STEP:  # an ordinary length: the step is too small
+        return f"simulation.step: {step:g} s makes a run of {dur:g} s take {n:.3g} steps, {tail}"
+    if point["simulation.duration"] is not None:
+        return f"simulation.duration: a run of {dur:g} s at step {step:g} s takes {n:.3g} steps, {tail}"
+    if f == NON_PERIODIC and end > SETTLE_FACTOR * ts:
+        if signal == "file":
+            return f"reference.file: {_first(spec, 'reference.file')!r} ends at t = {end:.3g} s, {how}"
+        if signal == "trapezoid" and end - start > start:
+            d, a = abs(_first(spec, "reference.distance")), _first(spec, "reference.acceleration")
+            v = _first(spec, "reference.speed")
+            key, value = ("reference.speed", f"{v:g} m/s") if v < math.sqrt(d * a) else \
+                ("reference.acceleration", f"{a:g} m/s^2")
+            return f"{key}: {value} makes the move last {end - start:.3g} s, {how}"
+        return f"reference.start: the {signal} starts at {start:g} s, {how}"
+    if f == NON_PERIODIC:
+        return (f"design.ts: {ts:g} s makes a run last {dur:.3g} s ({SETTLE_FACTOR:g} Ts after the reference's "
+                f"last change), {n:.3g} steps of {step:g} s, {tail}")
+    if 2.0 / f > max(MIN_DURATION, SETTLE_FACTOR * ts):
+        return (f"reference.freqs: {f:g} Hz makes a run last {dur:.3g} s (the settling time plus two "
+                f"periods), {n:.3g} steps of {step:g} s, {tail}")
+    return (f"design.ts: {ts:g} s makes a run last {dur:.3g} s ({SETTLE_FACTOR:g} Ts plus two "
+            f"periods), {n:.3g} steps of {step:g} s, {tail}")
 
 
 def _length_checks(spec: Experiment) -> list[str]:
-    """No run may take more than :data:`MAX_STEPS_PER_RUN` steps; ``record_every`` must fit in a run."""
+    """No run may take more than :data:`MAX_STEPS_PER_RUN` steps (a tabulated reference's: :data:`MAX_TABLED_STEPS`),
+    counting a non-periodic reference's own length; ``record_every`` must fit in a run."""
     errors: list[str] = []
     longest: tuple[float, dict[str, Any], float, float] | None = None
     shortest = math.inf
     for point, _ in spec.step_points():
         for f in spec.freqs:
-            dur, n = _run_length(point, f)
+            dur, n = _run_length(point, f, spec.reference_span[1])
             if longest is None or n > longest[0]:
                 longest = (n, point, f, dur)
             shortest = min(shortest, n)
     assert longest is not None
     n, point, f, dur = longest
+    tabled = f == NON_PERIODIC or spec.design_period is not None
     if not n <= MAX_STEPS_PER_RUN:
-        step, ts = point["simulation.step"], point["design.ts"]
-        tail = f"more than the {MAX_STEPS_PER_RUN:.0e} steps one run may take"
-        if dur <= MAX_STEPS_PER_RUN * DEFAULT_STEP:  # an ordinary length: the step is too small
-            errors.append(f"simulation.step: {step:g} s makes a run of {dur:g} s take {n:.3g} steps, {tail}")
-        elif point["simulation.duration"] is not None:
-            errors.append(f"simulation.duration: a run of {dur:g} s at step {step:g} s takes {n:.3g} steps, {tail}")
-        elif 2.0 / f > max(MIN_DURATION, SETTLE_FACTOR * ts):
-            errors.append(f"reference.freqs: {f:g} Hz makes a run last {dur:.3g} s (the settling time plus two "
-                          f"periods), {n:.3g} steps of {step:g} s, {tail}")
-        else:
-            errors.append(f"design.ts: {ts:g} s makes a run last {dur:.3g} s ({SETTLE_FACTOR:g} Ts plus two "
-                          f"periods), {n:.3g} steps of {step:g} s, {tail}")
+        errors.append(_too_long(spec, point, f, dur, n, MAX_STEPS_PER_RUN,
+                                f"more than the {MAX_STEPS_PER_RUN:.0e} steps one run may take"))
+    elif tabled and n > MAX_TABLED_STEPS:
+        what = "a discrete design's" if f != NON_PERIODIC else f"a {_first(spec, 'reference.signal')}"
+        errors.append(_too_long(spec, point, f, dur, n, MAX_TABLED_STEPS,
+                                f"more than the {MAX_TABLED_STEPS:.0e} steps a run with {what} reference may take "
+                                "(its r and yr are tabulated at every step, in memory)"))
     elif spec.record_every > shortest:
         errors.append(f"simulation.record_every: {show(spec.record_every)} is more than the "
                       f"{count_text(shortest)} steps of the shortest run, so the series would hold only "
@@ -626,6 +742,37 @@ def _length_checks(spec: Experiment) -> list[str]:
     return errors
 
 
+
+
+def _reference_checks(spec: Experiment) -> list[str]:
+    """A non-periodic reference whose window would hold nothing: it starts at or after the end of the run, or
+    ``reference.window`` reaches beyond the run or ends before the reference starts (F and P would be empty)."""
+    if spec.freqs != (NON_PERIODIC,):
+        return []
+    errors: list[str] = []
+    signal = _first(spec, "reference.signal")
+    start = spec.reference_span[0]
+    for point, _ in spec.step_points():
+        full = dict(point, **{"reference.window": None})
+        dur = _run_length(full, NON_PERIODIC, spec.reference_span[1])[0]
+        given = "simulation.duration" if point["simulation.duration"] is not None else "its default length"
+        window = point["reference.window"]
+        if window is not None and window[1] > dur * (1 + 1e-9) + 1e-12:
+            line = (f"reference.window: {window[0]:g}..{window[1]:g} s is not inside the run (0..{dur:g} s, {given}); "
+                    "give a window inside it or a longer simulation.duration")
+        elif window is not None and window[1] <= start:
+            line = (f"reference.window: {window[0]:g}..{window[1]:g} s ends before the {signal} starts ({start:g} s), "
+                    "so F would be undefined; give a window after it")
+        elif window is None and start >= dur * (1 - 1e-12):
+            key, what = ("reference.file", f"{_first(spec, 'reference.file')!r} starts at t = {start:g} s") \
+                if signal == "file" else ("reference.start", f"the {signal} starts at {start:g} s")
+            line = (f"{key}: {what}, at or after the end of the run ({dur:g} s, {given}), so F and P would have no "
+                    "window; start it earlier or give a longer simulation.duration")
+        else:
+            continue
+        if line not in errors:
+            errors.append(line)
+    return errors
 
 
 def series_errors(spec: Experiment, freqs: tuple[float, ...] | None = None,
