@@ -458,7 +458,15 @@ def simulate(
 
 class Units(StrEnum):
     m = "m"
+    mm = "mm"
+    um = "um"
     counts = "counts"
+
+
+class TimeUnit(StrEnum):
+    s = "s"
+    ms = "ms"
+    us = "us"
 
 
 class HoldChoice(StrEnum):
@@ -485,10 +493,11 @@ def evaluate(
     columns: Annotated[str | None, typer.Option(help="The log's column names, e.g. t=time,r=ref,y=pos,u=volt. "
                                                      "[default: t_s, r_m, y_m, u_V as simulate writes; then t, r, "
                                                      "y, u]")] = None,
-    units: Annotated[Units, typer.Option(help="Units of r and y in the log: m, or encoder counts (give "
+    units: Annotated[Units, typer.Option(help="Unit of r and y in the log: m, mm, um, or encoder counts (give "
                                               "--resolution).")] = Units.m,
     resolution: Annotated[float | None, typer.Option(help="Encoder resolution (m per count) of a log in "
                                                           "counts.")] = None,
+    time_unit: Annotated[TimeUnit, typer.Option(help="Unit of the log's time column: s, ms or us.")] = TimeUnit.s,
     compare: Annotated[str | None, typer.Option(help="Compare the table cell by cell with table2, table3 (the "
                                                      "paper's hardware) or a CSV table. [default: the spec's "
                                                      "outputs.compare]")] = None,
@@ -503,8 +512,11 @@ def evaluate(
     scored its hardware (Sec. IV).
 
     yr is the reference model (eq. 7 or 11) driven by the logged r from rest at the log's first
-    time, computed exactly at the log's times (any spacing). Prints F (%, eq. 8) and P (mm) over
-    the last whole period (or --window) of each log; writes <out>/scores.csv and, per log, the
+    time, computed exactly at the log's times (any spacing). Each log is checked against the spec
+    first (its sample spacing, the logged r's period and amplitude, then F >= 0 and P within the
+    amplitude): one that fails is refused, naming the --time-unit or --units that fits. Prints F
+    (%, eq. 8) and P (mm) over the last whole period (or --window) of each log; writes
+    <out>/scores.csv and, per log, the
     three-panel plot of Figs. 10 and 11 (<log>.png) and its series with yr (<log>.csv); given one
     log per system and frequency, table.csv/.md in the layout of Table III, and with --compare (or
     the spec's outputs.compare) comparison.csv/.md.
@@ -514,6 +526,7 @@ def evaluate(
     from nestedctl.evaluate import (
         Columns,
         LogError,
+        check_units,
         evaluate_log,
         parse_window,
         plot_log,
@@ -530,12 +543,7 @@ def evaluate(
     try:
         cols = Columns.parse(columns)
         span = parse_window(window)
-        if units is Units.counts and resolution is None:
-            raise LogError("--resolution: required with --units counts (the encoder's m per count)")
-        if units is Units.m and resolution is not None:
-            raise LogError("--resolution: only with --units counts")
-        if resolution is not None and not (resolution > 0 and resolution < float("inf")):
-            raise LogError(f"--resolution: {resolution:g} must be > 0 m per count")
+        check_units(units.value, resolution, time_unit.value)
     except LogError as exc:
         raise fail(str(exc)) from None
     spec = load_spec(config, force=True)  # nothing is simulated: the work budget does not apply
@@ -555,7 +563,7 @@ def evaluate(
     evals = []
     for path, name in zip(logs, names, strict=True):
         _signals.check()
-        log = read_log(path, cols, "counts" if units is Units.counts else "m", resolution)
+        log = read_log(path, cols, units.value, resolution, time_unit.value)
         evals.append(evaluate_log(log, setting, name, slack))
     scores = scores_frame(evals)
     problem = table_problem(evals)

@@ -48,6 +48,41 @@ MATCH_TOL = 1e-6
 SNAP_TOL = 1e-4
 #: r is a clean sine when the least-squares sine leaves at most this share of its rms.
 CLEAN_TOL = 1e-3
+#: Largest zero-padded FFT (points) when recovering a frequency (a 5-million-row log is padded less).
+MAX_FFT = 1 << 23
+
+#: Time units of a log (--time-unit) and their length in s.
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+#: Position units of a log (--units) and their length in m; ``counts`` are ``resolution`` m each.
+POSITION_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
+UNITS = (*POSITION_UNITS, "counts")
+
+# The checks of a log against its spec, before and after scoring (:func:`check_log`). A rig's
+# log is jittery (a median spacing, not the first), may start before the reference does (r held
+# at 0), may be decimated, quantized (counts) or offset in time; the tolerances leave room for
+# that and are far tighter than the factor 1000 between two units.
+#: The logged r's frequency (least-squares sine; its strongest one when r is not a clean sine) is
+#: the frequency scored at when within this relative distance.
+FREQ_TOL = 0.05
+#: The logged r's peak (the larger of max |r| and the least-squares sine's amplitude) is the
+#: spec's amplitude when within this relative distance (plus half an encoder count).
+AMP_TOL = 0.05
+#: Fewest samples per period of a sine, and per settling time of the design for a step or a move.
+MIN_SAMPLES_PER_PERIOD = 8
+#: The log's median sample spacing is at most this many times the controller's sample period
+#: (a decimated log) and at least its inverse (a logger faster than the controller).
+SAMPLE_RATIO_MAX = 30.0
+#: A median sample spacing below this (s) is a degenerate time axis, not a logger.
+MIN_SAMPLE_SPACING = 1e-9
+#: Fewest samples inside the metric window.
+MIN_WINDOW_SAMPLES = 2
+#: A cell of r, y or u beyond this many times its column's 99th percentile of |x| (and the
+#: reference's peak, or 1 V / actuator.u_max for u) is a glitch, refused with its line.
+OUTLIER_FACTOR = 1000.0
+#: y anywhere beyond this many times the reference's peak is not a run of that reference.
+POSITION_RANGE = 100.0
+#: Longest column list quoted in a message (characters).
+MAX_COLUMNS_TEXT = 200
 
 Hold = Literal["auto", "foh"]
 
@@ -84,7 +119,8 @@ class Columns:
 
 @dataclass(frozen=True)
 class Log:
-    """One logged run: times (s), r and y (m), u (V) or None, and where it came from."""
+    """One logged run: times (s), r and y (m), u (V) or None, and where it came from; the log's
+    own units (``time_unit``, ``units``, ``resolution``: what the file holds, converted here)."""
 
     path: Path
     t: Array
@@ -92,6 +128,52 @@ class Log:
     y: Array
     u: Array | None
     columns: tuple[str, str, str, str | None]
+    time_unit: str = "s"
+    units: str = "m"
+    resolution: float | None = None
+
+    @property
+    def t_scale(self) -> float:
+        """s per unit of the log's time column."""
+        return TIME_UNITS[self.time_unit]
+
+    @property
+    def pos_scale(self) -> float:
+        """m per unit of the log's r and y columns."""
+        return self.resolution if self.units == "counts" and self.resolution else POSITION_UNITS.get(self.units, 1.0)
+
+
+def check_units(units: str, resolution: float | None, time_unit: str = "s", cli: bool = True) -> None:
+    """Refuse a unit that is none of :data:`UNITS` / :data:`TIME_UNITS`, or a bad resolution (the
+    messages name the CLI's options, or the Python arguments with ``cli=False``)."""
+    u, res, tu = ("--units", "--resolution", "--time-unit") if cli else ("units", "resolution", "time_unit")
+    if time_unit not in TIME_UNITS:
+        raise LogError(f"{tu}: {time_unit!r} is not a time unit; give one of {', '.join(TIME_UNITS)}")
+    if units not in UNITS:
+        raise LogError(f"{u}: {units!r} is not a position unit; give one of {', '.join(UNITS)} (counts with "
+                       f"{res}, m per count)")
+    if units == "counts" and resolution is None:
+        raise LogError(f"{res}: required with {u} counts (the encoder's m per count)")
+    if units != "counts" and resolution is not None:
+        raise LogError(f"{res}: only with {u} counts")
+    if resolution is not None and not (isinstance(resolution, (int, float)) and 0 < resolution < math.inf):
+        raise LogError(f"{res}: {resolution!r} must be > 0 m per count" if not isinstance(resolution, (int, float))
+                       else f"{res}: {resolution:g} must be > 0 m per count")
+
+
+def _column_list(columns: Sequence[str]) -> str:
+    """The log's columns for a message, cut to :data:`MAX_COLUMNS_TEXT` characters."""
+    parts: list[str] = []
+    size = 0
+    for i, c in enumerate(columns):
+        name = c if len(c) <= 40 else f"{c[:37]}..."
+        name = name.replace("\0", "\\0")
+        if size + len(name) > MAX_COLUMNS_TEXT:
+            parts.append(f"... ({len(columns) - i} more)")
+            break
+        parts.append(name)
+        size += len(name) + 2
+    return ", ".join(parts) + (f" ({len(columns)} columns)" if len(columns) > 10 else "")
 
 
 def _read_text(path: Path, label: str) -> str:
@@ -114,18 +196,26 @@ def _read_text(path: Path, label: str) -> str:
     except OSError as exc:
         raise LogError(f"{label}: cannot read: {exc.strerror or exc}") from None
     try:
-        return data.decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise LogError(f"{label}: is not a UTF-8 CSV file (byte 0x{data[exc.start]:02x} at position "
                        f"{exc.start})") from None
+    nul = data.find(b"\0")
+    if nul >= 0:
+        line = data.count(b"\n", 0, nul) + 1
+        raise LogError(f"{label}: is not a text CSV file (a NUL byte at position {nul}, line {line})")
+    return text
 
 
-def read_log(path: Path, columns: Columns = Columns(), units: Literal["m", "counts"] = "m",
-             resolution: float | None = None) -> Log:
-    """Read a CSV log; r and y in m, or in encoder counts of ``resolution`` m each.
+def read_log(path: Path, columns: Columns = Columns(), units: str = "m", resolution: float | None = None,
+             time_unit: str = "s") -> Log:
+    """Read a CSV log; time in ``time_unit`` (s, ms, us), r and y in ``units`` (m, mm, um, or
+    encoder counts of ``resolution`` m each); the :class:`Log` holds s and m.
 
-    Raises :class:`LogError` naming the file (and the line and column of a bad value).
+    Raises :class:`LogError` naming the file (and the line and column of a bad value), or the
+    argument of a unit that is none of these.
     """
+    check_units(units, resolution, time_unit, cli=False)
     label = str(path)
     text = _read_text(path, label)
     try:
@@ -139,13 +229,13 @@ def read_log(path: Path, columns: Columns = Columns(), units: Literal["m", "coun
         if want is not None:
             if want not in df.columns:
                 raise LogError(f"{label}: no column {want!r} (--columns {key}={want}); its columns: "
-                               f"{', '.join(df.columns)}")
+                               f"{_column_list(list(df.columns))}")
             names[key] = want
             continue
         found = next((c for c in defaults if c in df.columns), None)
         if found is None and key != "u":
             raise LogError(f"{label}: no {key} column ({' or '.join(defaults)}; map another with --columns "
-                           f"{key}=NAME); its columns: {', '.join(df.columns)}")
+                           f"{key}=NAME); its columns: {_column_list(list(df.columns))}")
         names[key] = found
     values: dict[str, Array] = {}
     for key, name in names.items():
@@ -167,15 +257,12 @@ def read_log(path: Path, columns: Columns = Columns(), units: Literal["m", "coun
     back = np.flatnonzero(np.diff(t) <= 0)
     if back.size:
         i = int(back[0]) + 1
-        raise LogError(f"{label}: line {i + 2}, column {names['t']}: time {t[i]:g} s does not increase "
-                       f"(after {t[i - 1]:g} s)")
-    scale = 1.0
-    if units == "counts":
-        if resolution is None or not (resolution > 0 and math.isfinite(resolution)):
-            raise LogError(f"--resolution: {resolution!r} must be the encoder's resolution, > 0 m per count")
-        scale = resolution
-    return Log(path, t, values["r"] * scale, values["y"] * scale, values.get("u"),
-               (str(names["t"]), str(names["r"]), str(names["y"]), names["u"]))
+        raise LogError(f"{label}: line {i + 2}, column {names['t']}: time {t[i]:g} {time_unit} does not increase "
+                       f"(after {t[i - 1]:g} {time_unit})")
+    scale = resolution if units == "counts" and resolution is not None else POSITION_UNITS[units]
+    ts = TIME_UNITS[time_unit]
+    return Log(path, t * ts if ts != 1.0 else t, values["r"] * scale, values["y"] * scale, values.get("u"),
+               (str(names["t"]), str(names["r"]), str(names["y"]), names["u"]), time_unit, units, resolution)
 
 
 def recover_frequency(t: Array, r: Array) -> float | None:
@@ -184,6 +271,15 @@ def recover_frequency(t: Array, r: Array) -> float | None:
     The FFT peak of r resampled on a uniform grid (zero-padded, parabolic refinement), then the
     least-squares sine ``a sin + b cos + c`` refined over the frequency (variable projection).
     """
+    fit = fit_sine(t, r)
+    return fit[0] if fit is not None and fit[1] else None
+
+
+def fit_sine(t: Array, r: Array) -> tuple[float, bool, float] | None:
+    """``(f, clean, amplitude)``: the least-squares sine of r (see :func:`recover_frequency`),
+    whether it is clean (leaves at most :data:`CLEAN_TOL` of r's rms, over a whole period) and its
+    amplitude; None when r is constant or has fewer than 8 samples. ``f`` is r's strongest
+    frequency even when r is not a clean sine (e.g. held at 0 before the sine starts)."""
     from scipy.optimize import minimize_scalar
 
     n = len(t)
@@ -193,7 +289,7 @@ def recover_frequency(t: Array, r: Array) -> float | None:
     tu = np.linspace(t[0], t[-1], n)
     ru = np.interp(tu, t, r)
     ru = ru - ru.mean()
-    pad = 8
+    pad = max(1, min(8, MAX_FFT // n))
     spec = np.abs(np.fft.rfft(ru * np.hanning(n), pad * n))
     spec[0] = 0.0
     k = int(np.argmax(spec))
@@ -209,20 +305,20 @@ def recover_frequency(t: Array, r: Array) -> float | None:
         return None
     tc = t - t[0]
 
-    def residual(f: float) -> float:
+    def lsq(f: float) -> tuple[float, Array]:
         w = 2.0 * math.pi * f
         basis = np.column_stack([np.sin(w * tc), np.cos(w * tc), np.ones_like(tc)])
         coef, *_ = np.linalg.lstsq(basis, r, rcond=None)
-        return float(np.sum((basis @ coef - r) ** 2))
+        return float(np.sum((basis @ coef - r) ** 2)), coef
 
     df = 1.0 / span
-    best = minimize_scalar(residual, bounds=(max(f0 - df, 0.5 * f0), f0 + df), method="bounded",
+    best = minimize_scalar(lambda f: lsq(f)[0], bounds=(max(f0 - df, 0.5 * f0), f0 + df), method="bounded",
                            options={"xatol": 1e-12 * f0})
     f = float(best.x)
+    res, coef = lsq(f)
     rms = float(np.sqrt(np.mean((r - r.mean()) ** 2)))
-    if rms == 0 or math.sqrt(residual(f) / n) > CLEAN_TOL * rms or f * span < 1.0 - 1e-9:
-        return None
-    return f
+    clean = not (rms == 0 or math.sqrt(res / n) > CLEAN_TOL * rms or f * span < 1.0 - 1e-9)
+    return f, clean, float(math.hypot(coef[0], coef[1]))
 
 
 def score(t: Array, y: Array, yr: Array, window: tuple[float, float], u: Array | None = None) \
@@ -247,9 +343,10 @@ def score(t: Array, y: Array, yr: Array, window: tuple[float, float], u: Array |
 
     tol = 1e-9 * max(1.0, abs(w1))
     inside = (t > w0 + tol) & (t <= w1 + tol)
-    peak = 1000.0 * float(np.max(np.abs(e[inside]))) if inside.any() else float("nan")
-    u_peak = float(np.max(np.abs(u[inside]))) if u is not None and inside.any() else float("nan")
-    return merit_from_integrals(integral(e * e), integral(yr * yr)), peak, u_peak
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is a non-finite F, refused by the caller
+        peak = 1000.0 * float(np.max(np.abs(e[inside]))) if inside.any() else float("nan")
+        u_peak = float(np.max(np.abs(u[inside]))) if u is not None and inside.any() else float("nan")
+        return merit_from_integrals(integral(e * e), integral(yr * yr)), peak, u_peak
 
 
 @dataclass(frozen=True)
@@ -312,6 +409,9 @@ class Setting:
     freq: float | None = None
     window: tuple[float, float] | None = None
     hold: Hold = "auto"
+    settling: float = 1.0  # the design's settling time ts (s)
+    sample_periods: tuple[float, ...] = ()  # the controller's (controller.sample_period), none if continuous
+    u_max: float | None = None  # actuator.u_max (V)
 
 
 def reference_model(system: str, standard: TrackingDesign, nested: NestedDesign) -> tuple[Array, Array, Array]:
@@ -339,60 +439,277 @@ def _matches(signal: Signal, tau: Array, r: Array, slack: float) -> bool:
     return bool(np.max(np.abs(expected - r)) <= MATCH_TOL * scale + slack)
 
 
+def _candidates(setting: Setting, freq: float | None) -> list[Signal]:
+    """The spec's signals the log may have been driven by (one per amplitude)."""
+    if setting.signal_kind == "sine":
+        return [Sine(a, freq) for a in setting.amplitudes] if freq is not None else []
+    return [signal_of(setting.point | {"reference.amplitude": a}, None, setting.base) for a in setting.amplitudes]
+
+
+def reference_peak(setting: Setting) -> float:
+    """The largest |r| of the spec's reference (m): a sine's or a step's amplitude, a move's distance."""
+    if setting.signal_kind in ("sine", "step"):
+        return max(abs(a) for a in setting.amplitudes)
+    peaks = []
+    for sig in _candidates(setting, None):
+        knots = np.asarray(getattr(sig, "breakpoints", [sig.start]), dtype=float)
+        peaks.append(float(np.max(np.abs(sig(knots)))))
+    return max(peaks)
+
+
+def _some(values: Sequence[float], unit: str) -> str:
+    vs = sorted(set(values))
+    if len(vs) > 4:
+        return f"{vs[0]:.4g}-{vs[-1]:.4g} {unit}"
+    return ", ".join(f"{v:.4g}" for v in vs) + f" {unit}"
+
+
+def _near(x: float, targets: Sequence[float], tol: float, slack: float = 0.0) -> bool:
+    return any(abs(x - t) <= tol * abs(t) + slack for t in targets)
+
+
+def _hint(current: str, scales: dict[str, float], fits: Any) -> str | None:
+    """The unit of ``scales`` other than ``current``, nearest first, for which ``fits(k)`` holds;
+    ``k``: how many times longer the log's unit would be."""
+    mine = scales.get(current)
+    if mine is None:
+        return None
+    for unit, k in sorted(scales.items(), key=lambda kv: abs(math.log(kv[1] / mine))):
+        if unit != current and fits(k / mine):
+            return unit
+    return None
+
+
+def _time_hint(log: Log, fits: Any) -> str | None:
+    return _hint(log.time_unit, TIME_UNITS, fits)
+
+
+def _check_time_axis(log: Log, tau: Array, setting: Setting) -> float:
+    """The log's median sample spacing (s), after refusing a degenerate axis or one that does not
+    fit the spec's controller."""
+    label, tu = str(log.path), log.time_unit
+    dt = float(np.median(np.diff(tau)))
+    raw = dt / log.t_scale
+    if not dt >= MIN_SAMPLE_SPACING:
+        raise LogError(f"{label}: column {log.columns[0]}: the samples are {raw:g} {tu} apart (median), less than "
+                       f"{MIN_SAMPLE_SPACING:g} s: a degenerate time axis, not a logger's; check --columns t= and "
+                       "--time-unit")
+
+    def fits(x: float) -> bool:
+        return any(1.0 / SAMPLE_RATIO_MAX <= x / T <= SAMPLE_RATIO_MAX for T in setting.sample_periods)
+
+    if setting.sample_periods and not fits(dt):
+        T = min(setting.sample_periods, key=lambda v: abs(math.log(dt / v)))
+        what = (f"the samples are {raw:g} apart in the log's time unit (read as {tu}) against the controller's "
+                f"sample period {T:g} s (controller.sample_period)")
+        hint = _time_hint(log, lambda k: fits(dt * k))
+        if hint is not None:
+            raise LogError(f"{label}: time looks like {hint}: {what}; give --time-unit {hint}")
+        raise LogError(f"{label}: {what}, {dt / T:.3g} times it, not within 1/{SAMPLE_RATIO_MAX:g} to "
+                       f"{SAMPLE_RATIO_MAX:g} times as a log of this controller is; check --time-unit and "
+                       "--columns t=, or give the --config the rig ran")
+    return dt
+
+
+def _check_cells(log: Log, setting: Setting, peak: float) -> None:
+    """Refuse a glitch: a cell far beyond its column's other values and the reference's peak."""
+    label = str(log.path)
+    for key, values, floor, scale, what in (
+            ("r", log.r, peak, log.pos_scale, "a reference"), ("y", log.y, peak, log.pos_scale, "a position"),
+            ("u", log.u, setting.u_max or 1.0, 1.0, "a plant input")):
+        if values is None:
+            continue
+        mag = np.abs(values)
+        limit = OUTLIER_FACTOR * max(float(np.quantile(mag, 0.99)), floor)
+        bad = np.flatnonzero(mag > limit)
+        if bad.size:
+            i = int(bad[0])
+            name = log.columns["tryu".index(key)]
+            raise LogError(f"{label}: line {i + 2}, column {name}: {values[i] / scale:g} is more than "
+                           f"{OUTLIER_FACTOR:g} times the column's other values and the reference's peak, not "
+                           f"{what}: a glitch? fix or drop that line")
+
+
+def _frequency(log: Log, tau: Array, dt: float, setting: Setting,
+               fit: tuple[float, bool, float] | None) -> tuple[float | None, str]:
+    """The frequency to score a sine at and where it comes from, after checking the logged r against
+    it (or against the spec's frequencies)."""
+    label, rcol, tu = str(log.path), log.columns[1], log.time_unit
+    duration = float(tau[-1])
+    given = setting.freq
+    known = given if given is not None else setting.freqs[0] if len(setting.freqs) == 1 else None
+    targets = (known,) if known is not None else setting.freqs
+    windowed = setting.window is not None or setting.spec_window is not None
+    if known is not None and duration < 1.0 / known - 1e-9 * max(1.0, duration):
+        if not windowed:
+            hint = _time_hint(log, lambda k: duration * k >= 1.0 / known)
+            if hint is not None:
+                raise LogError(f"{label}: time looks like {hint}: the log spans {duration / log.t_scale:g} in its "
+                               f"time unit (read as {tu}), shorter than one period ({1.0 / known:g} s at "
+                               f"{known:g} Hz); give --time-unit {hint}")
+            raise LogError(f"{label}: the log spans {duration:g} s, shorter than one period "
+                           f"({1.0 / known:g} s at {known:g} Hz)")
+    elif fit is not None and (known is not None or fit[1] or fit[0] * duration >= 1.0):
+        f_log, clean = fit[0], fit[1]
+        if not _near(f_log, targets, FREQ_TOL):
+            against = f"the {given:g} Hz of --freq ({1.0 / given:g} s)" if given is not None else \
+                f"{_some([1.0 / f for f in targets], 's')} in the spec"
+            hint = _time_hint(log, lambda k: _near(f_log / k, targets, FREQ_TOL))
+            if hint is not None:
+                raise LogError(f"{label}: time looks like {hint}: the reference's period is "
+                               f"{1.0 / f_log / log.t_scale:.4g} in the log's time unit (read as {tu}) against "
+                               f"{against}; give --time-unit {hint}")
+            r_is = f"the logged r ({rcol}) is a {f_log:.4g} Hz sine" if clean else \
+                f"the logged r's ({rcol}) strongest frequency is {f_log:.4g} Hz"
+            if given is not None:
+                if 1.0 / given < MIN_SAMPLES_PER_PERIOD * dt:
+                    raise LogError(f"--freq: {given:g} Hz has a period of {1.0 / given:g} s, shorter than "
+                                   f"{MIN_SAMPLES_PER_PERIOD} samples of {label!r} ({dt:g} s apart), and {r_is}; "
+                                   "give the run's frequency or leave --freq out")
+                raise LogError(f"--freq: {given:g} Hz is not the frequency of {label!r}: {r_is} (period "
+                               f"{1.0 / f_log:.4g} s); give the run's frequency or leave --freq out")
+            if clean or known is not None:
+                raise LogError(f"{label}: {r_is} (period {1.0 / f_log:.4g} s), not the spec's "
+                               f"{_some(setting.freqs, 'Hz')}; give --freq {f_log:.4g} to score it at its own "
+                               "frequency, or the --config the rig ran")
+    if given is not None:
+        return given, "given by --freq"
+    if known is not None:
+        return known, "the spec's"
+    if fit is not None and fit[1]:
+        near = [f for f in setting.freqs if abs(fit[0] - f) <= SNAP_TOL * f]
+        return (near[0] if near else fit[0]), "recovered from r"
+    return None, ""
+
+
+def _check_amplitude(log: Log, tau: Array, setting: Setting, freq: float | None,
+                     fit: tuple[float, bool, float] | None, slack: float) -> float | None:
+    """The spec's amplitude the logged r has (m), after refusing one that has none of them (with
+    the position unit that would give it one); None when the log does not reach the reference."""
+    label, rcol = str(log.path), log.columns[1]
+    got = float(np.max(np.abs(log.r)))
+    if setting.signal_kind == "sine":
+        expected = [abs(a) for a in setting.amplitudes]
+        got = max(got, fit[2] if fit is not None and fit[1] and math.isfinite(fit[2]) else 0.0)
+    else:
+        expected = [e for e in (float(np.max(np.abs(c(tau)))) for c in _candidates(setting, freq)) if e > 0]
+        if not expected:
+            return None
+    match = [e for e in expected if abs(got - e) <= AMP_TOL * e + slack]
+    if match:
+        return match[0]
+    raw = got / log.pos_scale
+    what = (f"the reference peaks at {raw:.4g} in the log's position unit (read as {log.units}) against the "
+            f"spec's amplitude {_some(expected, 'm')}")
+    hint = _hint(log.units, POSITION_UNITS, lambda k: _near(got * k, expected, AMP_TOL))
+    if hint is not None:
+        raise LogError(f"{label}: positions look like {hint}: {what}; give --units {hint}")
+    near = min(expected, key=lambda e: abs(math.log(e / got)) if got > 0 else 0.0)
+    if got > 0 and log.units == "counts":
+        raise LogError(f"{label}: {what} with --resolution {log.resolution:g} m per count; is the encoder's "
+                       f"resolution {near / raw:.2g} (give --resolution {near / raw:.2g})? or check --columns r=")
+    counts = log.r / log.pos_scale
+    if raw > 1 and bool(np.all(np.abs(counts - np.round(counts)) <= 1e-6)):
+        raise LogError(f"{label}: positions look like encoder counts: {what} (whole numbers); give --units counts "
+                       f"--resolution {near / raw:.2g} (the encoder's m per count)")
+    raise LogError(f"{label}: {what}; check --units and --columns r= (column {rcol}), or give the --config the "
+                   "rig ran (reference.amplitude)")
+
+
 def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> Evaluation:
     """Score one log (see the module docstring). ``slack``: how far the logged r may be from the
-    spec's signal and still be it (half an encoder count for a log in counts)."""
+    spec's signal and still be it (half an encoder count for a log in counts).
+
+    The log is checked against its spec before it is scored, and its scores after: the sample
+    spacing (degenerate, or against the controller's sample period or the design's settling
+    time), glitches, the logged r's frequency and amplitude against the spec's (naming the time
+    or position unit that would fit), the window's samples, F defined and >= 0, P within the
+    reference's peak. A log that fails is refused with one line (:class:`LogError`)."""
     label = str(log.path)
     system = _system_of(log, setting)
     tau = log.t - log.t[0]
     duration = float(tau[-1])
     periodic = setting.signal_kind == "sine"
-    freq: float | None = None
-    source = ""
-    if periodic:
-        if setting.freq is not None:
-            freq, source = setting.freq, "given by --freq"
-        elif len(setting.freqs) == 1:
-            freq, source = setting.freqs[0], "the spec's"
-        else:
-            got = recover_frequency(tau, log.r)
-            if got is not None:
-                near = [f for f in setting.freqs if abs(got - f) <= SNAP_TOL * f]
-                freq, source = (near[0], "recovered from r") if near else (got, "recovered from r")
+    dt = _check_time_axis(log, tau, setting)
+    peak = reference_peak(setting)
+    _check_cells(log, setting, peak)
+    fit = fit_sine(tau, log.r) if periodic else None
+    if periodic and fit is None and not np.any(log.r != log.r[0]):
+        raise LogError(f"{label}: column {log.columns[1]} is constant ({log.r[0] / log.pos_scale:g}): no reference "
+                       "was logged (the spec's is a sine); check --columns r=")
+    freq, source = _frequency(log, tau, dt, setting, fit) if periodic else (None, "")
+    if periodic and freq is None and setting.window is None and setting.spec_window is None:
+        raise LogError(f"{label}: cannot recover the reference frequency from column {log.columns[1]} (not a "
+                       "clean sine over a whole period); give --freq")
+    if freq is not None and 1.0 / freq < MIN_SAMPLES_PER_PERIOD * dt:
+        raise LogError(f"{'--freq: ' if setting.freq is not None else ''}{label}: the samples are {dt:g} s apart, "
+                       f"{1.0 / (freq * dt):.3g} per period of the {freq:g} Hz reference; scoring needs "
+                       f"{MIN_SAMPLES_PER_PERIOD} or more (a denser log)")
+    if not periodic and dt > setting.settling / MIN_SAMPLES_PER_PERIOD:
+        hint = _time_hint(log, lambda k: dt * k <= setting.settling / MIN_SAMPLES_PER_PERIOD)
+        what = (f"the samples are {dt / log.t_scale:g} apart in the log's time unit (read as {log.time_unit}) "
+                f"against the design's settling time {setting.settling:g} s (design.ts)")
+        if hint is not None:
+            raise LogError(f"{label}: time looks like {hint}: {what}; give --time-unit {hint}")
+        raise LogError(f"{label}: {what}: fewer than {MIN_SAMPLES_PER_PERIOD} samples per settling time, too "
+                       "coarse to score; give a denser log (or check --time-unit)")
+    amplitude = _check_amplitude(log, tau, setting, freq, fit, slack)
+    top = amplitude if amplitude is not None else peak
+    i = int(np.argmax(np.abs(log.y)))
+    if abs(log.y[i]) > POSITION_RANGE * top:
+        raise LogError(f"{label}: line {i + 2}, column {log.columns[2]}: y reaches {log.y[i] / log.pos_scale:g} "
+                       f"(read as {log.units}), {abs(log.y[i]) / top:.3g} times the reference's peak {top:g} m: not "
+                       "the position of this run; check --columns y= and --units")
     window = setting.window or setting.spec_window
+    what = "--window" if setting.window is not None else "reference.window" if window is not None else "the window"
     if window is None:
         if not periodic:
             signal = signal_of(setting.point, None, setting.base)
+            if duration <= signal.start:
+                hint = _time_hint(log, lambda k: duration * k > signal.start)
+                tail = f"; time looks like {hint}: give --time-unit {hint}" if hint is not None else \
+                    "; give a --window, or the --config the rig ran"
+                raise LogError(f"{label}: the log spans {duration:g} s and ends before the reference starts "
+                               f"({signal.start:g} s, reference.start){tail}")
             window = signal.default_window(duration)
         elif freq is None:
             raise LogError(f"{label}: cannot recover the reference frequency from column {log.columns[1]} (not a "
                            "clean sine over a whole period); give --freq")
         else:
-            if duration < 1.0 / freq - 1e-9 * max(1.0, duration):
-                raise LogError(f"{label}: the log spans {duration:g} s, shorter than one period "
-                               f"({1.0 / freq:g} s at {freq:g} Hz)")
             window = (duration - 1.0 / freq, duration)
-    what = "--window" if setting.window is not None else "reference.window"
     if window[1] > duration * (1 + 1e-9) + 1e-12 or window[0] >= window[1]:
         raise LogError(f"{what}: {window[0]:g}..{window[1]:g} s is not inside the log {label!r} "
                        f"(0..{duration:g} s from its first time)")
+    tol = 1e-9 * max(1.0, abs(window[1]))
+    inside = int(np.count_nonzero((tau > window[0] + tol) & (tau <= window[1] + tol)))
+    if inside < MIN_WINDOW_SAMPLES:
+        raise LogError(f"{what}: {window[0]:.17g}..{window[1]:.17g} s holds {inside} sample(s) of {label!r} (they "
+                       f"are {dt:g} s apart); F and P need {MIN_WINDOW_SAMPLES} or more: give a wider --window")
     # the signal that drove the run: the spec's, if the logged r is it; else r held linearly
-    candidates: list[Signal] = []
-    if periodic and freq is not None:
-        candidates = [Sine(a, freq) for a in setting.amplitudes]
-    elif not periodic:
-        candidates = [signal_of(setting.point | {"reference.amplitude": a}, None, setting.base)
-                      for a in setting.amplitudes]
     drive: Signal = Samples(tau, log.r, label)
     hold = "r (first-order hold)"
     if setting.hold == "auto":
-        for cand in candidates:
+        for cand in _candidates(setting, freq):
             if _matches(cand, tau, log.r, slack):
                 drive, hold = cand, "the spec's signal"
                 break
     Ar, br, cr = reference_model(system, setting.standard, setting.nested)
     yr = exact_output(Ar, br, cr, drive, tau)
     F, P, u_peak = score(tau, log.y, yr, window, log.u)
+    span = f"{what} {window[0]:g}..{window[1]:g} s"
+    if not math.isfinite(F):
+        begins = 0.0 if periodic else signal_of(setting.point, None, setting.base).start
+        start = f" (the reference starts at {begins:g} s)" if begins > window[0] else ""
+        raise LogError(f"{label}: F is undefined over {span}: the reference model's output is 0 there{start}; give "
+                       "a --window where the reference moves")
+    if F < 0:
+        raise LogError(f"{label}: F = {F:.4g} % over {span} is negative: y is farther from the reference model's "
+                       "output than that is from 0, not a run of this reference; check --columns y=, y's sign, "
+                       "--system and --config")
+    if 1000.0 * top < P:
+        raise LogError(f"{label}: P = {P:.4g} mm over {span} is larger than the reference's amplitude "
+                       f"({1000.0 * top:g} mm): y does not follow r; check --columns y=, y's sign and unit, "
+                       "--system and --config")
     F_prev = P_prev = float("nan")
     if periodic and freq is not None and setting.window is None and setting.spec_window is None \
             and duration >= 2.0 / freq - 1e-9:
@@ -401,16 +718,24 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
                       u_peak, hold, tau, yr)
 
 
+#: The stems of the files evaluate writes beside the logs' (scores.csv, table.csv/.md, comparison.csv/.md).
+RESERVED_STEMS = ("scores", "table", "comparison")
+
+
 def unique_names(paths: Sequence[Path]) -> list[str]:
-    """A file stem per log, made unique with -2, -3, ... (two logs of the same name)."""
+    """A file stem per log, made unique with -2, -3, ... (two logs of the same name, or one named
+    like a file evaluate writes: table.csv, comparison.csv, scores.csv), ignoring case (a file
+    system may)."""
     out: list[str] = []
+    taken = set(RESERVED_STEMS)
     for p in paths:
         stem, k = p.stem or "log", 2
         name = stem
-        while name in out or name == "scores":
+        while name.casefold() in taken:
             name = f"{stem}-{k}"
             k += 1
         out.append(name)
+        taken.add(name.casefold())
     return out
 
 
@@ -464,10 +789,14 @@ def setting_from_spec(spec: Any, system: str | None, freq: float | None, window:
         raise LogError(f"--freq: the spec's reference is a {kind}, which has no frequency; give --window instead")
     amplitudes = tuple(float(a) for a in spec.values.get("reference.amplitude", (0.05,)))
     spec_window = point.get("reference.window")
+    periods = tuple(float(T) for T in spec.values.get("controller.sample_period", ()) if T is not None)
+    if spec.design_period is not None:
+        periods += (float(spec.design_period),)
+    u_max = [float(u) for u in spec.values.get("actuator.u_max", ()) if u is not None]
     return Setting(std, nested, tuple(spec.systems), kind, point, amplitudes, tuple(spec.freqs),
                    spec.path.parent if spec.path else None,
                    tuple(spec_window) if spec_window is not None else None,
-                   system, freq, window, hold)
+                   system, freq, window, hold, float(p["ts"]), periods, max(u_max) if u_max else None)
 
 
 def parse_window(text: str | None) -> tuple[float, float] | None:

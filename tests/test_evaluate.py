@@ -13,7 +13,7 @@ import pytest
 from nestedctl.evaluate import Columns, LogError, evaluate_log, read_log, recover_frequency, setting_from_spec
 from nestedctl.experiment import run_name
 from nestedctl.outputs import series_frame, write_csv
-from nestedctl.references import Step, Trapezoid, exact_output
+from nestedctl.references import Sine, Step, Trapezoid, exact_output
 from nestedctl.simulate import RunResult, simulate
 from nestedctl.spec import build_runs, load_spec
 from tests.conftest import run_cli
@@ -203,9 +203,12 @@ def _write(tmp_path: Path, name: str, text: str) -> str:
 
 
 def _sine_log(n: int = 400, dt: float = 0.02, f: float = 0.5) -> pd.DataFrame:
+    """A standard system's run that follows its reference model (y = yr: evaluate refuses a y that
+    is farther from yr than yr is from 0, which y = r is at 0.5 Hz: F = -128 %)."""
     t = np.arange(n) * dt
     r = 0.05 * np.sin(2 * math.pi * f * t)
-    return pd.DataFrame({"t_s": t, "r_m": r, "y_m": r})
+    d = setting_from_spec(load_spec(TABLE2), None, None, None, "auto").standard
+    return pd.DataFrame({"t_s": t, "r_m": r, "y_m": exact_output(d.Ar, d.br, d.cr, Sine(0.05, f), t)})
 
 
 BAD_LOGS: dict[str, tuple[object, ...]] = {
