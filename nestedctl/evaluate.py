@@ -69,9 +69,11 @@ FREQ_TOL = 0.05
 AMP_TOL = 0.05
 #: Fewest samples per period of a sine, and per settling time of the design for a step or a move.
 MIN_SAMPLES_PER_PERIOD = 8
-#: The log's median sample spacing is at most this many times the controller's sample period
-#: (a decimated log) and at least its inverse (a logger faster than the controller).
-SAMPLE_RATIO_MAX = 30.0
+#: The log's median sample spacing is at least this share of the controller's sample period (a
+#: logger faster than the controller) and at most this many times it (a decimated log). A log in
+#: ms read as s is at least 1000 times it; one in s read as ms at most 1/1000 of its decimation.
+SAMPLE_RATIO_MIN = 0.01
+SAMPLE_RATIO_MAX = 300.0
 #: A median sample spacing below this (s) is a degenerate time axis, not a logger.
 MIN_SAMPLE_SPACING = 1e-9
 #: Fewest samples inside the metric window.
@@ -496,7 +498,7 @@ def _check_time_axis(log: Log, tau: Array, setting: Setting) -> float:
                        "--time-unit")
 
     def fits(x: float) -> bool:
-        return any(1.0 / SAMPLE_RATIO_MAX <= x / T <= SAMPLE_RATIO_MAX for T in setting.sample_periods)
+        return any(SAMPLE_RATIO_MIN <= x / T <= SAMPLE_RATIO_MAX for T in setting.sample_periods)
 
     if setting.sample_periods and not fits(dt):
         T = min(setting.sample_periods, key=lambda v: abs(math.log(dt / v)))
@@ -505,7 +507,7 @@ def _check_time_axis(log: Log, tau: Array, setting: Setting) -> float:
         hint = _time_hint(log, lambda k: fits(dt * k))
         if hint is not None:
             raise LogError(f"{label}: time looks like {hint}: {what}; give --time-unit {hint}")
-        raise LogError(f"{label}: {what}, {dt / T:.3g} times it, not within 1/{SAMPLE_RATIO_MAX:g} to "
+        raise LogError(f"{label}: {what}, {dt / T:.3g} times it, not within {SAMPLE_RATIO_MIN:g} to "
                        f"{SAMPLE_RATIO_MAX:g} times as a log of this controller is; check --time-unit and "
                        "--columns t=, or give the --config the rig ran")
     return dt
