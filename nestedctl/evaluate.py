@@ -50,6 +50,10 @@ SNAP_TOL = 1e-4
 CLEAN_TOL = 1e-3
 #: Largest zero-padded FFT (points) when recovering a frequency (a 5-million-row log is padded less).
 MAX_FFT = 1 << 23
+#: The least-squares sine of a longer log is fitted to every k-th sample, down to about this many
+#: and to no fewer than FIT_SAMPLES_PER_PERIOD per period of r's FFT peak.
+FIT_SAMPLES = 50_000
+FIT_SAMPLES_PER_PERIOD = 64
 
 #: Time units of a log (--time-unit) and their length in s.
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
@@ -305,7 +309,10 @@ def fit_sine(t: Array, r: Array) -> tuple[float, bool, float] | None:
     f0 = k_f / (pad * n * dt)
     if not f0 > 0:
         return None
-    tc = t - t[0]
+    # the least squares on every k-th sample of a long log, k keeping FIT_SAMPLES_PER_PERIOD a period
+    k = max(1, min(n // FIT_SAMPLES, int(1.0 / (f0 * dt * FIT_SAMPLES_PER_PERIOD))))
+    tc, r = t[::k] - t[0], r[::k]
+    n = len(tc)
 
     def lsq(f: float) -> tuple[float, Array]:
         w = 2.0 * math.pi * f

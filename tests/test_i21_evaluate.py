@@ -128,7 +128,10 @@ def test_a_log_in_the_wrong_units_is_refused_naming_the_unit_that_fits(tmp_path:
     (time_unit, units), opts, message = WRONG_UNITS[case]
     df = _run()
     k_p = {"m": 1.0, "mm": 1e3, "um": 1e6, "counts": 1 / 2e-5}[units]
-    pos = (lambda x: np.round(x * k_p)) if units == "counts" else (lambda x: x * k_p)
+
+    def pos(x: pd.Series) -> Any:
+        return np.round(x * k_p) if units == "counts" else x * k_p
+
     rig = pd.DataFrame({"t_s": df["t_s"] * {"s": 1.0, "ms": 1e3, "us": 1e6}[time_unit], "r_m": pos(df["r_m"]),
                         "y_m": pos(df["y_m"])})
     assert message in _refused(tmp_path, _write(rig, tmp_path / "standard_rig.csv"), *opts)
@@ -223,6 +226,15 @@ def test_negative_F_and_P_beyond_the_amplitude_are_refused(tmp_path: Path) -> No
     spike = df["y_m"].where(df.index != 700, df["y_m"][700] + 0.06)  # one sample 60 mm off, in the window
     line = _refused(tmp_path, _write(df.assign(y_m=spike), tmp_path / "spike.csv"))
     assert "P = 60.04" in line and "mm over the window 6..8 s is larger than the reference's amplitude (50 mm)" in line
+
+
+def test_y_in_another_unit_than_r_is_refused(tmp_path: Path) -> None:
+    """r in m, y in mm (two loggers): y reaches 1000 amplitudes, no position of this run."""
+    df = _run()
+    path = _write(df.assign(y_m=df["y_m"] * 1e3), tmp_path / "mixed.csv")
+    line = _refused(tmp_path, path)
+    assert f"line {int(np.argmax(np.abs(df['y_m']))) + 2}, column y_m: y reaches" in line
+    assert "times the reference's peak 0.05 m: not the position of this run; check --columns y= and --units" in line
 
 
 def test_a_step_log_in_ms_and_a_window_before_the_step(tmp_path: Path) -> None:
