@@ -12,6 +12,11 @@ spacing of the samples). F and P (eq. 8) are then taken as the engine takes them
 trapezoidal rule on e^2 and yr^2, cut at the window's edges; max |e| at the samples inside --
 over the last whole period (frequency given, the spec's single one, or recovered from r) or a
 stated window.
+
+A rig's log comes in its own units: time in s, ms or us, r and y in m, mm, um or encoder counts
+(:func:`read_log` converts them to s and m). Each log is checked against the spec before it is
+scored, and its scores after (:func:`evaluate_log`): a log in the wrong units does not give
+wrong scores but one line naming the unit that fits it (the tolerances below).
 """
 
 from __future__ import annotations
@@ -172,8 +177,7 @@ def _column_list(columns: Sequence[str]) -> str:
     parts: list[str] = []
     size = 0
     for i, c in enumerate(columns):
-        name = c if len(c) <= 40 else f"{c[:37]}..."
-        name = name.replace("\0", "\\0")
+        name = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in (c if len(c) <= 40 else f"{c[:37]}..."))
         if size + len(name) > MAX_COLUMNS_TEXT:
             parts.append(f"... ({len(columns) - i} more)")
             break
@@ -523,9 +527,10 @@ def _check_time_axis(log: Log, tau: Array, setting: Setting) -> float:
 def _check_cells(log: Log, setting: Setting, peak: float) -> None:
     """Refuse a glitch: a cell far beyond its column's other values and the reference's peak."""
     label = str(log.path)
-    for key, values, floor, scale, what in (
-            ("r", log.r, peak, log.pos_scale, "a reference"), ("y", log.y, peak, log.pos_scale, "a position"),
-            ("u", log.u, setting.u_max or 1.0, 1.0, "a plant input")):
+    for name, values, floor, scale, what in (
+            (log.columns[1], log.r, peak, log.pos_scale, "a reference"),
+            (log.columns[2], log.y, peak, log.pos_scale, "a position"),
+            (log.columns[3], log.u, setting.u_max or 1.0, 1.0, "a plant input")):
         if values is None:
             continue
         mag = np.abs(values)
@@ -533,7 +538,6 @@ def _check_cells(log: Log, setting: Setting, peak: float) -> None:
         bad = np.flatnonzero(mag > limit)
         if bad.size:
             i = int(bad[0])
-            name = log.columns["tryu".index(key)]
             raise LogError(f"{label}: line {i + 2}, column {name}: {values[i] / scale:g} is more than "
                            f"{OUTLIER_FACTOR:g} times the column's other values and the reference's peak, not "
                            f"{what}: a glitch? fix or drop that line")
