@@ -92,6 +92,9 @@ MIN_WINDOW_SAMPLES = 2
 OUTLIER_FACTOR = 1000.0
 #: y anywhere beyond this many times the reference's peak is not a run of that reference.
 POSITION_RANGE = 100.0
+#: y further than this share of the reference's peak from r at the log's first time is named as a
+#: possible offset (an encoder not zeroed) when F or P is refused.
+OFFSET_SHARE = 0.1
 #: Longest column list quoted in a message (characters).
 MAX_COLUMNS_TEXT = 200
 
@@ -715,13 +718,17 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
         start = f" (the reference starts at {begins:g} s)" if begins > window[0] else ""
         raise LogError(f"{label}: F is undefined over {span}: the reference model's output is 0 there{start}; give "
                        "a --window where the reference moves")
+    # a run starts from rest where r starts: y away from it there is a position not zeroed
+    offset = float(log.y[0] - log.r[0])
+    zero = f" (y starts {offset / log.pos_scale:g} away from r: an encoder not zeroed?)" \
+        if abs(offset) > OFFSET_SHARE * top else ""
     if F < 0:
         raise LogError(f"{label}: F = {F:.4g} % over {span} is negative: y is farther from the reference model's "
-                       "output than that is from 0, not a run of this reference; check --columns y=, y's sign, "
-                       "--system and --config")
+                       f"output than that is from 0, not a run of this reference{zero}; check --columns y=, y's "
+                       "sign, --system and --config")
     if 1000.0 * top < P:
         raise LogError(f"{label}: P = {P:.4g} mm over {span} is larger than the reference's amplitude "
-                       f"({1000.0 * top:g} mm): y does not follow r; check --columns y=, y's sign and unit, "
+                       f"({1000.0 * top:g} mm): y does not follow r{zero}; check --columns y=, y's sign and unit, "
                        "--system and --config")
     F_prev = P_prev = float("nan")
     if periodic and freq is not None and setting.window is None and setting.spec_window is None \

@@ -226,6 +226,10 @@ def test_negative_F_and_P_beyond_the_amplitude_are_refused(tmp_path: Path) -> No
     spike = df["y_m"].where(df.index != 700, df["y_m"][700] + 0.06)  # one sample 60 mm off, in the window
     line = _refused(tmp_path, _write(df.assign(y_m=spike), tmp_path / "spike.csv"))
     assert "P = 60.04" in line and "mm over the window 6..8 s is larger than the reference's amplitude (50 mm)" in line
+    assert "not zeroed" not in line
+    offset = _write(df.assign(y_m=df["y_m"] + 0.03), tmp_path / "offset.csv")  # the encoder's zero 30 mm off
+    assert "F = -14.23 % over the window 6..8 s is negative" in (line := _refused(tmp_path, offset))
+    assert "(y starts 0.03 away from r: an encoder not zeroed?)" in line
 
 
 def test_y_in_another_unit_than_r_is_refused(tmp_path: Path) -> None:
