@@ -21,6 +21,7 @@ def main() -> None:
     a worker the command did not take is stopped when the command ends, or on an interrupt.
     The process then ends by :func:`leave`, not by the interpreter's tear-down."""
     _signals.install()
+    _fill_closed_streams()
     from nestedctl import figures  # the standard library only, after the handlers
 
     _signals.before_exit.append(figures.stop_early)
@@ -37,6 +38,24 @@ def main() -> None:
     leave(code)
 
 
+def _fill_closed_streams() -> None:
+    """Put /dev/null on a standard descriptor that was closed at the start (``nestedctl design >&-``).
+
+    Python then leaves ``sys.stdout`` None (nothing is printed), but the next file opened would take
+    descriptor 1, and the worker processes, which inherit 0-2, would write their stdout into it."""
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            try:
+                null = os.open(os.devnull, os.O_RDWR)
+            except OSError:  # pragma: no cover
+                return
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+
+
 def leave(code: str | int | None) -> None:
     """End the process as ``sys.exit(code)`` would, without tearing the interpreter down.
 
@@ -45,7 +64,9 @@ def leave(code: str | int | None) -> None:
     run the ``atexit`` functions (run here), flush the standard streams (here) and then free
     every module and object one by one: 0.1-0.2 s with numpy, pandas, pydantic and Typer loaded,
     which every command waited for. Without ``atexit``'s runner (not CPython), it exits the
-    usual way.
+    usual way. A standard stream closed from the start (``>&-``: ``sys.stdout`` is None) is skipped;
+    a reader gone from stdout's pipe (``| head``) leaves the status as it is (see
+    nestedctl.cli._output_failed: the output a reader did not want is no failure of the command).
     """
     run_exit_functions = getattr(atexit, "_run_exitfuncs", None)
     if run_exit_functions is None:  # pragma: no cover
@@ -55,9 +76,13 @@ def leave(code: str | int | None) -> None:
         code = 1
     run_exit_functions()
     for stream in (sys.stdout, sys.stderr):
+        if stream is None:  # started with the stream closed (nestedctl design >&-): nothing to flush
+            continue
         try:
             stream.flush()
-        except (OSError, ValueError):  # a closed pipe (nestedctl ... | head): Python's 120
+        except BrokenPipeError:  # the reader went (nestedctl ... | head): not the command's failure
+            pass
+        except (OSError, ValueError):  # a full disk, say: Python's 120
             code = code or 120
     os._exit(code or 0)
 

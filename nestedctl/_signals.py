@@ -1,11 +1,21 @@
-"""Ctrl-C and SIGTERM for the command line: one line and exit 130 (143), at any moment.
+"""Ctrl-C, SIGTERM and SIGHUP for the command line: one line and exit 130 (143, 129), at any moment.
 
-While a command runs (:func:`running`), a signal raises ``KeyboardInterrupt`` so that every
-clean-up runs (a half-written output folder is removed, worker processes are stopped) and
-the command prints its own one line. Before a command starts (interpreter start-up, imports,
-option parsing) and after it has finished, there is nothing to clean up: the handler prints
-one line itself and exits at once, instead of letting a traceback or Click's 'Aborted!' out.
+While a command runs (:func:`running`), the first such signal raises ``KeyboardInterrupt`` so that
+every clean-up runs (a half-written output folder is removed, worker processes are stopped, the
+output's lock is released) and the command prints its own one line. A signal that comes while the
+process is already stopping for an earlier one is noted and otherwise ignored: the clean-up it
+would cut short is what leaves nothing behind, and it takes a second or two at most. Within
+:func:`held` (the lock's taking and release), a signal waits for the end of the section.
+
+Before a command starts (interpreter start-up, imports, option parsing) and after it has finished
+(its output folder in place, its lock released: :func:`running` ends after both), there is nothing
+to clean up but the figures' worker started early (:data:`before_exit`): the handler prints one
+line itself and exits at once, instead of letting a traceback or Click's 'Aborted!' out.
+SIGHUP (a closed terminal, a dropped ssh session) is SIGTERM's twin: the same line, exit 129;
+if the terminal is gone the line is lost, the clean-up is not.
+
 Only the standard library is imported here, so the handler is in place before anything slow.
+:func:`die_with_parent` is for worker processes: they end when the process that started them does.
 """
 
 from __future__ import annotations
@@ -13,10 +23,17 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterator
 from types import FrameType
 
-#: The signals received, in order.
+#: The signals that stop a command: Ctrl-C, SIGTERM (kill, a service manager) and SIGHUP (the terminal).
+STOPS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM) + (
+    (signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ())
+
+#: The signals received, in order (the first is the one acted upon).
 received: list[int] = []
 #: "starting" (before the command), "running" or "finished".
 phase = "starting"
@@ -24,23 +41,35 @@ phase = "starting"
 #: started before the command (the figures' worker started early, nestedctl.figures).
 before_exit: list[Callable[[], None]] = []
 
+_acted = False  # the first signal's KeyboardInterrupt raised, or its exit under way
+_holding = 0  # depth of held() sections
 
-def _handler(signum: int, frame: FrameType | None) -> None:
-    received.append(signum)
+
+def _act(signum: int) -> None:
+    global _acted
+    _acted = True
     if phase == "running":
         raise KeyboardInterrupt
     name = signal.Signals(signum).name
     tail = "; nothing was written" if phase == "starting" else " after the command had finished"
-    os.write(2, f"error: interrupted ({name}){tail}\n".encode())
+    with contextlib.suppress(OSError):  # no terminal any more (SIGHUP): the clean-up still runs
+        os.write(2, f"error: interrupted ({name}){tail}\n".encode())
     for stop in before_exit:
         with contextlib.suppress(Exception):
             stop()
     os._exit(128 + signum)
 
 
+def _handler(signum: int, frame: FrameType | None) -> None:
+    received.append(signum)
+    if _acted or _holding:  # already stopping (or, held, acted upon at the section's end)
+        return
+    _act(signum)
+
+
 def install() -> None:
-    """Handle SIGINT and SIGTERM (unless the caller set them to be ignored)."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    """Handle SIGINT, SIGTERM and SIGHUP (unless the caller set them to be ignored)."""
+    for sig in STOPS:
         if signal.getsignal(sig) in (signal.SIG_DFL, signal.default_int_handler, _handler):
             signal.signal(sig, _handler)
 
@@ -48,12 +77,28 @@ def install() -> None:
 @contextlib.contextmanager
 def running() -> Iterator[None]:
     """The span of a command's body: signals raise KeyboardInterrupt there."""
-    global phase
+    global phase, _acted
     phase = "running"
+    received.clear()  # in-process use: an earlier command's signals are not this one's
+    _acted = False
     try:
         yield
     finally:
         phase = "finished"
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """A section that a signal must not cut in two (taking or releasing an output's lock): a signal
+    that arrives within it is acted upon when it ends (``KeyboardInterrupt``, while running)."""
+    global _holding
+    _holding += 1
+    try:
+        yield
+    finally:
+        _holding -= 1
+        if not _holding and received and not _acted and threading.current_thread() is threading.main_thread():
+            _act(received[0])
 
 
 def check() -> None:
@@ -66,3 +111,41 @@ def check() -> None:
     """
     if phase == "running" and received:
         raise KeyboardInterrupt
+
+
+#: prctl's option that has the kernel send a signal to the process when its parent thread ends.
+_PR_SET_PDEATHSIG = 1
+#: Seconds between looks at the parent where the kernel cannot be asked to tell (not Linux).
+PARENT_POLL = 0.5
+
+
+def die_with_parent(parent: int, parent_is_main_thread: bool = True) -> None:
+    """End this (worker) process when ``parent`` -- the process that started it -- ends, even by SIGKILL.
+
+    On Linux the kernel kills it (``prctl(PR_SET_PDEATHSIG, SIGKILL)``); that fires when the *thread*
+    that started this process ends, so it is used only where that thread was the parent's main
+    thread (``parent_is_main_thread``), which ends only with the process. Elsewhere (and if prctl
+    fails), a daemon thread looks at the parent every :data:`PARENT_POLL` s (it runs beside the
+    compiled loop, which releases the GIL). If the parent has already gone (reparented: the race
+    before prctl), this process ends at once.
+    """
+    armed = False
+    if parent_is_main_thread and sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent:
+        os._exit(1)
+    if armed:
+        return
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="nestedctl-parent-watch", daemon=True).start()

@@ -41,37 +41,89 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 def fail(lines: list[str] | str) -> typer.Exit:
     """Print each line as ``error: ...`` on stderr; return the exit to raise (code 1)."""
-    for line in [lines] if isinstance(lines, str) else lines:
-        typer.echo(f"error: {line}", err=True)
+    with contextlib.suppress(OSError):  # no stderr to say it on: the status still says it
+        for line in [lines] if isinstance(lines, str) else lines:
+            typer.echo(f"error: {line}", err=True)
     return typer.Exit(code=1)
 
 
-#: The signals received (see main and nestedctl._signals): SIGTERM raises KeyboardInterrupt like Ctrl-C.
+#: The signals received (see main and nestedctl._signals): SIGTERM and SIGHUP raise KeyboardInterrupt like Ctrl-C.
 _received = _signals.received
 
 
 def interrupted(what: str = "nothing was written (earlier results are untouched)") -> typer.Exit:
-    """Print ``error: interrupted (SIGINT); <what>``; return the exit to raise: 128 + the signal."""
-    sig = signal.Signals(_received[-1] if _received else signal.SIGINT)
-    typer.echo(f"error: interrupted ({sig.name}); {what}", err=True)
+    """Print ``error: interrupted (SIGINT); <what>``; return the exit to raise: 128 + the signal.
+
+    The signal named is the first one received (the one that stopped the command); without a
+    terminal (SIGHUP), the line is lost and the exit code still says it."""
+    sig = signal.Signals(_received[0] if _received else signal.SIGINT)
+    with contextlib.suppress(OSError):
+        typer.echo(f"error: interrupted ({sig.name}); {what}", err=True)
     return typer.Exit(code=128 + sig.value)
+
+
+def _release_resources() -> None:
+    """Release what the command reserved (its output's lock: :func:`_reserve`) now, in the command's
+    span, where a signal cannot leave the lock behind, rather than when Click closes the context."""
+    import click
+
+    ctx = click.get_current_context(silent=True)
+    if ctx is not None:
+        with _signals.held():
+            ctx.close()
+
+
+def _stdout_error(exc: OSError) -> bool:
+    """Whether ``exc`` was raised writing the command's output to stdout (``typer.echo``)."""
+    import click.utils
+
+    tb = exc.__traceback__
+    while tb is not None:
+        if tb.tb_frame.f_code is click.utils.echo.__code__:
+            return not tb.tb_frame.f_locals.get("err", False)
+        tb = tb.tb_next
+    return False
+
+
+def _output_failed(exc: OSError) -> typer.Exit:
+    """The command's output could not be written to stdout: a reader that went (``| head``) ends the
+    command as it would have ended (exit 0, nothing more printed); any other failure (``> /dev/full``)
+    is one line on stderr and exit 1. Either way stdout is pointed at /dev/null, so that nothing
+    else fails on it (the buffered rest of the output, flushed at exit)."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    if isinstance(exc, BrokenPipeError):
+        return typer.Exit(code=0)
+    return fail(f"cannot write the output to stdout: {exc.strerror or exc} (files the command writes are "
+                "written; the printed summary is lost)")
 
 
 def handles_errors(fn: F) -> F:
     """Turn every NestedCtlError into one line per problem and exit code 1, no traceback;
-    an interrupt (Ctrl-C, SIGTERM) into one line and exit code 130 (143), with every clean-up done."""
+    an interrupt (Ctrl-C, SIGTERM, SIGHUP) into one line and exit code 130 (143, 129), with every
+    clean-up done (the output's lock released before the command's span ends); stdout that cannot
+    be written: see :func:`_output_failed`."""
 
     @wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             with _signals.running():
-                return fn(*args, **kwargs)
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    _release_resources()
         except KeyboardInterrupt:
             raise interrupted() from None
         except NestedCtlError as exc:
             if _received:  # failed because of the interrupt (e.g. its worker processes ended)
                 raise interrupted() from None
             raise fail(exc.errors if isinstance(exc, ConfigError) else str(exc)) from None
+        except OSError as exc:
+            if not _stdout_error(exc):
+                raise
+            raise _output_failed(exc) from None
 
     return wrapper  # type: ignore[return-value]
 
@@ -340,7 +392,8 @@ def _reserve(ctx: typer.Context, target: Path, command: str, out: Path | None,
     """Check and lock the output target now, before any computation; released when the command ends."""
     from nestedctl.outputs import reserve
 
-    ctx.with_resource(reserve(target, command, *_target_names(out), kind=kind))
+    with _signals.held():  # a signal while it is taken: acted upon once it is registered for release
+        ctx.with_resource(reserve(target, command, *_target_names(out), kind=kind))
 
 
 @app.command()
@@ -1008,9 +1061,9 @@ def _root(
 def main() -> None:
     """Console-script entry point.
 
-    SIGTERM is turned into KeyboardInterrupt, as Ctrl-C is, so that every clean-up runs (a
-    half-written output folder is removed) and the command ends with one line and exit code
-    143 (130 for Ctrl-C). Signals that the caller has set to be ignored stay ignored.
+    SIGTERM and SIGHUP are turned into KeyboardInterrupt, as Ctrl-C is, so that every clean-up runs
+    (a half-written output folder is removed) and the command ends with one line and exit code
+    143, 129 (130 for Ctrl-C). Signals that the caller has set to be ignored stay ignored.
     """
     _signals.install()
     app(prog_name="nestedctl")

@@ -241,14 +241,14 @@ def _worth_a_worker() -> bool:
 
 
 def _start(quiet: bool) -> subprocess.Popen[bytes] | None:
-    args = [sys.executable, "-m", "nestedctl.figures"] + (["--quiet"] if quiet else [])
+    args = [sys.executable, "-m", "nestedctl.figures", "--parent", str(os.getpid())] + (["--quiet"] if quiet else [])
     try:
         return subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, process_group=0)
     except OSError:
         return None
 
 
-_STOPS = {signal.SIGINT, signal.SIGTERM}
+_STOPS = {signal.SIGINT, signal.SIGTERM} | ({signal.SIGHUP} if hasattr(signal, "SIGHUP") else set())
 #: The worker :func:`start_early` started, until :func:`plotter` takes it (or :func:`stop_early` stops it).
 _early: subprocess.Popen[bytes] | None = None
 
@@ -309,12 +309,17 @@ def _worker_main(argv: Sequence[str]) -> int:
     in a process forked for it (the figures side by side, while the sweep makes and writes its tables).
 
     Exit 0 when every file is written; 1 (silently) on any failure: the parent then draws them
-    itself. Ctrl-C is the parent's to handle: it stops the worker's process group.
+    itself. Ctrl-C is the parent's to handle: it stops the worker's process group. The worker and
+    each figure's process end with their parent (``--parent PID``), however it ends (SIGKILL too).
     """
     import pickle
 
+    from nestedctl import _signals
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOPS)  # a mask held by start_early is inherited
+    if "--parent" in argv[:-1]:
+        _signals.die_with_parent(int(argv[argv.index("--parent") + 1]))
     forked: list[int] = []
     ok = True
     try:
@@ -333,10 +338,12 @@ def _worker_main(argv: Sequence[str]) -> int:
                 chart, path = pickle.load(sys.stdin.buffer)
             except EOFError:
                 break
+            worker = os.getpid()
             pid = os.fork()
             if pid == 0:  # the figure's process
                 code = 1
                 try:
+                    _signals.die_with_parent(worker)
                     draw(chart, path)
                     code = 0
                 finally:

@@ -17,13 +17,15 @@ import math
 import os
 import re
 import signal
+import threading
 from collections.abc import Callable, Generator, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
+from types import FrameType
 from typing import Any
 
-from nestedctl import engine
+from nestedctl import _signals, engine
 from nestedctl.errors import NestedCtlError
 from nestedctl.simulate import CHUNK, Run, RunResult, simulate
 
@@ -55,12 +57,75 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
-def _init_worker() -> None:
-    # Ctrl-C (to the whole process group from a terminal) is for the main process, which
-    # stops the workers; SIGTERM, from it, ends a worker at once even inside the compiled loop
+def _init_worker(parent: int = 0, parent_is_main_thread: bool = True) -> None:
+    # Ctrl-C and a hang-up (to the whole process group from a terminal) are for the main process,
+    # which stops the workers; SIGTERM, from it, ends a worker at once even inside the compiled
+    # loop; and a worker ends with the main process, however that ends (SIGKILL, the OOM killer)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if parent:
+        _signals.die_with_parent(parent, parent_is_main_thread)
     engine.threads = 1  # one process per core; no threads inside
+
+
+#: The exit status of a worker that found itself running the main script's top-level code again
+#: while starting (a script without ``if __name__ == "__main__":``; see :func:`_unguarded_call`).
+UNGUARDED_EXIT = 86
+
+
+def _guard_advice(where: str) -> str:
+    return (f"--jobs: the worker processes start by running the main script again (Python's 'spawn'), "
+            f"and {where} calls nestedctl with jobs > 1 outside 'if __name__ == \"__main__\":'; put the "
+            "script's top-level code under that guard, or run with jobs=1")
+
+
+def _unguarded_call() -> str | None:
+    """Where (``script.py, line N``) this call runs from the main script's top-level code unguarded.
+
+    A process started by 'spawn' imports the main script again; a call of nestedctl with jobs > 1 at
+    its top level (not under ``if __name__ == "__main__":``) then runs again in every worker, which
+    cannot start processes itself: each worker fails and the pool breaks. Found from the stack (the
+    main script's '<module>' frame) and the script's source: unguarded where no ``if`` testing
+    ``__name__`` starts at or before the line running; None where that cannot be seen or is guarded
+    (a guard of any shape counts: a refusal must never hit a script that works).
+    """
+    import sys
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if not path:
+        return None  # python -c, the REPL, a notebook: spawn does not run them again
+    frame: FrameType | None = sys._getframe(1)
+    while frame is not None and not (frame.f_code.co_name == "<module>" and frame.f_globals is vars(main)):
+        frame = frame.f_back
+    if frame is None:
+        return None
+    try:
+        import ast
+
+        with open(path, "rb") as f:
+            tree = ast.parse(f.read())
+    except (OSError, SyntaxError, ValueError):
+        return None
+    line = frame.f_lineno
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and node.lineno <= line and any(
+                isinstance(n, ast.Name) and n.id == "__name__" for n in ast.walk(node.test)):
+            return None  # under the guard, or after an 'if __name__ != "__main__": exit' (any such test)
+    return f"{os.path.basename(path)} (line {line})"
+
+
+def _check_not_bootstrapping() -> None:
+    """In a worker that is starting (importing the main script again, see :func:`_unguarded_call`): end
+    it quietly with :data:`UNGUARDED_EXIT`, which the main process recognises, instead of a traceback
+    from multiprocessing in every worker and the rest of the script run there."""
+    import multiprocessing
+
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        os._exit(UNGUARDED_EXIT)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -103,6 +168,7 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
     """
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ExecutorError(f"--jobs: {jobs!r} must be a whole number >= 1")
+    _check_not_bootstrapping()
     if scheduler is not None:
         check_address(scheduler)
         yield from _dask_blocks(blocks, scheduler, record_every, progress)
@@ -110,6 +176,7 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
     n = min(jobs, cores())
     done = 0
     pool: ProcessPoolExecutor | None = None
+    workers: set[Any] = set()  # every worker process started (their exit codes say why a pool broke)
     ahead: collections.deque[tuple[list[list[Run]], list[Future[list[RunResult]]]]] = collections.deque()
 
     def local(block: Sequence[Run]) -> list[RunResult]:  # a block too small to split: here
@@ -143,9 +210,15 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
                 yield results
                 continue
             if pool is None:
+                unguarded = _unguarded_call()
+                if unguarded is not None:
+                    raise ExecutorError(_guard_advice(unguarded))
                 pool = ProcessPoolExecutor(max_workers=min(n, len(batches)), mp_context=get_context("spawn"),
-                                           initializer=_init_worker)
+                                           initializer=_init_worker,
+                                           initargs=(os.getpid(),
+                                                     threading.current_thread() is threading.main_thread()))
             ahead.append((batches, [pool.submit(_simulate_batch, b, record_every) for b in batches]))
+            workers.update((getattr(pool, "_processes", None) or {}).values())
             while len(ahead) > AHEAD:
                 yield collect()
         while ahead:
@@ -153,6 +226,8 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
     except BrokenProcessPool:
         if pool is not None:
             _stop(pool)
+        if any(p.exitcode == UNGUARDED_EXIT for p in workers):
+            raise ExecutorError(_guard_advice("its top-level code")) from None
         raise ExecutorError("--jobs: a worker process ended abruptly (killed, or out of memory?); "
                             "nothing was computed") from None
     except BaseException:  # Ctrl-C, SIGTERM, an error, or the caller closing the stream early
