@@ -62,24 +62,20 @@ def interrupted(what: str = "nothing was written (earlier results are untouched)
     return typer.Exit(code=128 + sig.value)
 
 
-def _release_resources() -> None:
-    """Release what the command reserved (its output's lock: :func:`_reserve`) now, in the command's
-    span, where a signal cannot leave the lock behind, rather than when Click closes the context."""
-    import click
-
-    ctx = click.get_current_context(silent=True)
-    if ctx is not None:
+def _release_resources(ctx: Any) -> None:
+    """Release what the command reserved on its context ``ctx`` (its output's lock: :func:`_reserve`)
+    now, in the command's span, where a signal cannot leave the lock behind, rather than when Click
+    closes the context (closing it twice is harmless: the second time there is nothing left)."""
+    if isinstance(ctx, typer.Context):
         with _signals.held():
             ctx.close()
 
 
 def _stdout_error(exc: OSError) -> bool:
     """Whether ``exc`` was raised writing the command's output to stdout (``typer.echo``)."""
-    import click.utils
-
     tb = exc.__traceback__
     while tb is not None:
-        if tb.tb_frame.f_code is click.utils.echo.__code__:
+        if tb.tb_frame.f_code is typer.echo.__code__:  # Click's echo (Typer's own copy of it, lately)
             return not tb.tb_frame.f_locals.get("err", False)
         tb = tb.tb_next
     return False
@@ -96,8 +92,8 @@ def _output_failed(exc: OSError) -> typer.Exit:
         os.close(devnull)
     if isinstance(exc, BrokenPipeError):
         return typer.Exit(code=0)
-    return fail(f"cannot write the output to stdout: {exc.strerror or exc} (files the command writes are "
-                "written; the printed summary is lost)")
+    return fail(f"stdout: cannot write the command's output: {exc.strerror or exc} (what it prints is lost; "
+                "the files it writes, if any, are written)")
 
 
 def handles_errors(fn: F) -> F:
@@ -113,7 +109,7 @@ def handles_errors(fn: F) -> F:
                 try:
                     return fn(*args, **kwargs)
                 finally:
-                    _release_resources()
+                    _release_resources(kwargs.get("ctx"))
         except KeyboardInterrupt:
             raise interrupted() from None
         except NestedCtlError as exc:

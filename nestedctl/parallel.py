@@ -18,6 +18,7 @@ import os
 import re
 import signal
 import threading
+import time
 from collections.abc import Callable, Generator, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -255,6 +256,25 @@ def _abandon(client: object) -> None:
         client._loop_runner.stop()  # type: ignore[attr-defined]
 
 
+def _error_text(exc: BaseException) -> str:
+    """``Type: message`` of ``exc``, or of the error behind it (distributed's 'in <TCPConnector ...>: '
+    prefix left out)."""
+    inner = exc.__cause__ or exc
+    text = re.sub(r"^in <[^>]*>: ", "", str(inner))
+    if not text:
+        return type(inner).__name__
+    return text if re.match(r"^\w+(Error|Exception): ", text) else f"{type(inner).__name__}: {text}"
+
+
+def _connect_error(address: str, exc: BaseException, waited: float) -> str:
+    """The line for a failed connection: a timeout only where the client waited for it (0.9 of
+    :data:`DASK_TIMEOUT` at least), with the last error it met; else the error itself."""
+    if waited >= 0.9 * DASK_TIMEOUT:
+        return (f"--scheduler: no Dask scheduler answers at {address!r} within {DASK_TIMEOUT:g} s "
+                f"(last: {_error_text(exc)})")
+    return f"--scheduler: cannot connect to a Dask scheduler at {address!r}: {_error_text(exc)}"
+
+
 def _dask_blocks(blocks: Iterable[Sequence[Run]], address: str, record_every: int | None,
                  progress: Callable[[int], None] | None) -> Generator[list[RunResult], None, None]:
     try:
@@ -267,12 +287,12 @@ def _dask_blocks(blocks: Iterable[Sequence[Run]], address: str, record_every: in
     # twice the timeout, and print a traceback ("Exception ignored in Client.__del__"): keep
     # hold of it and mark it closed
     client = Client.__new__(Client)
+    started = time.monotonic()
     try:
         Client.__init__(client, address, timeout=DASK_TIMEOUT, set_as_default=False)
     except Exception as exc:  # OSError, TimeoutError, ValueError (a bad address), TypeError (ucx:// ...)
         _abandon(client)
-        raise ExecutorError(f"--scheduler: no Dask scheduler answers at {address!r} "
-                            f"within {DASK_TIMEOUT:g} s ({type(exc).__name__})") from None
+        raise ExecutorError(_connect_error(address, exc, time.monotonic() - started)) from None
     except BaseException:
         _abandon(client)
         raise

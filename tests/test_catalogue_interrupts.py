@@ -201,7 +201,12 @@ def test_a_failed_connection_gives_one_line_and_nothing_from_the_client(address:
     done = subprocess.run([sys.executable, "-c", _CONNECT, address], capture_output=True, text=True,
                           timeout=EXIT_WITHIN + 20)
     assert done.returncode == 0
-    assert done.stderr.strip().startswith(f"--scheduler: no Dask scheduler answers at {address!r} within 1 s")
+    if address == "not-an-address":  # refused at once: the client's own error, no timeout claimed (M07b)
+        assert done.stderr.strip() == (f"--scheduler: cannot connect to a Dask scheduler at {address!r}: "
+                                       "ValueError: missing port number in address 'not-an-address'")
+    else:  # it did wait the whole timeout: said so, with the last error met
+        assert done.stderr.strip().startswith(f"--scheduler: no Dask scheduler answers at {address!r} within 1 s "
+                                              "(last: ConnectionRefusedError: ")
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 

@@ -41,8 +41,10 @@ def test_the_command_line_exits_with_its_status_and_its_whole_output(tmp_path: P
 
 
 def test_a_reader_gone_before_the_output_is_no_traceback() -> None:
-    """``nestedctl design | head -0``: the output cannot be written; the command ends without a traceback
-    (and not with status 0)."""
+    """``nestedctl design | head -0``: the output cannot be written; the command ends without a traceback,
+    and with the status it would have had (0): a reader that stops reading is no failure of the command,
+    and the status must not depend on when the reader went (issue 21: ``validate | head -1`` exited 1
+    only sometimes)."""
     import os
 
     r, w = os.pipe()
@@ -52,4 +54,4 @@ def test_a_reader_gone_before_the_output_is_no_traceback() -> None:
                               stderr=subprocess.PIPE, text=True, cwd=ROOT)
     finally:
         os.close(w)
-    assert done.returncode != 0 and "Traceback" not in done.stderr and "Exception ignored" not in done.stderr
+    assert done.returncode == 0 and done.stderr == ""
