@@ -77,9 +77,10 @@ UNGUARDED_EXIT = 86
 
 
 def _guard_advice(where: str) -> str:
-    return (f"--jobs: the worker processes start by running the main script again (Python's 'spawn'), "
-            f"and {where} calls nestedctl with jobs > 1 outside 'if __name__ == \"__main__\":'; put the "
-            "script's top-level code under that guard, or run with jobs=1")
+    return (f"--jobs: {where} calls nestedctl with jobs > 1 from its top-level code, outside "
+            "'if __name__ == \"__main__\":'; the worker processes start by running the main script again "
+            "(Python's 'spawn'), and there they cannot start workers of their own: put that code under the "
+            "guard, or use jobs=1")
 
 
 def _unguarded_call() -> str | None:
@@ -116,7 +117,7 @@ def _unguarded_call() -> str | None:
         if isinstance(node, ast.If) and node.lineno <= line and any(
                 isinstance(n, ast.Name) and n.id == "__name__" for n in ast.walk(node.test)):
             return None  # under the guard, or after an 'if __name__ != "__main__": exit' (any such test)
-    return f"{os.path.basename(path)} (line {line})"
+    return f"the script {os.path.basename(path)} (line {line})"
 
 
 def _check_not_bootstrapping() -> None:
@@ -228,7 +229,7 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
         if pool is not None:
             _stop(pool)
         if any(p.exitcode == UNGUARDED_EXIT for p in workers):
-            raise ExecutorError(_guard_advice("its top-level code")) from None
+            raise ExecutorError(_guard_advice("the main script")) from None
         raise ExecutorError("--jobs: a worker process ended abruptly (killed, or out of memory?); "
                             "nothing was computed") from None
     except BaseException:  # Ctrl-C, SIGTERM, an error, or the caller closing the stream early
