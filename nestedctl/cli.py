@@ -66,7 +66,7 @@ def _release_resources(ctx: Any) -> None:
     """Release what the command reserved on its context ``ctx`` (its output's lock: :func:`_reserve`)
     now, in the command's span, where a signal cannot leave the lock behind, rather than when Click
     closes the context (closing it twice is harmless: the second time there is nothing left)."""
-    if isinstance(ctx, typer.Context):
+    if callable(getattr(ctx, "close", None)) and hasattr(ctx, "with_resource"):  # Click's or Typer's own copy
         with _signals.held():
             ctx.close()
 
