@@ -130,6 +130,25 @@ def _check_not_bootstrapping() -> None:
         os._exit(UNGUARDED_EXIT)
 
 
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (the pool needs it) with SIGHUP blocked, which it inherits.
+
+    The tracker ignores Ctrl-C and SIGTERM but not SIGHUP: a hang-up to the process group (a closed
+    terminal) killed it, and the pool's shutdown then started another, which printed a traceback per
+    semaphore. Blocked, the hang-up is the main process's to handle (it stops the workers); the
+    tracker ends, as it does anyway, when every process holding its pipe has ended. A SIGHUP that
+    comes meanwhile waits here until the mask is restored."""
+    if not hasattr(signal, "pthread_sigmask") or not hasattr(signal, "SIGHUP"):  # pragma: no cover
+        return
+    from multiprocessing import resource_tracker
+
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
 def _stop(pool: ProcessPoolExecutor) -> None:
     """Terminate the pool's workers, shut it down without waiting, and reap them."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
@@ -215,6 +234,7 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
                 unguarded = _unguarded_call()
                 if unguarded is not None:
                     raise ExecutorError(_guard_advice(unguarded))
+                _start_resource_tracker()
                 pool = ProcessPoolExecutor(max_workers=min(n, len(batches)), mp_context=get_context("spawn"),
                                            initializer=_init_worker,
                                            initargs=(os.getpid(),

@@ -92,14 +92,15 @@ COMMANDS = {
 }
 
 
+#: (command, to the process group): the group for the sweeps (the commands share the handling)
+CASES = [(c, False) for c in COMMANDS] + [("sweep", True), ("sweep-jobs2", True)]
+
+
 @needs_proc
-@pytest.mark.parametrize("to_group", [False, True], ids=["main", "group"])
-@pytest.mark.parametrize("command", list(COMMANDS))
+@pytest.mark.parametrize(("command", "to_group"), CASES, ids=[f"{c}-{'group' if g else 'main'}" for c, g in CASES])
 def test_sighup_stops_every_command_with_one_line_and_129(specs: Path, command: str, to_group: bool) -> None:
     if command == "sweep-jobs2" and parallel.cores() < 2:
         pytest.skip("--jobs 2 needs two cores")
-    if to_group and command not in ("sweep", "sweep-jobs2"):
-        pytest.skip("the group: for the sweeps (the commands share the handling)")
     proc = _start(COMMANDS[command], specs)
     try:
         if command == "sweep-jobs2":
@@ -120,6 +121,43 @@ def test_sighup_stops_every_command_with_one_line_and_129(specs: Path, command: 
     assert _wait_gone(proc.pid) == []  # workers, the figures' worker, the resource tracker: all gone
     assert _leftovers(specs) == []  # no .res.lock, no .res.partial-*
     assert not (specs / "res").exists()
+
+
+_HUP = textwrap.dedent("""
+    import importlib, os, signal, sys, time
+    module, name = sys.argv[1].rsplit(".", 1)
+
+    def hang_up(*args, **kwargs):  # the terminal closes while the command works
+        os.kill(os.getpid(), signal.SIGHUP)
+        time.sleep(10)
+        raise AssertionError("not interrupted")
+
+    setattr(importlib.import_module(module), name, hang_up)
+    sys.argv = ["nestedctl", *sys.argv[2:]]
+    from nestedctl.__main__ import main
+    main()
+""")
+#: The commands too quick to time a signal into from outside: the hang-up sent from within their work.
+QUICK = {
+    "evaluate": ("nestedctl.evaluate.read_log", ["evaluate", "LOG", "--config", "configs/table2.yaml", "--system",
+                                                 "standard", "--out", "OUT"]),
+    "export": ("nestedctl.export.write_export", ["export", "--system", "standard", "--sample-period", "0.001",
+                                                 "--out", "OUT"]),
+    "validate": ("nestedctl.spec.build_runs", ["validate", "configs/table2.yaml"]),
+}
+
+
+@pytest.mark.parametrize("command", list(QUICK))
+def test_sighup_while_a_quick_command_works(tmp_path: Path, command: str) -> None:
+    hook, args = QUICK[command]
+    (tmp_path / "log.csv").write_text("t_s,r_m,y_m\n0,0,0\n")
+    args = [str(tmp_path / "log.csv") if a == "LOG" else str(tmp_path / "out") if a == "OUT" else a for a in args]
+    done = subprocess.run([sys.executable, "-c", _HUP, hook, *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)
+    assert done.returncode == 129
+    assert done.stderr.startswith("error: interrupted (SIGHUP); nothing was written") and \
+        done.stderr.count("\n") == 1, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv"]  # no lock, no staging, no output
 
 
 # --- a main process killed outright: its workers go with it ------------------------------------
