@@ -24,8 +24,6 @@ import contextlib
 import os
 import signal
 import sys
-import threading
-import time
 from collections.abc import Callable, Iterator
 from types import FrameType
 
@@ -97,8 +95,11 @@ def held() -> Iterator[None]:
         yield
     finally:
         _holding -= 1
-        if not _holding and received and not _acted and threading.current_thread() is threading.main_thread():
-            _act(received[0])
+        if not _holding and received and not _acted:
+            import threading  # here: the module's import must not delay the handlers' installation
+
+            if threading.current_thread() is threading.main_thread():
+                _act(received[0])
 
 
 def check() -> None:
@@ -129,6 +130,9 @@ def die_with_parent(parent: int, parent_is_main_thread: bool = True) -> None:
     compiled loop, which releases the GIL). If the parent has already gone (reparented: the race
     before prctl), this process ends at once.
     """
+    import threading
+    import time
+
     armed = False
     if parent_is_main_thread and sys.platform.startswith("linux"):
         try:
