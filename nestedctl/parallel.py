@@ -5,8 +5,12 @@ so splitting the work changes no figure: the results are identical however it is
 Runs are cut into contiguous batches; results come back in the order of the runs.
 
 Local processes: never more than the cores (:func:`cores`) nor the batches. The workers
-ignore Ctrl-C; the main process, on Ctrl-C or SIGTERM (the CLI turns SIGTERM into
-KeyboardInterrupt), terminates them and returns at once, so that no worker is left behind.
+ignore Ctrl-C and SIGHUP; the main process, on Ctrl-C, SIGTERM or SIGHUP (the CLI turns them
+into KeyboardInterrupt), terminates them and returns at once, so that no worker is left behind.
+A main process killed outright (SIGKILL, the OOM killer) takes its workers with it: each ends
+when its parent does (nestedctl._signals.die_with_parent), and multiprocessing's resource tracker
+when the last of them has. A script calling with jobs > 1 from its top-level code without the
+``__main__`` guard is told so (:func:`_unguarded_call`), not that a worker was killed.
 """
 
 from __future__ import annotations
