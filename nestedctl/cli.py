@@ -76,7 +76,8 @@ def _stdout_error(exc: OSError) -> bool:
     tb = exc.__traceback__
     while tb is not None:
         if tb.tb_frame.f_code is typer.echo.__code__:  # Click's echo (Typer's own copy of it, lately)
-            return not tb.tb_frame.f_locals.get("err", False)
+            where = tb.tb_frame.f_locals  # not stderr, by err=True or as the file (the progress bar's)
+            return not where.get("err", False) and where.get("file") not in (sys.stderr, sys.__stderr__)
         tb = tb.tb_next
     return False
 
