@@ -5,8 +5,12 @@ so splitting the work changes no figure: the results are identical however it is
 Runs are cut into contiguous batches; results come back in the order of the runs.
 
 Local processes: never more than the cores (:func:`cores`) nor the batches. The workers
-ignore Ctrl-C; the main process, on Ctrl-C or SIGTERM (the CLI turns SIGTERM into
-KeyboardInterrupt), terminates them and returns at once, so that no worker is left behind.
+ignore Ctrl-C and SIGHUP; the main process, on Ctrl-C, SIGTERM or SIGHUP (the CLI turns them
+into KeyboardInterrupt), terminates them and returns at once, so that no worker is left behind.
+A main process killed outright (SIGKILL, the OOM killer) takes its workers with it: each ends
+when its parent does (nestedctl._signals.die_with_parent), and multiprocessing's resource tracker
+when the last of them has. A script calling with jobs > 1 from its top-level code without the
+``__main__`` guard is told so (:func:`_unguarded_call`), not that a worker was killed.
 """
 
 from __future__ import annotations
@@ -17,13 +21,16 @@ import math
 import os
 import re
 import signal
+import threading
+import time
 from collections.abc import Callable, Generator, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
+from types import FrameType
 from typing import Any
 
-from nestedctl import engine
+from nestedctl import _signals, engine
 from nestedctl.errors import NestedCtlError
 from nestedctl.simulate import CHUNK, Run, RunResult, simulate
 
@@ -55,12 +62,95 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
-def _init_worker() -> None:
-    # Ctrl-C (to the whole process group from a terminal) is for the main process, which
-    # stops the workers; SIGTERM, from it, ends a worker at once even inside the compiled loop
+def _init_worker(parent: int = 0, parent_is_main_thread: bool = True) -> None:
+    # Ctrl-C and a hang-up (to the whole process group from a terminal) are for the main process,
+    # which stops the workers; SIGTERM, from it, ends a worker at once even inside the compiled
+    # loop; and a worker ends with the main process, however that ends (SIGKILL, the OOM killer)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if parent:
+        _signals.die_with_parent(parent, parent_is_main_thread)
     engine.threads = 1  # one process per core; no threads inside
+
+
+#: The exit status of a worker that found itself running the main script's top-level code again
+#: while starting (a script without ``if __name__ == "__main__":``; see :func:`_unguarded_call`).
+UNGUARDED_EXIT = 86
+
+
+def _guard_advice(where: str) -> str:
+    return (f"--jobs: {where} calls nestedctl with jobs > 1 from its top-level code, outside "
+            "'if __name__ == \"__main__\":'; the worker processes start by running the main script again "
+            "(Python's 'spawn'), and there they cannot start workers of their own: put that code under the "
+            "guard, or use jobs=1")
+
+
+def _unguarded_call() -> str | None:
+    """Where (``script.py, line N``) this call runs from the main script's top-level code unguarded.
+
+    A process started by 'spawn' imports the main script again; a call of nestedctl with jobs > 1 at
+    its top level (not under ``if __name__ == "__main__":``) then runs again in every worker, which
+    cannot start processes itself: each worker fails and the pool breaks. Found from the stack (the
+    main script's '<module>' frame) and the script's source: unguarded where no ``if`` testing
+    ``__name__`` starts at or before the line running; None where that cannot be seen or is guarded
+    (a guard of any shape counts: a refusal must never hit a script that works).
+    """
+    import sys
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if not path:
+        return None  # python -c, the REPL, a notebook: spawn does not run them again
+    frame: FrameType | None = sys._getframe(1)
+    while frame is not None and not (frame.f_code.co_name == "<module>" and frame.f_globals is vars(main)):
+        frame = frame.f_back
+    if frame is None:
+        return None
+    try:
+        import ast
+
+        with open(path, "rb") as f:
+            tree = ast.parse(f.read())
+    except (OSError, SyntaxError, ValueError):
+        return None
+    line = frame.f_lineno
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and node.lineno <= line and any(
+                isinstance(n, ast.Name) and n.id == "__name__" for n in ast.walk(node.test)):
+            return None  # under the guard, or after an 'if __name__ != "__main__": exit' (any such test)
+    return f"the script {os.path.basename(path)} (line {line})"
+
+
+def _check_not_bootstrapping() -> None:
+    """In a worker that is starting (importing the main script again, see :func:`_unguarded_call`): end
+    it quietly with :data:`UNGUARDED_EXIT`, which the main process recognises, instead of a traceback
+    from multiprocessing in every worker and the rest of the script run there."""
+    import multiprocessing
+
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        os._exit(UNGUARDED_EXIT)
+
+
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (the pool needs it) with SIGHUP blocked, which it inherits.
+
+    The tracker ignores Ctrl-C and SIGTERM but not SIGHUP: a hang-up to the process group (a closed
+    terminal) killed it, and the pool's shutdown then started another, which printed a traceback per
+    semaphore. Blocked, the hang-up is the main process's to handle (it stops the workers); the
+    tracker ends, as it does anyway, when every process holding its pipe has ended. A SIGHUP that
+    comes meanwhile waits here until the mask is restored."""
+    if not hasattr(signal, "pthread_sigmask") or not hasattr(signal, "SIGHUP"):  # pragma: no cover
+        return
+    from multiprocessing import resource_tracker
+
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -103,6 +193,7 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
     """
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ExecutorError(f"--jobs: {jobs!r} must be a whole number >= 1")
+    _check_not_bootstrapping()
     if scheduler is not None:
         check_address(scheduler)
         yield from _dask_blocks(blocks, scheduler, record_every, progress)
@@ -110,6 +201,7 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
     n = min(jobs, cores())
     done = 0
     pool: ProcessPoolExecutor | None = None
+    workers: set[Any] = set()  # every worker process started (their exit codes say why a pool broke)
     ahead: collections.deque[tuple[list[list[Run]], list[Future[list[RunResult]]]]] = collections.deque()
 
     def local(block: Sequence[Run]) -> list[RunResult]:  # a block too small to split: here
@@ -143,9 +235,16 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
                 yield results
                 continue
             if pool is None:
+                unguarded = _unguarded_call()
+                if unguarded is not None:
+                    raise ExecutorError(_guard_advice(unguarded))
+                _start_resource_tracker()
                 pool = ProcessPoolExecutor(max_workers=min(n, len(batches)), mp_context=get_context("spawn"),
-                                           initializer=_init_worker)
+                                           initializer=_init_worker,
+                                           initargs=(os.getpid(),
+                                                     threading.current_thread() is threading.main_thread()))
             ahead.append((batches, [pool.submit(_simulate_batch, b, record_every) for b in batches]))
+            workers.update((getattr(pool, "_processes", None) or {}).values())
             while len(ahead) > AHEAD:
                 yield collect()
         while ahead:
@@ -153,6 +252,8 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
     except BrokenProcessPool:
         if pool is not None:
             _stop(pool)
+        if any(p.exitcode == UNGUARDED_EXIT for p in workers):
+            raise ExecutorError(_guard_advice("the main script")) from None
         raise ExecutorError("--jobs: a worker process ended abruptly (killed, or out of memory?); "
                             "nothing was computed") from None
     except BaseException:  # Ctrl-C, SIGTERM, an error, or the caller closing the stream early
@@ -180,6 +281,25 @@ def _abandon(client: object) -> None:
         client._loop_runner.stop()  # type: ignore[attr-defined]
 
 
+def _error_text(exc: BaseException) -> str:
+    """``Type: message`` of ``exc``, or of the error behind it (distributed's 'in <TCPConnector ...>: '
+    prefix left out)."""
+    inner = exc.__cause__ or exc
+    text = re.sub(r"^in <[^>]*>: ", "", str(inner))
+    if not text:
+        return type(inner).__name__
+    return text if re.match(r"^\w+(Error|Exception): ", text) else f"{type(inner).__name__}: {text}"
+
+
+def _connect_error(address: str, exc: BaseException, waited: float) -> str:
+    """The line for a failed connection: a timeout only where the client waited for it (0.9 of
+    :data:`DASK_TIMEOUT` at least), with the last error it met; else the error itself."""
+    if waited >= 0.9 * DASK_TIMEOUT:
+        return (f"--scheduler: no Dask scheduler answers at {address!r} within {DASK_TIMEOUT:g} s "
+                f"(last: {_error_text(exc)})")
+    return f"--scheduler: cannot connect to a Dask scheduler at {address!r}: {_error_text(exc)}"
+
+
 def _dask_blocks(blocks: Iterable[Sequence[Run]], address: str, record_every: int | None,
                  progress: Callable[[int], None] | None) -> Generator[list[RunResult], None, None]:
     try:
@@ -192,12 +312,12 @@ def _dask_blocks(blocks: Iterable[Sequence[Run]], address: str, record_every: in
     # twice the timeout, and print a traceback ("Exception ignored in Client.__del__"): keep
     # hold of it and mark it closed
     client = Client.__new__(Client)
+    started = time.monotonic()
     try:
         Client.__init__(client, address, timeout=DASK_TIMEOUT, set_as_default=False)
     except Exception as exc:  # OSError, TimeoutError, ValueError (a bad address), TypeError (ucx:// ...)
         _abandon(client)
-        raise ExecutorError(f"--scheduler: no Dask scheduler answers at {address!r} "
-                            f"within {DASK_TIMEOUT:g} s ({type(exc).__name__})") from None
+        raise ExecutorError(_connect_error(address, exc, time.monotonic() - started)) from None
     except BaseException:
         _abandon(client)
         raise
