@@ -57,6 +57,16 @@ def interrupted(what: str = "nothing was written (earlier results are untouched)
     return typer.Exit(code=128 + sig.value)
 
 
+def _check_working_folder() -> None:
+    """Refuse to start in a working folder that was removed: every relative path would fail."""
+    try:
+        os.getcwd()
+    except FileNotFoundError:
+        from nestedctl.outputs import NO_WORKING_FOLDER
+
+        raise fail(NO_WORKING_FOLDER) from None
+
+
 def handles_errors(fn: F) -> F:
     """Turn every NestedCtlError into one line per problem and exit code 1, no traceback;
     an interrupt (Ctrl-C, SIGTERM) into one line and exit code 130 (143), with every clean-up done."""
@@ -64,6 +74,7 @@ def handles_errors(fn: F) -> F:
     @wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
+            _check_working_folder()
             with _signals.running():
                 return fn(*args, **kwargs)
         except KeyboardInterrupt:
@@ -336,11 +347,12 @@ def _target_names(out: Path | None) -> tuple[str, str]:
 
 
 def _reserve(ctx: typer.Context, target: Path, command: str, out: Path | None,
-             kind: Literal["dir", "file"] = "dir") -> None:
-    """Check and lock the output target now, before any computation; released when the command ends."""
+             kind: Literal["dir", "file"] = "dir", force: bool = False) -> None:
+    """Check and lock the output target now, before any computation; released when the command ends.
+    ``force``: a file nestedctl did not write may be replaced."""
     from nestedctl.outputs import reserve
 
-    ctx.with_resource(reserve(target, command, *_target_names(out), kind=kind))
+    ctx.with_resource(reserve(target, command, *_target_names(out), kind=kind, force=force))
 
 
 @app.command()
@@ -679,9 +691,12 @@ def _sweep(config: Path, out: Path | None, timeseries: bool, quiet: bool, jobs: 
 def friction(
     ctx: typer.Context,
     config: Annotated[Path, typer.Argument(help="Experiment spec (YAML) whose plant.friction to plot.")],
-    out: Annotated[Path | None, typer.Option(help="PNG file, replaced if it exists; a missing folder is created. "
+    out: Annotated[Path | None, typer.Option(help="PNG file: new, or one that friction wrote before (a link is "
+                                                  "written through); a missing folder is created. "
                                                   "[default: <outputs.dir>/<name>-friction.png]")] = None,
     vmax: Annotated[float, typer.Option(help="Plot over -vmax..vmax (m/s).")] = 0.5,
+    force: Annotated[bool, typer.Option("--force", help="Replace the --out file even if nestedctl did not "
+                                                        "write it.")] = False,
 ) -> None:
     """Plot the friction curve F(v) of a spec (force in N against velocity in m/s, like the paper's Fig. 3).
 
@@ -709,7 +724,7 @@ def friction(
     target = _out_folder(spec, out, "friction")
     if target.suffix.lower() != ".png":
         raise fail(f"--out: {target} must be a .png file")
-    _reserve(ctx, target, "friction", out, kind="file")
+    _reserve(ctx, target, "friction", out, kind="file", force=force)
     with staged_file(target, command="friction") as tmp:
         plot_friction(curves, tmp, f"{spec.name}: friction force vs velocity ({spec.friction_model})")
     typer.echo(f"wrote {target}")

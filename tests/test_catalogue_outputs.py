@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from nestedctl.outputs import MARKER, marker_text, reserve
+from nestedctl.outputs import FILES, MARKER, marker_text, reserve
 from tests.conftest import run_cli
 
 SMALL = """
@@ -66,6 +66,7 @@ def _ours(folder: Path, command: str) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / MARKER).write_text(marker_text(command))
     (folder / "results.csv").write_text("a\n1\n")
+    (folder / FILES).write_text(json.dumps({"written_by": "nestedctl", "files": ["results.csv"]}))
 
 
 def _spec(text: str) -> Callable[[Path], None]:
@@ -278,14 +279,12 @@ def test_friction_creates_a_missing_folder(work: Path) -> None:
     assert sorted(str(p.relative_to(work)) for p in (work / "new").rglob("*")) == ["new/dir", "new/dir/curve.png"]
 
 
-@pytest.mark.parametrize("setup", ["empty", "legacy-manifest", "own-marker"])
+# a folder with a manifest.json but no marker is refused since issue 21 (O20: tests/test_i21_outputs.py)
+@pytest.mark.parametrize("setup", ["empty", "own-marker"])
 def test_replaceable_folders(work: Path, setup: str) -> None:
     out = work / "res"
     out.mkdir()
-    if setup == "legacy-manifest":  # results/table2/ as committed before the marker existed
-        (out / "manifest.json").write_text(json.dumps({"spec": {}, "spec_sha256": "0" * 64, "status": "complete"}))
-        (out / "old.csv").write_text("x\n")
-    elif setup == "own-marker":
+    if setup == "own-marker":
         _ours(out, "sweep")
     before = snapshot(work, skip=out)
     code, stdout, err = run_cli("sweep", "small.yaml", "--out", "res")
@@ -296,16 +295,21 @@ def test_replaceable_folders(work: Path, setup: str) -> None:
 
 
 def test_stale_staging_folders_are_removed_by_the_next_run(work: Path) -> None:
+    # since issue 21 (O21) only the copies a killed run recorded in its lock file are removed
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True, check=True)
     pid = dead.stdout.strip()
+    assert run_cli("friction", "small.yaml", "--out", "small-friction.png")[0] == 0
     for name in (f".res.partial-{pid}-x", f".res.old-{pid}"):
         (work / name).mkdir()
         (work / name / "runs.csv").write_text("half\n")
     (work / ".resx.partial-1-x").mkdir()  # another target's: not ours to remove
     (work / ".res.partial-1.partial-2-x").mkdir()  # the staging folder of a target named "res.partial-1"
-    (work / "small-friction.png").write_bytes(b"")
     (work / f".small-friction.png.partial-{pid}-x.png").write_bytes(b"half")
+    for target, names in (("res", [f".res.partial-{pid}-x", f".res.old-{pid}"]),
+                          ("small-friction.png", [f".small-friction.png.partial-{pid}-x.png"])):
+        record = {"written_by": "nestedctl", "pid": int(pid), "staging": names}
+        (work / f".{target}.lock").write_text(json.dumps(record))
     code, _, err = run_cli("sweep", "small.yaml", "--out", "res", "-q")
     assert code == 0, err
     code, _, err = run_cli("friction", "small.yaml", "--out", "small-friction.png")
