@@ -278,10 +278,10 @@ def _protected(target: Path) -> str | None:
 
 
 def _check_replaceable(target: Path, command: str, what: str, kind: Literal["dir", "file"],
-                       force: bool = False) -> None:
+                       force: bool = False, shown: str | None = None) -> None:
     """Refuse a target that exists and may not be replaced by ``nestedctl COMMAND``'s results
-    (a file nestedctl did not write only with ``force``)."""
-    shown = repr(str(target))
+    (a file nestedctl did not write only with ``force``). ``shown``: how messages name it."""
+    shown = shown or repr(str(target))
     if kind == "file":
         if target.is_dir():
             raise OutputError(f"{what}: {shown} is a folder; give a file name ending in .png")
@@ -331,7 +331,9 @@ def _make_parents(folder: Path, what: str) -> list[Path]:
             continue
         except OSError as exc:
             _remove_created(created)
-            raise OutputError(f"{what}: cannot create {str(folder)!r}: {exc.strerror or exc}") from None
+            why = (f"{str(d.parent)!r} is not writable ({exc.strerror or exc})"
+                   if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOENT) else str(exc.strerror or exc))
+            raise OutputError(f"{what}: cannot create {str(folder)!r}: {why}") from None
         created.append(d)
     if not os.access(folder, os.W_OK | os.X_OK):
         _remove_created(created)
@@ -423,8 +425,8 @@ def _lock(res: Reservation) -> None:
             "or choose another folder")
     if fcntl is None:  # pragma: no cover
         return
-    shown, where = str(res.target), str(res.lock_path.parent)
-    foreign = (f"{res.what}: {str(res.lock_path)!r}, beside {shown!r}, is named like nestedctl's lock file but "
+    shown, where = repr(str(res.target)), str(res.lock_path.parent)
+    foreign = (f"{res.what}: {str(res.lock_path)!r}, beside {shown}, is named like nestedctl's lock file but "
                "was not written by it; move it away or choose another target")
     for _ in range(10):
         try:
@@ -561,12 +563,13 @@ def reserve(target: Path, command: str, what: str = "output folder", name_what: 
     """
     target = Path(target)
     _check_name(target, what, name_what or what, kind)
-    target = _through_link(target, what)
+    given, target = target, _through_link(target, what)
+    shown = f"{str(given)!r} (a link to {str(target)!r})" if given != target else None
     if kind == "dir":
         reason = _protected(target)
         if reason is not None:
             raise OutputError(f"{what}: {str(target)!r} {reason}; choose a new folder for the results")
-    _check_replaceable(target, command, what, kind, force)
+    _check_replaceable(target, command, what, kind, force, shown)
     created = _make_parents(target.parent, what)
     key = _key(target)
     res = Reservation(target, command, what, kind, key.with_name(f".{target.name}.lock"), created=created,
