@@ -32,7 +32,7 @@ def test_simulate_writes_series_plots_and_prints_metrics(small: Path, tmp_path: 
                               "--out", str(out))
     assert code == 0
     assert "nested-reduced, f = 0.5 Hz: F = " in stdout and "P = " in stdout
-    assert sorted(p.name for p in out.iterdir()) == [".nestedctl", "nested-reduced_f0.5Hz.csv",
+    assert sorted(p.name for p in out.iterdir()) == [".nestedctl", ".nestedctl-files", "nested-reduced_f0.5Hz.csv",
                                                     "nested-reduced_f0.5Hz.png", "summary.csv"]
     series = pd.read_csv(out / "nested-reduced_f0.5Hz.csv")
     assert list(series.columns) == ["t_s", "r_m", "y_m", "yr_m", "e_m", "u_V", "x3", "x3_fb"]

@@ -194,7 +194,8 @@ def test_export_takes_the_design_from_a_config(tmp_path: Path) -> None:
     assert np.array_equal(loaded.A, want.A) and np.array_equal(loaded.D, want.D)
     # a second export replaces the folder whole
     out2 = export(tmp_path, "nested-reduced", "--format", "python")
-    assert out2 == out and sorted(p.name for p in out.iterdir()) == [".nestedctl", "nestedctl_nested_reduced.py"]
+    assert out2 == out and sorted(p.name for p in out.iterdir()) == [".nestedctl", ".nestedctl-files",
+                                                                    "nestedctl_nested_reduced.py"]
 
 
 def test_the_spec_saturation_limit_is_read_when_the_spec_has_one() -> None:
