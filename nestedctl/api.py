@@ -50,11 +50,16 @@ def sweep(spec: SpecLike, *, out: str | Path | None = None, jobs: int = 1,
     >>> list(runs.columns[:4]), len(runs)
     (['system', 'freq_hz', 'F', 'P_mm'], 1)
     """
+    if out is not None and (not isinstance(out, (str, Path)) or str(out) == ""):
+        from nestedctl.errors import OutputError
+
+        raise OutputError(f"out=: {out!r} is not a folder name; give the folder to write into, or None for no files")
     exp = experiment(spec)
     if out is not None:
         from nestedctl.experiment import run_sweep
 
-        return run_sweep(exp, Path(out), progress=progress, jobs=jobs).runs
+        # messages name out=, the argument the caller gave (not the spec's outputs.dir)
+        return run_sweep(exp, Path(out), progress=progress, jobs=jobs, what="out=", name_what="out=").runs
     from nestedctl.experiment import results_frame
     from nestedctl.parallel import execute
 
@@ -81,7 +86,7 @@ def simulate(spec: SpecLike, *, system: str | None = None, freq: float | None = 
         raise ConfigError(f"no run of the spec has system {system!r} and frequency {freq!r} "
                           f"(systems: {', '.join(exp.systems)}; frequencies: {', '.join(f'{f:g}' for f in exp.freqs)})")
     out: dict[str, pd.DataFrame] = {}
-    for res in run_batch(runs, record_every=record_every or exp.record_every):
+    for res in run_batch(runs, record_every=exp.record_every if record_every is None else record_every):
         assert res.series is not None
         frame = series_frame(res.series)
         frame.attrs.update({"F": float(res.F), "P_mm": float(res.P_mm), "run": res.run.describe()})

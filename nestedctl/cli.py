@@ -34,6 +34,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     add_completion=False,
     rich_markup_mode=None,  # help texts say [default: ...] and nestedctl[dask] literally
+    context_settings={"help_option_names": ["-h", "--help"]},  # every command's as well
 )
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -133,9 +134,22 @@ def _positive_option(name: str, value: float) -> float:
     return value
 
 
+def did_you_mean(value: str, choices: tuple[str, ...]) -> str:
+    """``" (did you mean 'x'?)"`` for the choice closest to a mistyped ``value`` (difflib), or ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(value, choices, n=1, cutoff=0.75) or \
+        difflib.get_close_matches(value.lower(), [c.lower() for c in choices], n=1, cutoff=0.75)
+    if not close:
+        return ""
+    best = next(c for c in choices if c.lower() == close[0].lower())
+    return f" (did you mean {best!r}?)"
+
+
 def _choice(name: str, value: str, choices: tuple[str, ...]) -> str:
+    """Every choice option's check: ``value`` among ``choices``, else one line with a suggestion."""
     if value not in choices:
-        raise fail(f"{name}: {value!r} must be one of {', '.join(choices)}")
+        raise fail(f"{name}: {value!r} must be one of {', '.join(choices)}{did_you_mean(value, choices)}")
     return value
 
 
@@ -261,10 +275,12 @@ def export(
     the continuous design's controller discretized by that method. Each format holds the matrices,
     the input/output order and units, the sample period, the saturation limit and the design.
     """
+    import dataclasses
+
     from nestedctl import __version__
     from nestedctl.design import nested_design, standard_design
     from nestedctl.discrete import SYSTEMS, discrete_nested_design, discrete_standard_design, sampled_controller
-    from nestedctl.export import FORMATS, controller_export, write_export
+    from nestedctl.export import FORMATS, controller_export, sampled_loop, type_range_problem, write_export
     from nestedctl.outputs import staged_dir
 
     _choice("--system", system, SYSTEMS)
@@ -276,7 +292,12 @@ def export(
         _positive_option("--u-max", u_max)
     spec, p = _design_spec(config, alpha, beta, ts, tsv, tso, tso_ratio)
     limit = u_max if u_max is not None else _spec_u_max(spec)
-    _reserve(ctx, out, "export", out)
+    if limit is not None:  # its C literal: within the chosen type's range, not rounded to 0
+        in_float = single and "c" in formats
+        problem = type_range_problem(limit, in_float)
+        if problem is not None:
+            where = "--u-max" if u_max is not None else "actuator.u_max"
+            raise fail(f"{where}: {limit:g} V {problem}" + ("; with --float" if in_float else ""))
     with _sample_period_errors():
         if method is None:
             ctrl = (discrete_standard_design(p["alpha"], p["beta"], p["ts"], sample_period, spec.poles).controller()
@@ -291,6 +312,12 @@ def export(
             "tso": p["tso"], "pole_source": spec.poles, "domain": "discrete" if method is None else "continuous",
             "method": method, "nestedctl": __version__}
     exp = controller_export(ctrl, system, info, limit)
+    loop, problem = sampled_loop(exp, spec)  # sweep's check of the loop it closes with the spec's plant
+    if problem is not None:
+        raise fail(f"--sample-period: {problem}" + ("" if method is None else " or choose another --method")
+                   + "; nothing was written")
+    exp = dataclasses.replace(exp, closed_loop=loop)
+    _reserve(ctx, out, "export", out)
     with staged_dir(out, command="export") as tmp:
         names = write_export(exp, tmp, formats, single)
     typer.echo(f"{exp.description}")
@@ -323,7 +350,8 @@ def _note_jobs_cap(jobs: int | None, executor: dict[str, Any]) -> None:
 
 #: Where each command writes by default, under the spec's outputs.dir (each its own place).
 DEFAULT_TARGETS = {"sweep": "{name}", "simulate": "{name}-simulate", "fit": "{name}-fit",
-                   "fit-friction": "{name}-fit", "friction": "{name}-friction.png", "evaluate": "{name}-evaluate"}
+                   "fit-friction": "{name}-fit-friction", "friction": "{name}-friction.png",
+                   "evaluate": "{name}-evaluate"}
 
 
 def _out_folder(spec: Any, out: Path | None, command: str = "sweep") -> Path:
@@ -340,7 +368,13 @@ def _reserve(ctx: typer.Context, target: Path, command: str, out: Path | None,
     """Check and lock the output target now, before any computation; released when the command ends."""
     from nestedctl.outputs import reserve
 
-    ctx.with_resource(reserve(target, command, *_target_names(out), kind=kind))
+    try:
+        ctx.with_resource(reserve(target, command, *_target_names(out), kind=kind))
+    except OutputError as exc:
+        if out is not None or "--out" in str(exc):
+            raise
+        # the default target (from the spec's outputs.dir and name): --out solves it
+        raise OutputError(f"{exc} (or give --out)") from None
 
 
 @app.command()
@@ -418,7 +452,8 @@ def simulate(
     systems, freqs = spec.systems, spec.freqs
     if system is not None:
         if system not in spec.systems:
-            raise fail(f"--system: {system!r} is not among the spec's systems ({', '.join(spec.systems)})")
+            raise fail(f"--system: {system!r} is not among the spec's systems ({', '.join(spec.systems)})"
+                       f"{did_you_mean(system, spec.systems)}")
         systems = (system,)
     if freq is not None:
         if not any(abs(f - freq) < 1e-9 for f in spec.freqs):
@@ -674,6 +709,10 @@ def _sweep(config: Path, out: Path | None, timeseries: bool, quiet: bool, jobs: 
     typer.echo(f"wrote {folder}/")
 
 
+#: The range of friction --vmax (m/s): beyond it the curves' terms overflow (or the plot is a point).
+MIN_VMAX, MAX_VMAX = 1e-9, 1e3
+
+
 @app.command()
 @handles_errors
 def friction(
@@ -695,6 +734,9 @@ def friction(
 
     if not (vmax > 0 and np.isfinite(vmax)):
         raise fail(f"--vmax: {vmax:g} must be a positive number of m/s")
+    if not MIN_VMAX <= vmax <= MAX_VMAX:
+        raise fail(f"--vmax: {vmax:g} m/s is outside the range a friction curve is plotted over "
+                   f"({MIN_VMAX:g} to {MAX_VMAX:g} m/s)")
     spec = load_spec(config, force=True)  # no simulation: the work budget does not apply
     v = np.linspace(-vmax, vmax, 2001)
     curves: list[tuple[str, np.ndarray, np.ndarray]] = []
@@ -721,10 +763,14 @@ FRelOption = Annotated[float, typer.Option(help="Relative part of the F scale (o
 FMaxOption = Annotated[float, typer.Option(help="Largest F scale (points), for the cells far below 100 %.")]
 PScaleOption = Annotated[float, typer.Option(help="P residual scale: a difference of this many mm counts 1.")]
 MinFOption = Annotated[float, typer.Option(help="Leave out the cells (F and P) where the table's F is below this "
-                                                "(%). [default: 0, every cell]")]
+                                                "(%). [default: 0, every cell]", show_default=False)]
 MaxEvalsOption = Annotated[int, typer.Option(help="Most least-squares iterations (each is one batched "
                                                   "simulation).")]
 FitOutOption = Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>-fit]")]
+FitFrictionOutOption = Annotated[Path | None, typer.Option(help="Output folder. [default: "
+                                                                "<outputs.dir>/<name>-fit-friction]")]
+CompareTableHelp = ("Table of F (%) and P (mm) per system and frequency to fit to, in the paper's layout (freq_hz, "
+                    "F_<system>, P_<system>_mm): table2, table3 or a CSV file.")
 FitQuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Print only the fitted parameters.")]
 
 
@@ -780,10 +826,8 @@ def fit_cmd(
                                              "plant.friction.Fs,plant.alpha,model.beta,design.tsv (any key whose "
                                              "value is a number; each with a single value in the spec, its "
                                              "start).")],
-    compare: Annotated[str | None, typer.Option(help="Table of F (%) and P (mm) per system and frequency to fit "
-                                                     "to, in the paper's layout (freq_hz, F_<system>, "
-                                                     "P_<system>_mm): table2, table3 or a CSV file. [default: the "
-                                                     "spec's outputs.compare]")] = None,
+    compare: Annotated[str | None, typer.Option(help=CompareTableHelp + " [default: the spec's "
+                                                     "outputs.compare]")] = None,
     bounds: Annotated[str | None, typer.Option(help="Bounds per parameter, PATH=LOW:HIGH,... (an empty side is "
                                                     "unbounded), e.g. plant.friction.Fs=0.1:1. [default: x0/10 "
                                                     "to 10 x0 around the start x0]")] = None,
@@ -809,7 +853,7 @@ def fit_cmd(
     """
     import numpy as np
 
-    from nestedctl.fit import fit_spec, parse_bounds, spec_parameters
+    from nestedctl.fit import fit_budget_errors, fit_spec, parse_bounds, spec_parameters
     from nestedctl.friction import make_model
     from nestedctl.outputs import plot_fit, plot_friction, staged_dir, write_csv
     from nestedctl.spec import load_spec
@@ -818,7 +862,10 @@ def fit_cmd(
     names = [p.strip() for p in params.split(",") if p.strip()]
     limits = parse_bounds(bounds) if bounds is not None else None
     spec = load_spec(config, force=force)
-    _, said = spec_parameters(spec, names, limits)  # every parameter checked before anything is reserved or run
+    chosen, said = spec_parameters(spec, names, limits)  # every parameter checked before anything is reserved or run
+    problems = [] if force else fit_budget_errors(spec, len(chosen), max_evals)  # max_evals x (n + 1) sweeps
+    if problems:
+        raise fail(problems)
     for note in said:  # where the starts come from, before the fit starts
         typer.echo(f"note: {note}", err=True)
     if compare is not None:
@@ -832,7 +879,7 @@ def fit_cmd(
     folder = _out_folder(spec, out, "fit")
     _reserve(ctx, folder, "fit", out)
     result = fit_spec(spec, table, names, limits, f_scale, p_scale, f_rel, min_f, max_evals, f_max,
-                      progress=_fit_progress(quiet), what=what)
+                      progress=_fit_progress(quiet), what=what, force=True)  # the budget: checked above
     for note in result.notes:
         if note not in said:
             typer.echo(f"note: {note}", err=True)
@@ -894,9 +941,9 @@ def fit_friction_cmd(
     ctx: typer.Context,
     config: Annotated[Path, typer.Argument(help="Experiment spec (YAML): plant, design, systems, frequencies "
                                                 "and the friction model (with starting values) to fit.")],
-    against: Annotated[str, typer.Option(help="Table of F (%) and P (mm) per system and frequency, in the "
-                                              "paper's layout (freq_hz, F_<system>, P_<system>_mm): a CSV file, "
-                                              "or table2 / table3 for the paper's.")],
+    compare: Annotated[str | None, typer.Option(help=CompareTableHelp + " [required]",
+                                                show_default=False)] = None,
+    against: Annotated[str | None, typer.Option(hidden=True, help="The old name of --compare (deprecated).")] = None,
     params: Annotated[str | None, typer.Option(help="Comma-separated parameters to fit, e.g. Fc,Fs,vs; also "
                                                     "delta, the sign's crossing width (v_eps for tanh, dv for "
                                                     "sat) and, for table friction, F (the forces on the "
@@ -909,7 +956,7 @@ def fit_friction_cmd(
     p_scale: PScaleOption = 0.2,
     min_f: MinFOption = 0.0,
     max_evals: MaxEvalsOption = 60,
-    out: FitOutOption = None,
+    out: FitFrictionOutOption = None,
     quiet: FitQuietOption = False,
     force: ForceOption = False,
 ) -> None:
@@ -924,19 +971,30 @@ def fit_friction_cmd(
     """
     import numpy as np
 
-    from nestedctl.fit import fit_friction
+    from nestedctl.fit import fit_budget_errors, fit_friction, friction_parameters
     from nestedctl.friction import make_model
     from nestedctl.outputs import plot_friction, staged_dir, write_csv
     from nestedctl.spec import load_spec
 
+    if compare is not None and against is not None and compare != against:
+        raise fail("--against: the old name of --compare; give --compare alone")
+    table_name = compare if compare is not None else against
+    if table_name is None:
+        raise fail("--compare: required: the table to fit to (table2, table3 or a CSV file)")
+    if against is not None and compare is None:
+        typer.echo("note: --against is the old name of --compare (as in 'fit'); use --compare", err=True)
     _check_fit_options(f_scale, p_scale, f_rel, f_max, min_f, max_evals)
     spec = load_spec(config, force=force)
-    table = _load_table(against, "--against")
+    table = _load_table(table_name, "--compare")
+    names = [p.strip() for p in params.split(",") if p.strip()] if params is not None else None
+    chosen, _ = friction_parameters(spec, names)  # every parameter checked before anything is reserved or run
+    problems = [] if force else fit_budget_errors(spec, len(chosen), max_evals)  # max_evals x (n + 1) sweeps
+    if problems:
+        raise fail(problems)
     folder = _out_folder(spec, out, "fit-friction")
     _reserve(ctx, folder, "fit-friction", out)
-    names = [p.strip() for p in params.split(",") if p.strip()] if params is not None else None
     result = fit_friction(spec, table, names, f_scale, p_scale, f_rel, min_f, max_evals, f_max,
-                          progress=_fit_progress(quiet))
+                          progress=_fit_progress(quiet), force=True)  # the budget: checked above
     for note in result.notes:
         typer.echo(f"note: {note}", err=True)
     point = next(spec.points())
@@ -950,8 +1008,8 @@ def fit_friction_cmd(
         write_csv(cells, tmp / "residuals.csv")
         (tmp / "fit.json").write_text(json.dumps({
             "model": spec.friction_model, "fitted": result.params, "initial": result.initial,
-            "against": against, "f_scale": f_scale, "f_rel": f_rel, "f_max": f_max, "p_scale": p_scale,
-            "min_f": min_f, "cells": len(cells),
+            "compare": table_name, "against": table_name, "f_scale": f_scale, "f_rel": f_rel, "f_max": f_max,
+            "p_scale": p_scale, "min_f": min_f, "cells": len(cells),
             "cost": result.cost, "cost_definition": "soft-L1: sum(sqrt(1 + r^2) - 1) over the scaled residuals r",
             "worst": [{"quantity": r.quantity, "system": r.system, "freq_hz": r.freq_hz,
                        "difference": r.difference} for r in worst.itertuples()],
@@ -987,6 +1045,45 @@ def schema(
     from nestedctl.schema import json_schema_text, markdown_table
 
     typer.echo(markdown_table() if markdown else json_schema_text(), nl=False)
+
+
+class _PlainHelpCommand(typer.core.TyperCommand):
+    """A command whose --help shows plain metavars (CONFIG, FLOAT, TEXT..., [table|json]) instead of
+    Typer's ``{config}``, ``<float>`` and ``<list[str]>``; set on every command below."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params: list[Any] = super().get_params(ctx)
+        for p in params:
+            if getattr(p, "_plain", False) or getattr(p, "is_flag", False) or getattr(p, "count", False):
+                continue
+            p._plain = True
+            if p.param_type_name == "argument":
+                name = (p.metavar or p.name).upper() + ("..." if p.nargs != 1 else "")
+                p.metavar = name
+                usage = name if p.required else f"[{name}]"
+                p.display_type_rich = lambda ctx: ""  # the name alone: CONFIG, LOG...
+                p._usage_display_name = lambda usage=usage: usage
+            elif p.metavar is None:
+                p.metavar = _plain_metavar(str(p.display_type(ctx)))
+        return params
+
+
+def _plain_metavar(typer_label: str) -> str:
+    """``<float>`` -> FLOAT, ``<list[str]>`` -> TEXT..., ``<table|json>`` -> [table|json], ``<path>`` -> PATH."""
+    label = typer_label.strip("<>")
+    many = label.startswith("list[") and label.endswith("]")
+    if many:
+        label = label[5:-1]
+    if "|" in label:
+        plain = f"[{label}]"
+    else:
+        plain = {"str": "TEXT", "int": "INTEGER", "float": "FLOAT", "bool": "BOOLEAN"}.get(label, label.upper())
+    return plain + ("..." if many else "")
+
+
+for _command in app.registered_commands:
+    if _command.cls in (None, typer.core.TyperCommand):
+        _command.cls = _PlainHelpCommand
 
 
 def _print_version(value: bool) -> None:

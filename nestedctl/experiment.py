@@ -138,21 +138,32 @@ def load_paper_table(name: str, base: Path | None = None) -> pd.DataFrame:
         raise ConfigError(f"outputs.compare: {name!r} is neither table2, table3 nor an existing CSV file")
     text = read_text(path, f"outputs.compare: {name!r}")
     try:
-        df = pd.read_csv(io.StringIO(text))
+        df = pd.read_csv(io.StringIO(text), dtype=str)  # each cell as written, for the messages
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         raise ConfigError(f"outputs.compare: {name!r} is not a readable CSV table ({exc})") from None
     if "freq_hz" not in df.columns:
         raise ConfigError(f"outputs.compare: {name!r} needs a freq_hz column (and F_<system>, P_<system>_mm)")
     for col in df.columns:
-        num = pd.to_numeric(df[col], errors="coerce")
-        bad = (num.isna() & df[col].notna()) | np.isinf(num.astype(float))
+        cells = df[col].str.strip().replace({"True": "1", "False": "0"})  # a table that sweep wrote (steady_*)
+        num = pd.to_numeric(cells, errors="coerce").astype(float)
+        text_cell = num.isna() & df[col].notna()
+        bad = text_cell | np.isinf(num)
         if col == "freq_hz":
             bad |= num.isna() | (num <= 0)
+        elif str(col).startswith("F_"):
+            bad |= (num < 0) | (num > 100)
         if bad.any():
             i = int(np.flatnonzero(bad.to_numpy())[0])
-            raise ConfigError(f"outputs.compare: {name!r} line {i + 2}, column {col}: {show(df[col].iloc[i])} "
-                              + ("must be a frequency > 0 Hz" if col == "freq_hz" else "is not a number"))
-        df[col] = num.astype(float)
+            why = ("is not finite" if np.isinf(num.iloc[i]) else "must be a frequency > 0 Hz" if col == "freq_hz"
+                   else "is not a number" if text_cell.iloc[i] else "must be an F between 0 and 100 (%)")
+            raise ConfigError(f"outputs.compare: {name!r} line {i + 2}, column {col}: {show(df[col].iloc[i])} {why}")
+        df[col] = num
+    dup = df["freq_hz"].duplicated(keep="first")
+    if dup.any():
+        i = int(np.flatnonzero(dup.to_numpy())[0])
+        first = int(np.flatnonzero((df["freq_hz"] == df["freq_hz"].iloc[i]).to_numpy())[0])
+        raise ConfigError(f"outputs.compare: {name!r} line {i + 2}, column freq_hz: {df['freq_hz'].iloc[i]:g} Hz "
+                          f"is given twice (also on line {first + 2}); give each frequency once")
     return df
 
 

@@ -25,6 +25,8 @@ from nestedctl.errors import ConfigError
 if TYPE_CHECKING:
     import control
 
+    from nestedctl.spec import Experiment
+
 Array = NDArray[np.float64]
 #: The export formats.
 FORMATS: tuple[str, ...] = ("json", "c", "python")
@@ -56,6 +58,8 @@ class ControllerExport:
     design : how the controller was made: alpha, beta, ts, tsv, tso, pole_source, domain
         ("discrete" or "continuous"), method (None for the discrete design, else the
         discretization of the continuous controller), nestedctl's version.
+    closed_loop : the sampled loop it closes with the spec's plant (:func:`sampled_loop`): its
+        largest eigenvalue magnitude ``max_abs_z`` and the plant and rig it was computed with.
     """
 
     system: str
@@ -68,6 +72,7 @@ class ControllerExport:
     x0: Array
     u_max: float | None
     design: dict[str, Any] = field(default_factory=dict)
+    closed_loop: dict[str, Any] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -108,6 +113,7 @@ class ControllerExport:
             "states": [{"name": s, "meaning": self.meaning(s)} for s in self.states],
             "A": _lists(self.A), "B": _lists(self.B), "C": _lists(self.C), "D": _lists(self.D),
             "x0": [float(x) for x in self.x0], "u_max": self.u_max, "design": self.design,
+            **({"closed_loop": self.closed_loop} if self.closed_loop else {}),
         }
 
 
@@ -132,13 +138,52 @@ def controller_export(ctrl: control.StateSpace, system: str, design: dict[str, A
                             None if u_max is None else float(u_max), dict(design))
 
 
+def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any], str | None]:
+    """The loop ``exp`` closes with ``spec``'s plant (its first parameter point: plant.alpha, plant.beta,
+    the friction's viscous slope, a belt) and rig (the velocity measurement, a delay), sampled at
+    ``exp.T``: as sweep checks a run's loop before simulating it (the same loop matrix,
+    :func:`nestedctl.blocks.loop_eigenvalues`, and the same verdict,
+    :func:`nestedctl.simulate.sampled_loop_problem`).
+
+    Returns ``({"max_abs_z": ..., "plant": {...}}, problem)``: problem is None for a stable loop, else
+    ``"the sampled loop is unstable (largest |z| = ...)"``."""
+    from nestedctl import blocks
+    from nestedctl.friction import make_model, viscous_slope
+    from nestedctl.simulate import sampled_loop_problem
+    from nestedctl.spec import hardware
+
+    point = next(spec.points())
+    friction = make_model(spec.friction_model, {k.split(".")[-1]: v for k, v in point.items()
+                                                if k.startswith("plant.friction.")}, "plant.friction")
+    hw = hardware(point | {"controller.sample_period": exp.T})
+    plant = blocks.plant_block(float(point["plant.beta"]), hw.belt)
+    slope = float(viscous_slope(friction, float(point["plant.alpha"])))
+    method = exp.design.get("method") or "discrete design"
+    n = exp.A.shape[0]
+    ctrl = blocks.ControllerBlock(exp.system, exp.A, exp.B, exp.C, exp.D, exp.states, tuple(range(n)), exp.T,
+                                  method)
+    z = blocks.loop_eigenvalues(plant, np.full(len(plant.sites), slope), ctrl, hw.velocity, hw.velocity_tau,
+                                hw.delay)
+    big = float(np.max(np.abs(z)))
+    info: dict[str, Any] = {
+        "max_abs_z": big,
+        "plant": {"alpha": float(point["plant.alpha"]), "beta": float(point["plant.beta"]),
+                  "friction": spec.friction_model, "viscous_slope": slope,
+                  "belt": hw.belt is not None, "velocity": hw.velocity, "delay": hw.delay},
+        "definition": "the largest |z| of the loop at the sample instants (plant under a zero-order hold, "
+                      "friction replaced by its viscous slope); stable below 1",
+    }
+    return info, sampled_loop_problem(big, exp.T, method, hw.delay)
+
+
 def load_controller(path: str | Path) -> ControllerExport:
     """Read a JSON export back (the same matrices, bit for bit). Raises ConfigError for a bad file."""
+    from nestedctl.spec import read_text
+
     path = Path(path)
+    text = read_text(path, str(path))  # a regular file of at most 10 MB (a FIFO would block forever)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        data = json.loads(text)
     except ValueError as exc:
         raise ConfigError(f"{path}: not JSON: {exc}") from None
     if not isinstance(data, dict) or data.get("kind") != JSON_KIND:
@@ -154,7 +199,11 @@ def load_controller(path: str | Path) -> ControllerExport:
         u_max = None if data["u_max"] is None else float(data["u_max"])
         if len(states) != n or x0.shape != (n,) or not (T > 0 and math.isfinite(T)):
             raise ValueError("states, x0 or sample_period_s do not fit the matrices")
-        result = ControllerExport(str(data["system"]), T, A, B, C, D, states, x0, u_max, dict(data["design"]))
+        loop = data.get("closed_loop") or {}
+        if not isinstance(loop, dict):
+            raise ValueError("closed_loop must be an object")
+        result = ControllerExport(str(data["system"]), T, A, B, C, D, states, x0, u_max, dict(data["design"]),
+                                  dict(loop))
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: a bad controller export: {exc}") from None
     return result
@@ -173,19 +222,41 @@ def json_text(exp: ControllerExport) -> str:
 
 # --- C ------------------------------------------------------------------------------------------
 
-def _c_number(x: float, single: bool) -> str:
+def type_range_problem(x: float, single: bool) -> str | None:
+    """Why the finite, nonzero ``x`` has no usable C literal in ``float`` (``single``) or ``double``: beyond
+    the type's largest value (it would be inf), or so small that it is not a normal number of the type
+    (below about 1.2e-38 in float, 2.2e-308 in double; it rounds to 0 or loses its digits). None if it fits."""
+    info = np.finfo(np.float32 if single else np.float64)
+    kind = "float" if single else "double"
+    if abs(x) > float(info.max):
+        return f"is beyond the range of C {kind} (at most {float(info.max):.4g})"
+    if x != 0 and abs(x) < float(info.tiny):
+        return f"is below the smallest normal C {kind} ({float(info.tiny):.4g}; it rounds to 0 or loses its digits)"
+    return None
+
+
+def _c_number(x: float, single: bool, what: str = "a value") -> str:
+    """A C literal of the finite ``x`` (every literal is valid C: never inf or nan)."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise ConfigError(f"{what}: {x!r} is not finite and has no C literal")
+    if x == 0:
+        return "0.0f" if single else "0.0"
+    problem = type_range_problem(x, single) if single else None
+    if problem is not None and "beyond" in problem:
+        raise ConfigError(f"{what}: {x!r} {problem}; export it without --float (in double)")
     if single:
-        return f"{float(np.float32(x))!r}f" if x != 0 else "0.0f"
-    text = repr(float(x))
-    return text if ("." in text or "e" in text or "n" in text) else text + ".0"
+        return f"{float(np.float32(x))!r}f"
+    text = repr(x)
+    return text if ("." in text or "e" in text) else text + ".0"
 
 
-def _c_vector(v: Array, single: bool) -> str:
-    return "{" + ", ".join(_c_number(x, single) for x in v) + "}"
+def _c_vector(v: Array, single: bool, what: str = "a value") -> str:
+    return "{" + ", ".join(_c_number(x, single, what) for x in v) + "}"
 
 
-def _c_matrix(m: Array, single: bool) -> str:
-    rows = [_c_vector(row, single) for row in np.atleast_2d(m)]
+def _c_matrix(m: Array, single: bool, what: str = "a matrix") -> str:
+    rows = [_c_vector(row, single, what) for row in np.atleast_2d(m)]
     return "{\n    " + ",\n    ".join(rows) + "\n}"
 
 
@@ -218,7 +289,7 @@ def c_sources(exp: ControllerExport, single: bool = False) -> tuple[str, str, st
     name, real = exp.name, ("float" if single else "double")
     up, n = name.upper(), exp.A.shape[0]
     comment = _header_comment(exp, f"{name}.h / {name}.c")
-    umax = (f"#define {up}_U_MAX {_c_number(exp.u_max, single)}  /* saturation limit, V */\n"
+    umax = (f"#define {up}_U_MAX {_c_number(exp.u_max, single, 'u_max')}  /* saturation limit, V */\n"
             if exp.u_max is not None else f"/* no saturation limit was given ({up}_U_MAX undefined) */\n")
     header = f"""/*
 {_c_comment(comment)}
@@ -227,7 +298,7 @@ def c_sources(exp: ControllerExport, single: bool = False) -> tuple[str, str, st
 #define {up}_H
 
 #define {up}_NX {n}  /* number of states */
-#define {up}_SAMPLE_PERIOD {_c_number(exp.T, single)}  /* T, s */
+#define {up}_SAMPLE_PERIOD {_c_number(exp.T, single, 'the sample period')}  /* T, s */
 {umax}
 typedef {real} {name}_real;
 
@@ -252,10 +323,10 @@ void {name}_init({name}_state *s);
 #include "{name}.h"
 
 /* A - I ({n} x {n}), B ({n} x 3), C (1 x {n}), D (1 x 3); the input order is r, y, v. */
-static const {real} A_MINUS_I[{n}][{n}] = {_c_matrix(exp.A - eye, single)};
-static const {real} B[{n}][3] = {_c_matrix(exp.B, single)};
-static const {real} C[{n}] = {_c_vector(exp.C[0], single)};
-static const {real} D[3] = {_c_vector(exp.D[0], single)};
+static const {real} A_MINUS_I[{n}][{n}] = {_c_matrix(exp.A - eye, single, "the controller's A - I")};
+static const {real} B[{n}][3] = {_c_matrix(exp.B, single, "the controller's B")};
+static const {real} C[{n}] = {_c_vector(exp.C[0], single, "the controller's C")};
+static const {real} D[3] = {_c_vector(exp.D[0], single, "the controller's D")};
 
 void {name}_init({name}_state *s)
 {{

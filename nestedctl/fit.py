@@ -450,6 +450,14 @@ def _is_odd(v: Sequence[float], f: Sequence[float]) -> bool:
     return all(abs(v[i] + v[n - 1 - i]) <= tol and abs(f[i] + f[n - 1 - i]) <= tol for i in range(n))
 
 
+def friction_parameters(spec: Experiment, params: Sequence[str] | None = None) -> tuple[list[Parameter], list[str]]:
+    """fit-friction's fitted coordinates (a table force each, its other parameters one each) and notes,
+    every name checked."""
+    if spec.varied:
+        raise ConfigError(f"{spec.varied[0]}: fit-friction needs a spec without swept parameters")
+    return _friction_parameters(spec, fit_parameters(spec, params))
+
+
 def _friction_parameters(spec: Experiment, names: Sequence[str]) -> tuple[list[Parameter], list[str]]:
     """fit-friction's parameters: unbounded, log scale (a zero start moved to ZERO_START); a table's forces."""
     point = next(spec.points())
@@ -483,6 +491,32 @@ def _friction_parameters(spec: Experiment, names: Sequence[str]) -> tuple[list[P
 
 # ----------------------------------------------------------------------------- the fit
 
+def fit_sweeps(n_params: int, max_evals: int) -> int:
+    """The most sweeps of the spec's runs a fit does: the start, then at most ``max_evals`` evaluations
+    (least_squares' max_nfev) of ``n_params + 1`` sweeps each (the point and one forward step per
+    parameter for the Jacobian, in one batch), then the end."""
+    return max_evals * (n_params + 1) + 2
+
+
+def fit_budget_errors(spec: Experiment, n_params: int, max_evals: int) -> list[str]:
+    """The work budget of a fit (:data:`nestedctl.spec.RUN_STEP_BUDGET` run-steps in all, as for a sweep):
+    refuse (unless ``--force``) a fit whose sweeps, :func:`fit_sweeps`, ask for more, with the estimate."""
+    from nestedctl.spec import ENGINE_RATE, RUN_STEP_BUDGET, count_text, duration_text
+
+    per_sweep = spec.run_steps()
+    sweeps = fit_sweeps(n_params, max_evals)
+    work = per_sweep * sweeps
+    if work <= RUN_STEP_BUDGET:
+        return []
+    return [f"the fit may take {count_text(work)} run-steps: up to {count_text(sweeps)} sweeps (--max-evals "
+            f"{max_evals} x ({n_params} parameter{'' if n_params == 1 else 's'} + 1), the start and the end) of "
+            f"{count_text(per_sweep)} run-steps ({count_text(spec.n_runs)} run{'' if spec.n_runs == 1 else 's'}), "
+            f"about {duration_text(work / ENGINE_RATE)} at the engine's {ENGINE_RATE / 1e6:g} M run-steps/s: beyond "
+            f"the budget of {RUN_STEP_BUDGET:.0e} run-steps (about {duration_text(RUN_STEP_BUDGET / ENGINE_RATE)}); "
+            "lower --max-evals, fit fewer parameters, use fewer runs or a larger simulation.step, or pass --force "
+            "to run it anyway"]
+
+
 def _simulate_batches(batches: Sequence[list[Run] | None], values: Callable[[Sequence[Any]], np.ndarray],
                       n: int) -> list[np.ndarray]:
     """The cell values of each batch of runs, in one simulation; NaN for a batch that cannot run.
@@ -512,7 +546,7 @@ def _simulate_batches(batches: Sequence[list[Run] | None], values: Callable[[Seq
 
 
 def _targets(spec: Experiment, table: pd.DataFrame, min_f: float,
-             what: str = "--against") -> list[tuple[str, str, float, float]]:
+             what: str = "--compare") -> list[tuple[str, str, float, float]]:
     cells = []
     for system in spec.systems:
         col = system.replace("-", "_")
@@ -655,7 +689,8 @@ def _bounds_of(parameters: Sequence[Parameter], label: Callable[[str], str]) -> 
 def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
              bounds: Mapping[str, tuple[float, float]] | None = None, f_scale: float = 0.01, p_scale: float = 0.2,
              f_rel: float = 0.2, min_f: float = 0.0, max_evals: int = 60, f_max: float = 1.0,
-             progress: Callable[[int, float], None] | None = None, what: str = "--compare") -> FitResult:
+             progress: Callable[[int, float], None] | None = None, what: str = "--compare",
+             force: bool = False) -> FitResult:
     """Fit numeric keys of the spec, by dotted path, so that the simulated F and P match ``table``.
 
     Parameters
@@ -668,6 +703,7 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
     max_evals : most least-squares iterations (each one batched simulation).
     progress : called with (iteration, cost) after each.
     what : how messages name the table (``--compare`` or ``outputs.compare``).
+    force : run beyond the work budget (:func:`fit_budget_errors`: ``max_evals x (n + 1)`` sweeps).
 
     Returns
     -------
@@ -677,6 +713,9 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
         change no cell and on those that end at a bound.
     """
     parameters, notes = spec_parameters(spec, list(params), bounds)
+    problems = [] if force else fit_budget_errors(spec, len(parameters), max_evals)
+    if problems:
+        raise ConfigError(problems)
     if "plant.alpha" in params:
         own = VISCOUS_PARAMETER.get(spec.friction_model)
         point = next(spec.points())
@@ -705,14 +744,18 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
 def fit_friction(spec: Experiment, table: pd.DataFrame, params: Sequence[str] | None = None,
                  f_scale: float = 0.01, p_scale: float = 0.2, f_rel: float = 0.2, min_f: float = 0.0,
                  max_evals: int = 60, f_max: float = 1.0,
-                 progress: Callable[[int, float], None] | None = None) -> FitResult:
+                 progress: Callable[[int, float], None] | None = None, force: bool = False) -> FitResult:
     """Fit the spec's friction parameters (short names: ``Fs``, ``F`` for a table's forces) so that
-    the simulated F and P match ``table``: :func:`fit_spec`'s fit, unbounded, on log scales."""
+    the simulated F and P match ``table``: :func:`fit_spec`'s fit, unbounded, on log scales.
+    ``force``: run beyond the work budget (:func:`fit_budget_errors`)."""
     if spec.varied:
         raise ConfigError(f"{spec.varied[0]}: fit-friction needs a spec without swept parameters")
     names = fit_parameters(spec, params)
     parameters, notes = _friction_parameters(spec, names)
-    out = _fit(spec, table, parameters, f_scale, p_scale, f_rel, min_f, max_evals, f_max, progress, "--against")
+    problems = [] if force else fit_budget_errors(spec, len(parameters), max_evals)
+    if problems:
+        raise ConfigError(problems)
+    out = _fit(spec, table, parameters, f_scale, p_scale, f_rel, min_f, max_evals, f_max, progress, "--compare")
 
     def label(path: str) -> str:
         return path.removeprefix("plant.friction.")

@@ -413,14 +413,22 @@ class _Hardware:
                            f"({blocks.STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
         if ctrl.dt:
             big = float(np.max(np.abs(eig[(j, "z")])))
-            if problem is None and big >= 1.0 - 1e-9:
-                problem = (f"the sampled loop is unstable (largest |z| = {big:.6g} at T = {ctrl.dt:g} s, "
-                           f"{ctrl.method}{', one-sample delay' if hw.delay else ''}); shorten the sample period")
+            if problem is None:
+                problem = sampled_loop_problem(big, ctrl.dt, ctrl.method, hw.delay)
             fastest = _stiff_radius(plant.A.tobytes(), plant.n, plant.sites, steepest)
             return (0j, max(fastest, steepest)), problem
         poles = eig[(j, "poles")]
         worst = complex(poles[np.argmax(poles.real)])
         return (worst, max(float(np.max(np.abs(eig[(j, "fast")]))), steepest)), problem
+
+
+def sampled_loop_problem(big: float, T: float, method: str | None, delay: int = 0) -> str | None:
+    """The verdict on a sampled loop whose eigenvalues' largest magnitude is ``big``: None (stable), or
+    why it is refused (sweep's check; ``nestedctl export`` uses it as well)."""
+    if big < 1.0 - 1e-9:
+        return None
+    return (f"the sampled loop is unstable (largest |z| = {big:.6g} at T = {T:g} s, "
+            f"{method}{', one-sample delay' if delay else ''}); shorten the sample period")
 
 
 def _period(design: Any) -> float:
@@ -504,8 +512,15 @@ def simulate(runs: Sequence[Run], record_every: int | None = None,
         For a bad step, duration or frequency, a step too large for the model, or a run
         that diverges (non-finite or exploding states), naming the run.
     """
-    if record_every is not None and record_every < 1:
-        raise SimulationError(f"record_every: {record_every} must be >= 1")
+    if record_every is not None and (isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer))
+                                     or record_every < 1):
+        raise SimulationError(f"record_every: {record_every!r} must be a whole number of steps >= 1 (or None)")
+    if isinstance(runs, (str, bytes, Run)) or not isinstance(runs, Sequence):
+        raise TypeError(f"runs: {type(runs).__name__} is not a sequence of Run "
+                        "(nestedctl.spec.build_runs makes them)")
+    for i, run in enumerate(runs):
+        if not isinstance(run, Run):
+            raise TypeError(f"runs[{i}]: {type(run).__name__} is not a Run (nestedctl.spec.build_runs makes them)")
     out: list[RunResult] = []
     # with a progress display, about 20 updates (chunks of 64 runs at least, both cores busy)
     size = CHUNK if progress is None else max(PROGRESS_CHUNK_MIN, min(CHUNK, math.ceil(len(runs) / 20)))

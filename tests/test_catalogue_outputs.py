@@ -99,7 +99,7 @@ CATALOGUE = [
          _files("mine/manifest.json")),
     Case("foreign-default-folder", ("simulate", "small.yaml"),
          "error: outputs.dir: 'results/small-simulate' exists and was not written by nestedctl; choose a new "
-         "folder or remove it", _files("results/small-simulate/notes.txt")),
+         "folder or remove it (or give --out)", _files("results/small-simulate/notes.txt")),
     Case("current-folder", ("sweep", "small.yaml", "--out", "."),
          "error: --out: '.' is the current folder; choose a new folder for the results"),
     Case("parent-folder", ("simulate", "small.yaml", "--out", ".."),
@@ -120,7 +120,7 @@ CATALOGUE = [
     Case("sweep-into-simulate", ("sweep", "small.yaml"),
          "error: outputs.dir: 'results/small' holds the results of 'nestedctl simulate', which 'nestedctl "
          "sweep' does not replace; choose another folder", lambda w: _ours(w / "results" / "small", "simulate")),
-    Case("fit-into-sweep", ("fit-friction", "small.yaml", "--against", "table2", "--out", "res"),
+    Case("fit-into-sweep", ("fit-friction", "small.yaml", "--compare", "table2", "--out", "res"),
          "error: --out: 'res' holds the results of 'nestedctl sweep', which 'nestedctl fit-friction' does not "
          "replace; choose another folder", lambda w: _ours(w / "res", "sweep")),
     Case("out-is-a-file", ("sweep", "small.yaml", "--out", "notes.txt"),
@@ -260,10 +260,10 @@ def test_each_command_writes_its_own_place(work: Path) -> None:
 
 def test_fit_friction_writes_its_own_folder(work: Path) -> None:
     (work / "fit.yaml").write_text(SMALL.replace("model: stribeck}", "model: stribeck, Fc: 0.1}"))
-    code, _, err = run_cli("fit-friction", "fit.yaml", "--against", "table2", "--params", "Fs", "--max-evals",
+    code, _, err = run_cli("fit-friction", "fit.yaml", "--compare", "table2", "--params", "Fs", "--max-evals",
                            "2", "-q")
     assert code == 0, err
-    folder = work / "results" / "small-fit"
+    folder = work / "results" / "small-fit-friction"
     assert json.loads((folder / MARKER).read_text())["command"] == "fit-friction"
     assert {"fit.json", "residuals.csv", "friction.png"} <= {p.name for p in folder.iterdir()}
 

@@ -29,7 +29,7 @@ def test_fit_recovers_a_known_static_level(tmp_path: Path) -> None:
     table.to_csv(tmp_path / "target.csv", index=False)
     (tmp_path / "start.yaml").write_text(SPEC % 0.4)
     out = tmp_path / "fit"
-    code, stdout, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--against", str(tmp_path / "target.csv"),
+    code, stdout, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--compare", str(tmp_path / "target.csv"),
                                 "--params", "Fs", "--out", str(out))
     assert code == 0, err
     fit = json.loads((out / "fit.json").read_text())
@@ -52,7 +52,7 @@ def test_fit_recovers_a_known_static_level(tmp_path: Path) -> None:
         (["--params", ","], "error: --params: no parameter given"),
         (["--f-max", "-1"], "error: --f-max: -1 must be > 0"),
         (["--min-f", "101"], "error: --min-f: 101 must be between 0 and 100"),
-        (["--against", "missing.csv"], "error: --against: 'missing.csv' is neither table2, table3 nor an "
+        (["--compare", "missing.csv"], "error: --compare: 'missing.csv' is neither table2, table3 nor an "
                                        "existing CSV file"),
         (["--f-scale", "0"], "error: --f-scale: 0 must be > 0"),
         (["--max-evals", "0"], "error: --max-evals: 0 must be >= 1"),
@@ -62,8 +62,8 @@ def test_fit_recovers_a_known_static_level(tmp_path: Path) -> None:
 def test_bad_fit_options(tmp_path: Path, args: list[str], message: str) -> None:
     (tmp_path / "s.yaml").write_text(SPEC % 0.5)
     base = ["fit-friction", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "o")]
-    if "--against" not in args:
-        base += ["--against", "table2"]
+    if "--compare" not in args:
+        base += ["--compare", "table2"]
     code, _, err = run_cli(*base, *args)
     assert code == 1 and err.strip() == message
     assert not (tmp_path / "o").exists()
@@ -71,7 +71,7 @@ def test_bad_fit_options(tmp_path: Path, args: list[str], message: str) -> None:
 
 def test_a_swept_spec_cannot_be_fitted(tmp_path: Path) -> None:
     (tmp_path / "s.yaml").write_text("design: {tsv: [0.2, 0.25]}\n")
-    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--against", "table2")
+    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--compare", "table2")
     assert code == 1
     assert err.strip() == "error: design.tsv: fit-friction needs a spec without swept parameters"
 
@@ -85,7 +85,7 @@ systems: [standard, nested-measured]
 
 def test_a_spec_with_nothing_to_fit_by_default_gets_one_line(tmp_path: Path) -> None:
     (tmp_path / "s.yaml").write_text(TABLE_SPEC % "-1.0, -0.5, 0.0, 0.5, 1.0")
-    code, out, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--against", "table2", "--out",
+    code, out, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--compare", "table2", "--out",
                              str(tmp_path / "o"))
     assert code == 1 and out == ""
     assert err.strip() == ("error: plant.friction.model: friction model 'table' has no parameter fitted by "
@@ -104,7 +104,7 @@ def test_an_odd_table_is_fitted_on_its_own_velocity_grid_and_stays_odd(tmp_path:
     target = _table_target(tmp_path, "-1.0, -0.55, 0.0, 0.55, 1.0")
     (tmp_path / "start.yaml").write_text(TABLE_SPEC % "-0.8, -0.44, 0.0, 0.44, 0.8")
     out = tmp_path / "fit"
-    code, stdout, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--against", str(target),
+    code, stdout, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--compare", str(target),
                                 "--params", "F", "--out", str(out))
     assert code == 0, err
     assert ("note: plant.friction.F: the table is odd (F(-v) = -F(v) on a symmetric grid), so only its 2 forces "
@@ -124,7 +124,7 @@ def test_a_table_that_is_not_odd_has_every_force_fitted(tmp_path: Path) -> None:
     target = _table_target(tmp_path, "-1.0, -0.55, 0.0, 0.55, 1.0")
     (tmp_path / "start.yaml").write_text(TABLE_SPEC % "-1.0, -0.45, 0.02, 0.55, 1.0")
     out = tmp_path / "fit"
-    code, _, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--against", str(target),
+    code, _, err = run_cli("fit-friction", str(tmp_path / "start.yaml"), "--compare", str(target),
                            "--params", "F", "--out", str(out), "-q")
     assert code == 0, err
     fit = json.loads((out / "fit.json").read_text())
@@ -138,7 +138,7 @@ def test_a_zero_start_is_fitted_from_a_small_value_and_the_costs_agree(tmp_path:
     # fitting, the final cost printed and fit.json's cost are one quantity
     (tmp_path / "s.yaml").write_text(SPEC.replace("Fc: 0.1", "Fc: 0.0") % 0.5)
     out = tmp_path / "fit"
-    code, stdout, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--against", "table2", "--params", "Fc,Fs",
+    code, stdout, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--compare", "table2", "--params", "Fc,Fs",
                                 "--max-evals", "4", "--out", str(out))
     assert code == 0, err
     assert ("note: plant.friction.Fc: starting from 0.001 instead of 0 (the fit works on the logarithm of a "
@@ -156,7 +156,7 @@ def test_a_zero_start_is_fitted_from_a_small_value_and_the_costs_agree(tmp_path:
 def test_min_f_leaves_out_the_cells_far_from_the_reference_model(tmp_path: Path) -> None:
     (tmp_path / "s.yaml").write_text(SPEC % 0.5)
     out = tmp_path / "fit"
-    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--against", "table2", "--params", "Fs",
+    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--compare", "table2", "--params", "Fs",
                            "--min-f", "99", "--max-evals", "1", "--out", str(out), "-q")
     assert code == 0, err
     res = pd.read_csv(out / "residuals.csv")
@@ -166,7 +166,7 @@ def test_min_f_leaves_out_the_cells_far_from_the_reference_model(tmp_path: Path)
 
 def test_a_start_that_cannot_run_is_refused_before_fitting(tmp_path: Path) -> None:
     (tmp_path / "s.yaml").write_text(SPEC.replace("delta: 2.0", "delta: 2.0, sign: sat, dv: 1.0e-4") % 0.5)
-    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--against", "table2", "--params", "dv",
+    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--compare", "table2", "--params", "dv",
                            "--out", str(tmp_path / "o"))
     assert code == 1
     assert len(err.strip().splitlines()) == 1 and "evaluation" not in err
@@ -384,7 +384,8 @@ def test_ctrl_c_stops_a_fit_at_once_and_writes_nothing(tmp_path: Path) -> None:
     (tmp_path / "long.yaml").write_text("plant: {friction: {model: stribeck}}\nreference: {freqs: [0.5]}\n"
                                         "systems: [nested-observer]\nsimulation: {duration: 1.0e+6}\n")
     proc = subprocess.Popen([sys.executable, "-m", "nestedctl", "fit", str(tmp_path / "long.yaml"), "--params",
-                             "plant.friction.Fs", "--compare", "table2", "--out", str(tmp_path / "o")],
+                             "plant.friction.Fs", "--compare", "table2", "--out", str(tmp_path / "o"),
+                             "--force"],  # 122 sweeps of 10^9 run-steps: beyond the budget
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 60.0  # the output folder is reserved (locked) just before the fit starts
@@ -406,7 +407,7 @@ def test_ctrl_c_stops_a_fit_at_once_and_writes_nothing(tmp_path: Path) -> None:
 def test_fit_does_not_replace_what_fit_friction_wrote(tmp_path: Path) -> None:
     (tmp_path / "s.yaml").write_text(SPEC % 0.5)
     out = tmp_path / "o"
-    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--against", "table2", "--params", "Fs",
+    code, _, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--compare", "table2", "--params", "Fs",
                            "--max-evals", "1", "--out", str(out), "-q")
     assert code == 0, err
     before = {p.name: p.read_bytes() for p in out.iterdir()}

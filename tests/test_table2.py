@@ -150,7 +150,7 @@ def test_the_readme_fit_command_converges_back_to_the_config(tmp_path: Path) -> 
 
     import yaml
 
-    code, _, err = run_cli("fit-friction", str(CONFIG), "--against", "table2", "--params", "Fs,vs,sigma,delta,dv",
+    code, _, err = run_cli("fit-friction", str(CONFIG), "--compare", "table2", "--params", "Fs,vs,sigma,delta,dv",
                            "--out", str(tmp_path / "fit"), "-q")
     assert code == 0, err
     fit = json.loads((tmp_path / "fit" / "fit.json").read_text())
