@@ -1057,13 +1057,15 @@ class _PlainHelpCommand(typer.core.TyperCommand):
             if getattr(p, "_plain", False) or getattr(p, "is_flag", False) or getattr(p, "count", False):
                 continue
             p._plain = True
-            if p.param_type_name == "argument":
+            if not hasattr(p, "display_type"):  # an older Typer (click's own help): its metavars are plain already
+                continue
+            if p.param_type_name == "argument" and hasattr(p, "_usage_display_name"):
                 name = (p.metavar or p.name).upper() + ("..." if p.nargs != 1 else "")
                 p.metavar = name
                 usage = name if p.required else f"[{name}]"
                 p.display_type_rich = lambda ctx: ""  # the name alone: CONFIG, LOG...
                 p._usage_display_name = lambda usage=usage: usage
-            elif p.metavar is None:
+            elif p.param_type_name == "option" and p.metavar is None:
                 p.metavar = _plain_metavar(str(p.display_type(ctx)))
         return params
 
