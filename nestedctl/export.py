@@ -242,9 +242,8 @@ def _c_number(x: float, single: bool, what: str = "a value") -> str:
         raise ConfigError(f"{what}: {x!r} is not finite and has no C literal")
     if x == 0:
         return "0.0f" if single else "0.0"
-    problem = type_range_problem(x, single) if single else None
-    if problem is not None and "beyond" in problem:
-        raise ConfigError(f"{what}: {x!r} {problem}; export it without --float (in double)")
+    if single and abs(x) > float(np.finfo(np.float32).max):  # it would be inf (and a RuntimeWarning)
+        raise ConfigError(f"{what}: {x!r} {type_range_problem(x, single)}; export it without --float (in double)")
     if single:
         return f"{float(np.float32(x))!r}f"
     text = repr(x)
