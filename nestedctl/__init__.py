@@ -6,9 +6,11 @@ The public Python API (imported lazily, so that ``import nestedctl`` stays cheap
 - :func:`sweep` -- run a spec, get the runs as a pandas DataFrame (files only when asked);
 - :func:`simulate` -- run a spec's runs and get their time series (``nestedctl.simulate`` is also
   the batched simulator's module; calling it calls :func:`nestedctl.api.simulate`);
-- :func:`standard_design`, :func:`nested_design` -- the designs, records that carry
-  python-control ``StateSpace`` objects (``reference_model``, ``plant``, ``inner_loop``,
-  ``controller()``);
+- :func:`standard_design`, :func:`nested_design` -- the designs, records
+  (:class:`TrackingDesign`, :class:`NestedDesign`) that carry python-control ``StateSpace``
+  objects: both ``reference_model`` (r to y), ``plant`` (the design model, u to y) and
+  ``controller()`` ((r, y, v) to u; a nested design's takes the system, default nested-reduced);
+  a nested design also ``inner_loop`` (the closed velocity loop, vc to v);
 - :class:`ConfigError` and the rest of :mod:`nestedctl.errors`.
 """
 

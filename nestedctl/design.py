@@ -437,6 +437,15 @@ class NestedDesign(_NestedGains):
     reduced: ReducedOrderObserver
 
     @property
+    def plant(self) -> control.StateSpace:
+        """The design model, the cart of eq. (6) with ``alpha`` and ``beta``, as a python-control
+        ``StateSpace`` from u to y (state [x1, x2]): the plant the nested loops are designed for."""
+        import control
+
+        A, b, c = plant_matrices(self.alpha, self.beta)
+        return control.ss(A, b.reshape(-1, 1), c.reshape(1, -1), 0.0)
+
+    @property
     def inner_loop(self) -> control.StateSpace:
         """The closed inner velocity loop as a ``StateSpace`` from the commanded velocity vc to v."""
         return self.inner.reference_model
