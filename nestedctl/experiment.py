@@ -23,17 +23,21 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from nestedctl import __version__, studies
+from nestedctl import __version__, references, studies
 from nestedctl._lazy import LazyModule
 from nestedctl.errors import ConfigError
-from nestedctl.figures import Plotter
+from nestedctl.figures import Chart, Charts, Plotter
 from nestedctl.loops import ARCHITECTURES, NESTED
 from nestedctl.metrics import STEADY_TOL
 from nestedctl.outputs import (
+    chart_per_system,
+    chart_versus_frequency,
+    chart_versus_parameter,
+    panels_versus_frequency,
+    param_value,
     plot_parameter,
     plot_robustness,
     plot_timeseries,
-    plot_versus_frequency,
     reserve,
     series_frame,
     staged_dir,
@@ -62,15 +66,43 @@ def _col(system: str) -> str:
     return system.replace("-", "_")
 
 
+def reference_text(run: Run) -> str:
+    """A run's reference in a few words, the key of a run without a frequency in the tables:
+    ``step 50 mm at 0.5 s``, ``trapezoid 20 mm (100 mm/s, 500 mm/s²) at 0 s``, ``file path.csv``;
+    ``sine 0.5 Hz`` for a sine."""
+    sig = run.signal
+    if sig is None:
+        return f"sine {run.freq:g} Hz"
+    if isinstance(sig, references.Step):
+        return f"step {1000 * sig.size:g} mm at {sig.start:g} s"
+    if isinstance(sig, references.Trapezoid):
+        return (f"trapezoid {1000 * sig.distance:g} mm ({1000 * sig.speed:g} mm/s, {1000 * sig.acceleration:g} "
+                f"mm/s²) at {sig.start:g} s")
+    if isinstance(sig, references.Samples):
+        return f"file {Path(sig.source).name}" if sig.source else "trajectory"
+    return type(sig).__name__.lower()
+
+
+def _freq(run: Run) -> float:
+    """The run's frequency in the tables: NaN (an empty cell) for a reference without one."""
+    return run.freq if run.signal is None else math.nan
+
+
 def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
-    """One row per run: the varied parameters, system, frequency, F, P (mm), steady flag, peak input."""
+    """One row per run: the varied parameters, system, frequency, F, P (mm), steady flag, peak input.
+    Where a run's reference is not a sine (a step, a move, a file), a ``reference`` column before the
+    frequency names each run's reference (:func:`reference_text`) and its frequency is empty."""
     cols = results_columns(results)
     if cols is None:
         # runs with different parameters: one row each, the columns the union (missing values NaN)
+        keyed = any(res.run.signal is not None for res in results)
         rows = []
         for res in results:
             row: dict[str, Any] = {k: _plain(v) for k, v in res.run.label}
-            row.update({"system": res.run.system, "freq_hz": res.run.freq, "F": res.F, "P_mm": res.P_mm,
+            row["system"] = res.run.system
+            if keyed:
+                row["reference"] = reference_text(res.run)
+            row.update({"freq_hz": _freq(res.run), "F": res.F, "P_mm": res.P_mm,
                         "F_prev": res.F_prev, "P_prev_mm": res.P_prev_mm, "steady": res.steady,
                         "u_peak_V": res.u_peak})
             rows.append(row)
@@ -87,7 +119,10 @@ def results_columns(results: Sequence[RunResult]) -> dict[str, Any] | None:
     cols: dict[str, Any] = {k: [_plain(res.run.label[j][1]) for res in results] for j, k in enumerate(names)}
     F = np.array([res.F for res in results], dtype=float)
     F_prev = np.array([res.F_prev for res in results], dtype=float)
-    cols.update({"system": [res.run.system for res in results], "freq_hz": [res.run.freq for res in results],
+    cols["system"] = [res.run.system for res in results]
+    if any(res.run.signal is not None for res in results):
+        cols["reference"] = [reference_text(res.run) for res in results]
+    cols.update({"freq_hz": [_freq(res.run) for res in results],
                  "F": F, "P_mm": [res.P_mm for res in results], "F_prev": F_prev,
                  "P_prev_mm": [res.P_prev_mm for res in results], "steady": np.abs(F - F_prev) <= STEADY_TOL,
                  "u_peak_V": [res.u_peak for res in results]})
@@ -107,8 +142,10 @@ def _plain(v: Any) -> Any:
 
 
 def paper_layout(runs: pd.DataFrame, params: Sequence[str] = ()) -> pd.DataFrame:
-    """Pivot to the paper's Table II columns: F for the standard system; F and P for each nested variant."""
-    index = [*params, "freq_hz"]
+    """Pivot to the paper's Table II columns: F for the standard system; F and P for each nested variant.
+    Runs keyed by their reference (a ``reference`` column: a step, a move, a file) keep it before the
+    frequency, which is empty for them."""
+    index = [*params, *point_keys(runs)]
     out = runs[index].drop_duplicates().sort_values(index).reset_index(drop=True)
     for system in ARCHITECTURES:
         sub = runs[runs["system"] == system]
@@ -120,6 +157,12 @@ def paper_layout(runs: pd.DataFrame, params: Sequence[str] = ()) -> pd.DataFrame
             keep = keep.drop(columns=[f"P_{_col(system)}_mm"])
         out = out.merge(keep, on=index, how="left")
     return out
+
+
+def point_keys(runs: Any) -> list[str]:
+    """The columns that say which reference a row is for: ``freq_hz``, after ``reference`` where the runs
+    are keyed by their reference (:func:`results_frame`)."""
+    return ["reference", "freq_hz"] if "reference" in runs.columns else ["freq_hz"]
 
 
 def load_paper_table(name: str, base: Path | None = None) -> pd.DataFrame:
@@ -376,8 +419,8 @@ QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 
 def robustness_frame(runs: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
     """Per system and frequency (and listed parameter), the distribution of F and P over the samples."""
-    keys = [*params, "system", "freq_hz"]
-    grouped = runs.groupby(keys, sort=False)
+    keys = [*params, "system", *point_keys(runs)]
+    grouped = runs.groupby(keys, sort=False, dropna=False)  # (a reference without a frequency: NaN)
     out = grouped.size().rename("samples").reset_index()
     for col, name in (("F", "F"), ("P_mm", "P_mm")):
         stats = grouped[col].agg(["min", "mean", "max"]).reset_index(drop=True)
@@ -453,7 +496,8 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
     robust = robustness_frame(df, listed) if spec.samples and not early else None
     if robust is not None:  # the paper's layout of the medians
         med = robust.rename(columns={"F_q50": "F", "P_mm_q50": "P_mm"})
-        med["steady"] = df.groupby([*listed, "system", "freq_hz"], sort=False)["steady"].all().to_numpy()
+        med["steady"] = df.groupby([*listed, "system", *point_keys(df)], sort=False,
+                                   dropna=False)["steady"].all().to_numpy()
     # the figures first, as soon as the runs are tabled: a worker draws them while the tables are made
     # and written (plotter.pending waits for them before the folder is moved into place, and stops the
     # worker if anything fails)
@@ -462,22 +506,14 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         source: Columns
         chart_paper: Columns | None
         if cols is not None:  # the columns as runs.csv rounds them; the paper's table read without pandas
-            source, group, held = rounded(cols), ["system"], ""
+            source = rounded(cols)
             chart_paper = paper_columns(spec.compare) if spec.compare else None
         else:
-            source, group, held = _plottable(med if robust is not None else df,
-                                             ["system", *(listed if robust is not None else params)])
+            source = med if robust is not None else df
             chart_paper = paper if not params else None
-        plot_versus_frequency(source, "F", tmp / "merit.png", "Figure of merit F (%)",
-                              f"{spec.name}: figure of merit" + (" (median over the samples)" if spec.samples
-                                                                 else "") + held,
-                              threshold=THRESHOLD, paper=chart_paper, group=group, paper_label=label,
-                              plotter=plotter)
-        nested = _select(source, np.asarray(source["system"]) != "standard")
-        if len(nested["system"]):
-            plot_versus_frequency(nested, "P_mm", tmp / "peak_error.png", "Peak tracking error P (mm)",
-                                  f"{spec.name}: peak tracking error" + held, paper=chart_paper, group=group,
-                                  paper_label=label, plotter=plotter)
+        lines = list(listed if robust is not None else params)
+        median = " (median over the samples)" if spec.samples else ""
+        _sweep_charts(source, lines, tmp, spec.name, median, chart_paper, label, plotter)
         if cols is not None:  # pandas from here on, while the worker draws
             df = pd.DataFrame(cols).round(DECIMALS)
             paper = load_paper_table(spec.compare) if spec.compare else None
@@ -623,6 +659,41 @@ def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None, jo
 MAX_LINES = 10
 
 
+def _sweep_charts(source: Columns, lines: list[str], tmp: Path, name: str, median: str,
+                  paper: Columns | None, label: str, plotter: Plotter) -> None:
+    """merit.png and peak_error.png (the nested systems') of a sweep, from its table (the results' columns
+    on the short path, a DataFrame otherwise: the same charts). Sine references: against frequency, a line
+    per system, or with swept parameters a panel per system and a line per parameter value (at most
+    :data:`MAX_LINES`; the last parameters held at one value, see :func:`_plottable`). Other references
+    (no frequency): a bar per system, or against the first swept parameter."""
+    keyed = "reference" in source
+    nested = _select(source, np.asarray(source["system"]) != "standard")
+    for value, ylabel, what, sub, threshold in (
+            ("F", "Figure of merit F (%)", "figure of merit", source, THRESHOLD),
+            ("P_mm", "Peak tracking error P (mm)", "peak tracking error", nested, None)):
+        if not len(sub["system"]):
+            continue
+        path = tmp / ("merit.png" if value == "F" else "peak_error.png")
+        title = f"{name}: {what}" + (median if value == "F" else "")
+        chart: Chart | Charts
+        if keyed and not lines:
+            chart = chart_per_system(sub, value, ylabel, title, threshold)
+        elif keyed:
+            assert isinstance(sub, pd.DataFrame)
+            shown, group, held = _plottable(sub, ["system", *lines[1:]], value, per_system=False)
+            chart = chart_versus_parameter(shown, lines[0], value, ylabel, title + held, threshold, group)
+        elif not lines:
+            chart = chart_versus_frequency(sub, value, ylabel, title, threshold, paper=paper, paper_label=label)
+        else:
+            assert isinstance(sub, pd.DataFrame)
+            shown, group, held = _plottable(sub, ["system", *lines], value)
+            if len(group) > 1:
+                chart = panels_versus_frequency(shown, value, ylabel, title, group[1:], threshold, held)
+            else:  # the one parameter has too many values: held at one, a line per system
+                chart = chart_versus_frequency(shown, value, ylabel, title + held, threshold)
+        plotter.draw(chart, path)
+
+
 def _select(table: Columns, mask: Any) -> Columns:
     """The rows of ``table`` (a DataFrame, or columns as :func:`results_columns` makes them) where ``mask``."""
     if not isinstance(table, dict):
@@ -632,17 +703,23 @@ def _select(table: Columns, mask: Any) -> Columns:
     return {k: v[idx] if isinstance(v, np.ndarray) else [v[i] for i in idx] for k, v in table.items()}
 
 
-def _plottable(df: pd.DataFrame, group: list[str]) -> tuple[pd.DataFrame, list[str], str]:
-    """At most :data:`MAX_LINES` lines: the last swept parameters are held at their first value until the
-    groups fit; returns the rows to plot, the grouping and a note for the title (the full table is in the CSV)."""
+def _plottable(df: pd.DataFrame, group: list[str], value: str = "F",
+               per_system: bool = True) -> tuple[pd.DataFrame, list[str], str]:
+    """At most :data:`MAX_LINES` lines for each system (``per_system``, a panel each; else in all): the last
+    parameters of ``group`` (after the system)
+    are held at one value until the lines fit, the value with the most runs that have a ``value`` (the
+    first of those: a value where the loops are unstable shows nothing); returns the rows to plot, the
+    grouping and a note for the title (the full table is in the CSV)."""
     held: list[str] = []
     group = list(group)
-    while len(group) > 1 and df.groupby(group, sort=False).ngroups > MAX_LINES:
+    systems = max(df["system"].nunique(), 1) if per_system else 1
+    while len(group) > 1 and (df.groupby(group, sort=False).ngroups + systems - 1) // systems > MAX_LINES:
         p = group.pop()
-        v = df[p].iloc[0]
+        counts = df[value].notna().groupby(df[p], sort=False).sum()
+        v = counts.index[int(np.argmax(counts.to_numpy()))]
         df = df[df[p] == v]
-        held.append(f"{p} = {v:g}" if isinstance(v, (int, float, np.number)) else f"{p} = {v}")
-    return df, group, (f" ({', '.join(reversed(held))}; all in runs.csv)" if held else "")
+        held.append(param_value(p, v))
+    return df, group, (f"\n({', '.join(reversed(held))}; all in runs.csv)" if held else "")
 
 
 def _md(df: pd.DataFrame, floatfmt: str = ".2f", general: Sequence[str] = ()) -> str:
@@ -671,13 +748,16 @@ def table_markdown(table: pd.DataFrame, spec: Experiment) -> str:
         spec_note = f"Medians over {spec.samples} random samples (seed {spec.seed}); see robustness.csv.\n\n"
     else:
         spec_note = ""
-    shown = table[[c for c in table.columns if not c.startswith("steady_")]]
+    shown = table[[c for c in table.columns if not c.startswith("steady_")
+                   and not (c == "freq_hz" and "reference" in table.columns and table[c].isna().all())]]
     unsteady = [c for c in table.columns if c.startswith("steady_") and not table[c].all()]
     note = ""
     if unsteady:
         where = []
         for c in unsteady:
-            freqs = ", ".join(f"{f:g} Hz" for f in table.loc[~table[c].astype(bool), "freq_hz"])
+            rows = table.loc[~table[c].astype(bool)]
+            freqs = ", ".join(rows["reference"] if "reference" in table.columns else
+                              (f"{f:g} Hz" for f in rows["freq_hz"]))
             where.append(f"{c.removeprefix('steady_')} at {freqs}")
         note = ("\nNot periodic (F changes by more than 0.1 point between the last two periods): "
                 + ", ".join(where) + ".\n")

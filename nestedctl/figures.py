@@ -65,14 +65,49 @@ def save_figure(fig: Any, path: Path, rect: tuple[float, float, float, float] | 
     fig.savefig(path, dpi=DPI)
 
 
+#: Each system's look in every figure: a colour, a marker and a width of its own, the later systems
+#: (drawn on top) thinner, with smaller markers and the nested-reduced dashed, so that lines which
+#: coincide (the nested variants often do) stay visible one inside the other.
+SYSTEM_STYLES: dict[str, dict[str, Any]] = {
+    "standard": {"color": "C0", "ls": "-", "lw": 1.4, "marker": "o", "ms": 4.5},
+    "nested-measured": {"color": "C1", "ls": "-", "lw": 3.8, "marker": "s", "ms": 8.5, "mfc": "none", "mew": 1.3},
+    "nested-observer": {"color": "C2", "ls": "-", "lw": 2.2, "marker": "o", "ms": 6.0, "mfc": "none", "mew": 1.3},
+    "nested-reduced": {"color": "C3", "ls": "--", "lw": 1.1, "marker": "o", "ms": 3.0},
+}
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">", "*")
+#: Colours after the ten of matplotlib's cycle (C0-C9): the light halves of its tab20 map.
+_LIGHT = ("#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94", "#f7b6d2", "#c7c7c7", "#dbdb8d",
+          "#9edae5")
+
+
+def system_style(system: str, i: int = 0, n: int = 1) -> dict[str, Any]:
+    """The look of ``system``'s line (:data:`SYSTEM_STYLES`), or of the ``i``-th of ``n`` other lines
+    (:func:`layered`)."""
+    return dict(SYSTEM_STYLES[system]) if system in SYSTEM_STYLES else layered(i, n)
+
+
+def layered(i: int, n: int) -> dict[str, Any]:
+    """The look of the ``i``-th of ``n`` lines: its own colour (C0-C9, then 10 lighter ones; recycled only
+    beyond 20 lines, which the sweeps never draw) and marker, the earlier lines wider with larger open
+    markers, so that the later ones, drawn on top, leave them visible where they coincide."""
+    colour = f"C{i}" if i < 10 else _LIGHT[(i - 10) % len(_LIGHT)]
+    share = (n - 1 - i) / max(n - 1, 1)
+    return {"color": colour, "ls": "-", "lw": round(1.1 + 2.4 * share, 3), "marker": _MARKERS[i % len(_MARKERS)],
+            "ms": round(3.5 + 5.0 * share, 3), "mfc": "none" if i < n - 1 else None, "mew": 1.2}
+
+
 #: The Axes methods a :class:`Chart` draws.
-_METHODS = ("plot", "axhline", "axvline")
+_METHODS = ("plot", "axhline", "axvline", "bar", "text")
 
 
 @dataclass
 class Chart:
     """A one-axes figure as plain data (lists of floats and strings), so that it pickles small and
-    draws without pandas: lines and markers, reference lines, labels, an optional legend."""
+    draws without pandas: lines and markers, bars, reference lines, text, labels, an optional legend.
+
+    The legend is drawn outside the axes, on their right (``legend_loc`` ``"outside"``), so that it
+    covers no data; any other value is a ``loc`` of matplotlib's legend. ``xticks`` (positions and
+    labels), ``ylim`` (either end None: matplotlib's) and ``xscale`` are applied when given."""
 
     xlabel: str
     ylabel: str
@@ -81,10 +116,23 @@ class Chart:
     legend: bool = True
     #: ``(Axes method, positional arguments, keyword arguments)``, drawn in this order (the legend's)
     artists: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = field(default_factory=list)
+    legend_loc: str = "outside"
+    xticks: tuple[list[float], list[str]] | None = None
+    ylim: tuple[float | None, float | None] | None = None
+    xscale: str | None = None
 
     def plot(self, x: Iterable[Any], y: Iterable[Any], fmt: str = "-", **kwargs: Any) -> None:
-        """Like ``Axes.plot(x, y, fmt, **kwargs)``."""
-        self.artists.append(("plot", ([float(v) for v in x], [float(v) for v in y], fmt), kwargs))
+        """Like ``Axes.plot(x, y, fmt, **kwargs)`` (no ``fmt`` when it is empty: the style in ``kwargs``)."""
+        xy = ([float(v) for v in x], [float(v) for v in y])
+        self.artists.append(("plot", (*xy, fmt) if fmt else xy, kwargs))
+
+    def bar(self, x: Iterable[Any], height: Iterable[Any], **kwargs: Any) -> None:
+        """Like ``Axes.bar(x, height, **kwargs)``."""
+        self.artists.append(("bar", ([float(v) for v in x], [float(v) for v in height]), kwargs))
+
+    def text(self, x: float, y: float, s: str, **kwargs: Any) -> None:
+        """Like ``Axes.text(x, y, s, **kwargs)``."""
+        self.artists.append(("text", (float(x), float(y), str(s)), kwargs))
 
     def axhline(self, y: float, **kwargs: Any) -> None:
         self.artists.append(("axhline", (float(y),), kwargs))
@@ -93,20 +141,55 @@ class Chart:
         self.artists.append(("axvline", (float(x),), kwargs))
 
 
-def draw(chart: Chart, path: Path) -> None:
-    """Draw ``chart`` into the PNG file ``path``."""
-    for method, _, _ in chart.artists:
-        if method not in _METHODS:
-            raise ValueError(f"a chart draws {', '.join(_METHODS)}, not {method!r}")
-    fig, ax = subplots(figsize=chart.size)
+@dataclass
+class Charts:
+    """Charts side by side in one figure (a row of panels), under one title; each panel's legend as
+    the panel says (typically the last panel's only, outside on its right)."""
+
+    title: str
+    panels: list[Chart]
+    size: tuple[float, float] = (12.0, 4.5)
+    sharey: bool = True
+
+
+def _draw_on(ax: Any, chart: Chart, title_size: float = 10) -> None:
     for method, args, kwargs in chart.artists:
         getattr(ax, method)(*args, **kwargs)
     ax.set_xlabel(chart.xlabel)
     ax.set_ylabel(chart.ylabel)
-    ax.set_title(chart.title, fontsize=10)
+    ax.set_title(chart.title, fontsize=title_size)
     ax.grid(True, lw=0.3)
+    ax.set_axisbelow(True)  # the grid behind bars too
+    if chart.xscale is not None:
+        ax.set_xscale(chart.xscale)
+    if chart.xticks is not None:
+        ax.set_xticks(chart.xticks[0], chart.xticks[1])
+    if chart.ylim is not None:
+        ax.set_ylim(*chart.ylim)
     if chart.legend:
-        ax.legend(fontsize=8)
+        if chart.legend_loc == "outside":
+            ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
+        else:
+            ax.legend(fontsize=8, loc=chart.legend_loc)
+
+
+def draw(chart: Chart | Charts, path: Path) -> None:
+    """Draw ``chart`` (one axes, or a row of them) into the PNG file ``path``."""
+    panels = chart.panels if isinstance(chart, Charts) else [chart]
+    for panel in panels:
+        for method, _, _ in panel.artists:
+            if method not in _METHODS:
+                raise ValueError(f"a chart draws {', '.join(_METHODS)}, not {method!r}")
+    if isinstance(chart, Charts):
+        fig, axes = subplots(1, len(panels), figsize=chart.size, sharey=chart.sharey, squeeze=False)
+        for ax, panel in zip(axes[0], panels, strict=True):
+            _draw_on(ax, panel)
+            if chart.sharey and ax is not axes[0][0]:
+                ax.set_ylabel("")
+        fig.suptitle(chart.title, fontsize=10)
+    else:
+        fig, ax = subplots(figsize=chart.size)
+        _draw_on(ax, chart)
     save_figure(fig, path)
     fig.clear()
 
@@ -144,10 +227,10 @@ class Plotter:
     def __init__(self, worker: subprocess.Popen[bytes] | None = None, quiet: bool = False) -> None:
         self.worker = worker
         self.quiet = quiet
-        self.sent: list[tuple[Chart, Path]] = []  # drawn here should the worker fail
+        self.sent: list[tuple[Chart | Charts, Path]] = []  # drawn here should the worker fail
         self.failed = False
 
-    def draw(self, chart: Chart, path: Path) -> None:
+    def draw(self, chart: Chart | Charts, path: Path) -> None:
         if self.worker is None:
             self._note()
             draw(chart, path)

@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from nestedctl import _signals
 from nestedctl._lazy import LazyModule
 from nestedctl.errors import OutputError
-from nestedctl.figures import Chart, Plotter, draw, save_figure, subplots
+from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, Plotter, draw, layered, save_figure, subplots, system_style
 
 if TYPE_CHECKING:
     from typing import TypeAlias
@@ -512,21 +512,30 @@ def _pyplot() -> Any:
     return _Agg
 
 
+def _three_panels(axes: Any, t: Any, y: Any, yr: Any, e: Any) -> None:
+    """The panels' titles, units and the middle panel's two lines: the position (solid, wide) under the
+    reference model (dashed, on top: visible where the two coincide), the legend beside the axes."""
+    axes[0].set_title("Plant Input (V)")
+    axes[0].set_ylabel("u (V)")
+    axes[1].plot(t, y, "-", color="C0", lw=2.2, label="position $y$")
+    axes[1].plot(t, yr, "--", color="C1", lw=1.2, label="reference model $y_r$")
+    axes[1].set_title("Reference Model Output (dashed) vs. Actual Position (solid) (m)")
+    axes[1].set_ylabel("y, $y_r$ (m)")
+    axes[1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8)
+    axes[2].plot(t, e, color="C3", lw=1)
+    axes[2].set_title("Error Between Reference Model Output and Actual Position (m)")
+    axes[2].set_ylabel("$y_r$ − y (m)")
+
+
 def plot_timeseries(result: RunResult, path: Path, title: str) -> None:
     """The layout of the paper's Figs. 4, 5 and 8: plant input; yr (dashed) vs y (solid); error."""
     plt = _pyplot()
     s = result.series
     assert s is not None
-    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(8.8, 7.5), sharex=True)
     axes[0].plot(s.t, s.u, color="C0", lw=1)
-    axes[0].set_title("Plant Input (V)")
-    axes[1].plot(s.t, s.yr, "--", color="C1", lw=1.2, label="reference model $y_r$")
-    axes[1].plot(s.t, s.y, "-", color="C0", lw=1, label="position $y$")
-    axes[1].set_title("Reference Model Output (dashed) vs. Actual Position (solid) (m)")
-    axes[1].legend(loc="upper right", fontsize=8)
-    axes[2].plot(s.t, s.e, color="C3", lw=1)
-    axes[2].set_title("Error Between Reference Model Output and Actual Position (m)")
-    axes[2].set_xlabel("Time (sec.)")
+    _three_panels(axes, s.t, s.y, s.yr, s.e)
+    axes[2].set_xlabel("Time (s)")
     run = result.run
     if run.signal is None:
         w0 = s.t[-1] - 1.0 / run.freq
@@ -546,19 +555,13 @@ def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np
     """The layout of the paper's Figs. 10 and 11 for a logged run: plant input (when logged); yr
     (dashed) vs y (solid); the error yr - y. ``window`` (shaded) is the metric window."""
     plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(8.8, 7.5), sharex=True)
     if u is not None:
         axes[0].plot(t, u, color="C0", lw=1)
     else:
         axes[0].text(0.5, 0.5, "plant input not logged", ha="center", va="center", transform=axes[0].transAxes)
-    axes[0].set_title("Plant Input (V)")
-    axes[1].plot(t, yr, "--", color="C1", lw=1.2, label="reference model $y_r$")
-    axes[1].plot(t, y, "-", color="C0", lw=1, label="position $y$")
-    axes[1].set_title("Reference Model Output (dashed) vs. Actual Position (solid) (m)")
-    axes[1].legend(loc="upper right", fontsize=8)
-    axes[2].plot(t, yr - y, color="C3", lw=1)
-    axes[2].set_title("Error Between Reference Model Output and Actual Position (m)")
-    axes[2].set_xlabel("Time (sec.) from the log's first sample")
+    _three_panels(axes, t, y, yr, yr - y)
+    axes[2].set_xlabel("Time (s) from the log's first sample")
     for ax in axes:
         ax.axvspan(window[0], window[1], color="0.92", zorder=0)
         ax.grid(True, lw=0.3)
@@ -590,29 +593,87 @@ def sorted_rows(values: Any) -> NDArray[np.int64]:
     return np.concatenate([idx[~nan][v[~nan].argsort(kind="quicksort")], idx[nan]])
 
 
+#: The unit of each key a spec may sweep (axis labels and legends; "" for a pure number).
+PARAM_UNITS: dict[str, str] = {
+    "design.ts": "s", "design.tsv": "s", "design.tso": "s", "design.tsv_ratio": "", "design.tso_ratio": "",
+    "design.sample_period": "s", "model.alpha": "1/s", "model.beta": "m/s² per V", "plant.alpha": "1/s",
+    "plant.beta": "m/s² per V", "plant.belt.f_res": "Hz", "plant.belt.zeta": "", "plant.belt.mass_ratio": "",
+    "plant.friction.alpha": "N s/m", "plant.friction.Fc": "N", "plant.friction.Fs": "N",
+    "plant.friction.vs": "m/s", "plant.friction.delta": "", "plant.friction.sigma": "N s/m",
+    "plant.friction.v_eps": "m/s", "plant.friction.dv": "m/s", "plant.friction.sigma0": "N/m",
+    "plant.friction.sigma1": "N s/m", "plant.friction.sigma2": "N s/m", "controller.sample_period": "s",
+    "controller.delay": "samples", "actuator.u_max": "V", "actuator.dac_bits": "bits",
+    "sensors.position_resolution": "m", "sensors.velocity_tau": "s", "sensors.noise_position": "m",
+    "sensors.noise_velocity": "m/s", "reference.amplitude": "m", "reference.start": "s",
+    "reference.distance": "m", "reference.speed": "m/s", "reference.acceleration": "m/s²",
+    "simulation.step": "s", "simulation.duration": "s",
+}
+#: Values of F below this (%) are drawn on the lower edge of a chart of F, not stretched to (F can be far
+#: below 0, -1400 % say, where the error outgrows the reference); the numbers are in runs.csv.
+F_FLOOR = -20.0
+
+
+def param_label(key: str) -> str:
+    """``key`` with its unit, for an axis: ``design.tsv (s)``; ``(dimensionless)`` for a pure number."""
+    unit = PARAM_UNITS.get(key, "")
+    return f"{key} ({unit or 'dimensionless'})" if key in PARAM_UNITS else key
+
+
+def param_value(key: str, v: Any) -> str:
+    """``key = value unit`` for a legend or a title: ``design.tsv = 0.1 s``."""
+    text = f"{v:g}" if isinstance(v, (int, float, np.number)) and not isinstance(v, bool) else str(v)
+    unit = PARAM_UNITS.get(key, "")
+    return f"{key} = {text}{' ' + unit if unit else ''}"
+
+
+def _floor(chart: Chart, x: Any, y: Any, colour: str) -> None:
+    """Points of F below :data:`F_FLOOR` as triangles on the lower edge (the axis ends there)."""
+    low = [(a, b) for a, b in zip(x, y, strict=True) if b < F_FLOOR]
+    if low:
+        chart.plot([a for a, _ in low], [F_FLOOR] * len(low), "", ls="", marker="v", color=colour, ms=7,
+                   clip_on=False)
+
+
+def _floor_note(chart: Chart, values: Any) -> None:
+    v = np.asarray(values, dtype=float)
+    if np.any(v < F_FLOOR):
+        top = float(np.nanmax(v))
+        chart.ylim = (F_FLOOR, top + 0.05 * (top - F_FLOOR))
+        chart.plot([], [], "", ls="", marker="v", color="k", ms=7,
+                   label=f"F below {F_FLOOR:g} % (at {np.nanmin(v):.0f} % lowest; runs.csv)")
+
+
 def chart_versus_frequency(df: Columns, value: str, ylabel: str, title: str, threshold: float | None = None,
                            paper: Columns | None = None, group: Sequence[str] = ("system",),
                            paper_label: str = "Table II") -> Chart:
     """``value`` against frequency, one line per group (in the order they appear, each sorted by frequency);
-    optionally the paper's points and a threshold. ``df`` and ``paper`` are tables as columns."""
-    chart = Chart("Reference frequency (Hz)", ylabel, title, size=(7, 4.5))
+    optionally the paper's points and a threshold. ``df`` and ``paper`` are tables as columns. A system's
+    line has the system's look (:data:`nestedctl.figures.SYSTEM_STYLES`), other groups :func:`layered` ones;
+    the legend is outside the axes; F below :data:`F_FLOOR` is marked on the lower edge."""
+    chart = Chart("Reference frequency (Hz)", ylabel, title, size=(8.6, 4.5))
     freq = np.asarray(df["freq_hz"], dtype=float)
     values = np.asarray(df[value], dtype=float)
-    for i, (key, rows) in enumerate(groups(df, list(group))):
+    found = groups(df, list(group))
+    for i, (key, rows) in enumerate(found):
         name = ", ".join(str(k) for k in key)
         rows = rows[sorted_rows(freq[rows])]
-        chart.plot(freq[rows], values[rows], "o-", color=f"C{i % 10}", label=name, lw=1.3, ms=4)
+        style = system_style(str(key[0]), i, len(found)) if len(group) == 1 else layered(i, len(found))
+        chart.plot(freq[rows], values[rows], "", label=name, **style)
+        if value == "F":
+            _floor(chart, freq[rows], values[rows], style["color"])
         if paper is not None and len(group) == 1:
             sysname = key[0]
             col = f"{value.split('_')[0]}_{str(sysname).replace('-', '_')}"
             if value == "P_mm":
                 col = f"P_{str(sysname).replace('-', '_')}_mm"
             if col in paper:
-                chart.plot(paper["freq_hz"], paper[col], "x", color=f"C{i % 10}", ms=7, mew=1.5)
+                chart.plot(paper["freq_hz"], paper[col], "x", color=style["color"], ms=7, mew=1.5)
     if threshold is not None:
         chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
     if paper is not None:
         chart.plot([], [], "kx", label=f"paper ({paper_label})")
+    if value == "F":
+        _floor_note(chart, values)
     return chart
 
 
@@ -625,14 +686,90 @@ def plot_versus_frequency(df: Columns, value: str, path: Path, ylabel: str, titl
     (plotter or Plotter()).draw(chart, path)
 
 
+def chart_per_system(df: Columns, value: str, ylabel: str, title: str, threshold: float | None = None) -> Chart:
+    """``value`` of each run as a bar, a system's colour each, its value written above it: the figure for
+    runs that are one per system, such as a step, a move or a trajectory reference (no frequency)."""
+    vals = np.asarray(df[value], dtype=float)
+    systems = [str(s) for s in df["system"]]
+    refs = [str(r) for r in df["reference"]] if "reference" in df else [""] * len(systems)
+    several = len(set(refs)) > 1
+    unit = "%" if value == "F" else "mm"
+    chart = Chart("System" + ("" if several else f" (reference: {refs[0]})" if refs and refs[0] else ""),
+                  ylabel, title, size=(7.5, 4.5), legend=threshold is not None)
+    x = list(range(len(vals)))
+    for i, (sysname, v) in enumerate(zip(systems, vals, strict=True)):
+        colour = system_style(sysname, i, len(vals))["color"] if sysname in SYSTEM_STYLES else f"C{i % 10}"
+        shown = v if math.isfinite(v) else 0.0
+        chart.bar([i], [shown], color=colour, width=0.6)
+        text = f"{v:.3f} {unit}" if math.isfinite(v) else "no value (unstable)"
+        chart.text(i, max(shown, 0.0), text, ha="center", va="bottom", fontsize=8)
+    if threshold is not None:
+        chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
+    labels = [f"{s}\n{r}" if several else s for s, r in zip(systems, refs, strict=True)]
+    chart.xticks = ([float(i) for i in x], labels)
+    finite = vals[np.isfinite(vals)]
+    top = float(np.max(finite)) if finite.size else 1.0
+    low = float(np.min(finite)) if finite.size else 0.0
+    chart.ylim = (min(0.0, max(low, F_FLOOR) * 1.1) if value == "F" else 0.0, max(top, 1e-12) * 1.12)
+    if value == "F" and np.any(finite < F_FLOOR):
+        chart.ylim = (F_FLOOR, max(top, 1e-12) * 1.12)
+    return chart
+
+
+def chart_versus_parameter(df: Columns, param: str, value: str, ylabel: str, title: str,
+                           threshold: float | None = None, group: Sequence[str] = ("system",)) -> Chart:
+    """``value`` against a swept parameter (its unit on the axis), one line per group (a system's look for
+    a system), each sorted by the parameter; the legend outside the axes."""
+    chart = Chart(param_label(param), ylabel, title, size=(8.6, 4.5))
+    xs = np.asarray(df[param], dtype=float)
+    values = np.asarray(df[value], dtype=float)
+    found = groups(df, list(group))
+    for i, (key, rows) in enumerate(found):
+        rows = rows[sorted_rows(xs[rows])]
+        style = system_style(str(key[0]), i, len(found)) if len(group) == 1 else layered(i, len(found))
+        name = ", ".join(str(k) if j == 0 else param_value(group[j], k) for j, k in enumerate(key))
+        chart.plot(xs[rows], values[rows], "", label=name, **style)
+        if value == "F":
+            _floor(chart, xs[rows], values[rows], style["color"])
+    if threshold is not None:
+        chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
+    if value == "F":
+        _floor_note(chart, values)
+    return chart
+
+
+def panels_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: str, lines: Sequence[str],
+                            threshold: float | None = None, held: str = "") -> Charts:
+    """``value`` against frequency, a panel per system and in each a line per combination of the ``lines``
+    parameters (:func:`layered` looks, the legend beside the last panel); ``held`` is appended to the
+    title (the parameters held at one value)."""
+    systems = list(dict.fromkeys(df["system"]))
+    panels = []
+    for j, system in enumerate(systems):
+        sub = df[df["system"] == system]
+        chart = Chart("Reference frequency (Hz)", ylabel, system, legend=j == len(systems) - 1)
+        freq = np.asarray(sub["freq_hz"], dtype=float)
+        values = np.asarray(sub[value], dtype=float)
+        found = groups(sub, list(lines))
+        for i, (key, rows) in enumerate(found):
+            rows = rows[sorted_rows(freq[rows])]
+            style = layered(i, len(found))
+            chart.plot(freq[rows], values[rows], "", label=", ".join(param_value(p, k) for p, k in
+                                                                     zip(lines, key, strict=True)), **style)
+            if value == "F":
+                _floor(chart, freq[rows], values[rows], style["color"])
+        if threshold is not None:
+            chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
+        if value == "F":
+            _floor_note(chart, np.asarray(df[value], dtype=float))
+        panels.append(chart)
+    return Charts(title + held, panels, size=(3.6 * len(panels) + 2.6, 4.6))
+
+
 def plot_parameter(df: pd.DataFrame, param: str, value: str, path: Path, ylabel: str, title: str,
                    plotter: Plotter | None = None) -> None:
-    """``value`` against a swept parameter, one line per system."""
-    chart = Chart(param, ylabel, title, size=(7, 4.5))
-    for i, (system, sub) in enumerate(df.groupby("system", sort=False)):
-        sub = sub.sort_values(param)
-        chart.plot(sub[param], sub[value], "o-", color=f"C{i % 10}", label=str(system), lw=1.3, ms=4)
-    (plotter or Plotter()).draw(chart, path)
+    """``value`` against a swept parameter, one line per system (:func:`chart_versus_parameter`)."""
+    (plotter or Plotter()).draw(chart_versus_parameter(df, param, value, ylabel, title), path)
 
 
 def plot_robustness(runs: pd.DataFrame, path: Path, title: str) -> None:

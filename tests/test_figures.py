@@ -157,7 +157,7 @@ def test_font_cache_missing_looks_in_mplconfigdir(tmp_path: Path, monkeypatch: p
 def test_a_chart_draws_only_lines(tmp_path: Path) -> None:
     chart = _chart()
     chart.artists.append(("imshow", ([[1.0]],), {}))
-    with pytest.raises(ValueError, match="a chart draws plot, axhline, axvline, not 'imshow'"):
+    with pytest.raises(ValueError, match="a chart draws plot, axhline, axvline, bar, text, not 'imshow'"):
         draw(chart, tmp_path / "a.png")
     assert not (tmp_path / "a.png").exists()
 

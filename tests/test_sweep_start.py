@@ -24,7 +24,7 @@ from nestedctl.experiment import (
     results_frame,
     rounded,
 )
-from nestedctl.figures import Chart
+from nestedctl.figures import Chart, layered, system_style
 from nestedctl.outputs import chart_versus_frequency, groups, sorted_rows
 from nestedctl.simulate import RunResult
 from nestedctl.spec import build_runs, parse_spec
@@ -35,18 +35,20 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _by_groupby(df: pd.DataFrame, value: str, paper: pd.DataFrame | None, group: list[str]) -> Chart:
     """chart_versus_frequency as it was written with pandas (groupby, sort_values): the oracle."""
-    chart = Chart("Reference frequency (Hz)", "y", "t", size=(7, 4.5))
-    for i, (key, sub) in enumerate(df.groupby(group, sort=False)):
+    chart = Chart("Reference frequency (Hz)", "y", "t", size=(8.6, 4.5))
+    grouped = df.groupby(group, sort=False)
+    for i, (key, sub) in enumerate(grouped):
         name = ", ".join(str(k) for k in (key if isinstance(key, tuple) else (key,)))
         sub = sub.sort_values("freq_hz")
-        chart.plot(sub["freq_hz"], sub[value], "o-", color=f"C{i % 10}", label=name, lw=1.3, ms=4)
+        sysname = key[0] if isinstance(key, tuple) else key
+        style = system_style(sysname) if len(group) == 1 else layered(i, grouped.ngroups)
+        chart.plot(sub["freq_hz"], sub[value], "", label=name, **style)
         if paper is not None and len(group) == 1:
-            sysname = key[0] if isinstance(key, tuple) else key
             col = f"{value.split('_')[0]}_{str(sysname).replace('-', '_')}"
             if value == "P_mm":
                 col = f"P_{str(sysname).replace('-', '_')}_mm"
             if col in paper:
-                chart.plot(paper["freq_hz"], paper[col], "x", color=f"C{i % 10}", ms=7, mew=1.5)
+                chart.plot(paper["freq_hz"], paper[col], "x", color=style["color"], ms=7, mew=1.5)
     chart.axhline(95.0, color="k", ls=":", lw=1, label="95 % threshold")
     if paper is not None:
         chart.plot([], [], "kx", label="paper (Table II)")
