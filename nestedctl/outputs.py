@@ -754,8 +754,10 @@ def panels_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: st
         for i, (key, rows) in enumerate(found):
             rows = rows[sorted_rows(freq[rows])]
             style = layered(i, len(found))
-            chart.plot(freq[rows], values[rows], "", label=", ".join(param_value(p, k) for p, k in
-                                                                     zip(lines, key, strict=True)), **style)
+            label = ", ".join(param_value(p, k) for p, k in zip(lines, key, strict=True))
+            if not np.isfinite(values[rows]).any():  # nothing to draw: say so, not an empty legend entry
+                label += " (no values: see runs.csv)"
+            chart.plot(freq[rows], values[rows], "", label=label, **style)
             if value == "F":
                 _floor(chart, freq[rows], values[rows], style["color"])
         if threshold is not None:

@@ -22,8 +22,9 @@ import numpy as np
 
 from nestedctl import blocks
 from nestedctl._lazy import LazyModule
-from nestedctl.figures import save_figure, subplots
+from nestedctl.figures import SYSTEM_STYLES, save_figure, subplots
 from nestedctl.friction import viscous_slope
+from nestedctl.outputs import param_label, param_value
 from nestedctl.simulate import Run, RunResult
 
 if TYPE_CHECKING:
@@ -34,8 +35,7 @@ else:  # imported on first use: a Table II sweep sends its figures before (neste
 PERIOD = "controller.sample_period"
 #: Losses of F (points) whose sample period the sampling table reports.
 LOSSES = (0.1, 1.0)
-SYSTEM_COLOURS = {"standard": "C0", "nested-measured": "C1", "nested-observer": "C2", "nested-reduced": "C3"}
-STYLES = ("-", "--", ":", "-.")
+SYSTEM_COLOURS = {k: str(v["color"]) for k, v in SYSTEM_STYLES.items()}
 
 
 def continuous_twins(runs: Sequence[Run]) -> tuple[list[Run], list[int]]:
@@ -92,11 +92,12 @@ def sampling_frame(df: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
     """Per system, frequency and the other swept values: the continuous F, the loss at the largest T,
     and the sample period (ms) at which F has lost each of :data:`LOSSES` points (inf: not in the grid)."""
     others = [p for p in params if p != PERIOD]
+    keys = [*others, "system", *_point(df)]
     rows = []
-    for key, sub in df.groupby([*others, "system", "freq_hz"], sort=False):
+    for key, sub in df.groupby(keys, sort=False, dropna=False):  # (a reference without a frequency: NaN)
         sub = sub.sort_values(PERIOD)
         periods, loss = sub[PERIOD].to_numpy(float), sub["F_loss"].to_numpy(float)
-        row = dict(zip([*others, "system", "freq_hz"], key if isinstance(key, tuple) else (key,), strict=True))
+        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
         row["F_continuous"] = float(sub["F_continuous"].iloc[0])
         stable = ~np.isnan(loss)
         row["worst_loss"] = float(np.max(loss[stable])) if stable.any() else math.nan
@@ -105,6 +106,38 @@ def sampling_frame(df: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
         row["T_unstable_ms"] = round(1000.0 * float(periods[~stable][0]), 3) if (~stable).any() else math.inf
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _point(df: pd.DataFrame) -> list[str]:
+    """The columns naming a row's reference: ``freq_hz``, after ``reference`` for runs keyed by it."""
+    return ["reference", "freq_hz"] if "reference" in df.columns else ["freq_hz"]
+
+
+def _where(row: Any) -> str:
+    """A row's reference in words: ``0.5 Hz``, or its ``reference`` (a step, ...)."""
+    if "reference" in row.index and isinstance(row["reference"], str):
+        return str(row["reference"])
+    return f"{float(row['freq_hz']):g} Hz"
+
+
+#: Line styles of the values of a second parameter (as many as the methods of discretization, and more).
+STYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (8, 2)), (0, (1, 3)), (0, (4, 2, 1, 2)))
+
+
+def _look(system: str, i: int, n: int) -> dict[str, Any]:
+    """The ``i``-th of ``n`` lines of ``system``: the system's colour, marker and width
+    (:data:`nestedctl.figures.SYSTEM_STYLES`: the later systems, drawn on top, thinner), a line style of its
+    own, the earlier values wider still, so that lines which coincide stay visible one inside the other."""
+    base = SYSTEM_STYLES.get(system, {"color": "k", "marker": "o", "lw": 1.4, "ms": 4.5})
+    share = (n - 1 - i) / max(n - 1, 1)
+    return {"color": base["color"], "marker": base["marker"], "ls": STYLES[i % len(STYLES)],
+            "lw": round(float(base["lw"]) * (0.6 + 0.5 * share), 3),
+            "ms": round(float(base["ms"]) * (0.7 + 0.4 * share), 3), "mfc": base.get("mfc")}
+
+
+def _legend_beside(ax: Any, **kwargs: Any) -> None:
+    """The legend outside the axes, on their right: it covers no data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, **kwargs)
 
 
 def _figure(n_panels: int, width: float = 5.2, height: float = 4.2) -> tuple[Any, Any]:
@@ -121,24 +154,25 @@ def plot_sampling(df: pd.DataFrame, params: Sequence[str], path: Path, title: st
     sub = df
     for k, v in fixed.items():
         sub = sub[sub[k] == v]
-    freqs = sorted(set(sub["freq_hz"]))
-    fig, axes = _figure(len(freqs))
+    point = "reference" if "reference" in sub.columns else "freq_hz"
+    places = list(dict.fromkeys(sub[point])) if point == "reference" else sorted(set(sub["freq_hz"]))
+    fig, axes = _figure(len(places))
     styles = list(dict.fromkeys(sub[styled_by])) if styled_by else [None]
-    for ax, f in zip(axes, freqs, strict=True):
-        at = sub[sub["freq_hz"] == f]
-        for system, colour in SYSTEM_COLOURS.items():
+    for ax, f in zip(axes, places, strict=True):
+        at = sub[sub[point] == f]
+        for system in SYSTEM_COLOURS:
             rows = at[at["system"] == system]
             if rows.empty:
                 continue
-            for i, value in enumerate(styles[:len(STYLES)]):
+            for i, value in enumerate(styles):
                 line = rows if value is None else rows[rows[str(styled_by)] == value]
                 line = line.sort_values(PERIOD)
                 label = system if value is None else f"{system}, {str(styled_by).split('.')[-1]} {value}"
-                ax.plot(1000 * line[PERIOD], -line["F_loss"], STYLES[i], color=colour, marker="o", ms=3, lw=1.2,
-                        label=label)
+                look = _look(system, i, len(styles))
+                ax.plot(1000 * line[PERIOD], -line["F_loss"], label=label, **look)
                 bad = line[line["F"].isna()]
                 if not bad.empty:
-                    ax.plot(1000 * bad[PERIOD], np.full(len(bad), -30.0), "x", color=colour, ms=8, mew=2,
+                    ax.plot(1000 * bad[PERIOD], np.full(len(bad), -30.0), "x", color=look["color"], ms=8, mew=2,
                             clip_on=False)
         ax.set_xscale("log")
         ax.set_yscale("symlog", linthresh=0.01)
@@ -148,9 +182,9 @@ def plot_sampling(df: pd.DataFrame, params: Sequence[str], path: Path, title: st
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_xlabel("sample period T (ms)")
         ax.set_ylabel("F − F(continuous controller) (points)")
-        ax.set_title(f"{f:g} Hz", fontsize=10)
+        ax.set_title(f if point == "reference" else f"{f:g} Hz", fontsize=10)
         ax.grid(True, lw=0.3, which="major")
-    axes[-1].legend(fontsize=7, loc="lower left", ncol=1 if len(styles) == 1 else 2)
+    _legend_beside(axes[-1], fontsize=7, ncol=1)
     fixed_text = ", ".join(f"{k.split('.')[-1]} {v}" for k, v in fixed.items())
     fig.suptitle(f"{title}{' (' + fixed_text + ')' if fixed_text else ''}; dotted: a loss of 0.1 and 1 point; "
                  "x: unstable", fontsize=10)
@@ -211,12 +245,12 @@ def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str],
 
 
 def plot_belt_modes(modes: pd.DataFrame, param: str, path: Path, title: str, styled_by: str | None = None) -> None:
-    """The least damping ratio of each system's loop against a swept parameter (a line style per value of
-    ``styled_by``, up to four)."""
-    fig, axes = _figure(1, 7.0, 4.4)
+    """The least damping ratio of each system's loop against a swept parameter (its unit on the axis), a
+    colour and marker per system, a line style per value of ``styled_by``; the legend beside the axes."""
+    fig, axes = _figure(1, 8.6, 4.4)
     ax = axes[0]
-    values = list(dict.fromkeys(modes[styled_by]))[:len(STYLES)] if styled_by else [None]
-    for system, colour in SYSTEM_COLOURS.items():
+    values = list(dict.fromkeys(modes[styled_by])) if styled_by else [None]
+    for system in SYSTEM_COLOURS:
         for i, value in enumerate(values):
             sub = modes[modes["system"] == system]
             if value is not None:
@@ -224,14 +258,14 @@ def plot_belt_modes(modes: pd.DataFrame, param: str, path: Path, title: str, sty
             sub = sub.sort_values(param)
             if sub.empty:
                 continue
-            label = system if value is None else f"{system}, {str(styled_by).split('.')[-1]} {value:g}"
-            ax.plot(sub[param], sub["least_damping"], STYLES[i], marker="o", color=colour, ms=3, lw=1.2, label=label)
+            label = system if value is None else f"{system}, {param_value(str(styled_by), value)}"
+            ax.plot(sub[param], sub["least_damping"], label=label, **_look(system, i, len(values)))
     ax.axhline(0.0, color="k", lw=0.6)
     ax.axhline(0.1, color="k", ls=":", lw=0.8)
-    ax.set_xlabel(param)
-    ax.set_ylabel("least damping ratio of the loop")
+    ax.set_xlabel(param_label(param))
+    ax.set_ylabel("least damping ratio of the loop (dimensionless)")
     ax.grid(True, lw=0.3)
-    ax.legend(fontsize=7, ncol=2 if len(values) > 1 else 1)
+    _legend_beside(ax, fontsize=7)
     fig.suptitle(title + " (dotted: 0.1; below 0: unstable)", fontsize=10)
     save_figure(fig, path)
 
@@ -249,7 +283,7 @@ def sampling_summary(table: pd.DataFrame) -> pd.DataFrame:
             values = sub[col].to_numpy(float)
             j = int(np.argmin(values))
             row[col] = float(values[j])
-            row[f"first_{level:g}"] = (f"{sub['system'].iloc[j]} at {float(sub['freq_hz'].iloc[j]):g} Hz"
+            row[f"first_{level:g}"] = (f"{sub['system'].iloc[j]} at {_where(sub.iloc[j])}"
                                        if math.isfinite(row[col]) else "none")
         unstable = sub[np.isfinite(sub["T_unstable_ms"].astype(float))]
         row["T_unstable_ms"] = float(unstable["T_unstable_ms"].min()) if not unstable.empty else math.inf
@@ -282,26 +316,38 @@ def belt_summary(modes: pd.DataFrame, bandwidth: pd.DataFrame | None) -> pd.Data
 
 
 def plot_responses(results: Sequence[RunResult], path: Path, title: str) -> None:
-    """Position and reference-model output of each run on one set of axes (a step response of the four
-    systems), with the error below; a colour per system."""
-    fig, (top, bottom) = subplots(2, 1, figsize=(7.5, 6.0), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    """Position of each run and each distinct reference-model output (black, once for the systems that
+    share it) on one set of axes (a step response of the four systems), with the error below; each system
+    its colour, width and line style (:data:`nestedctl.figures.SYSTEM_STYLES`), the legend beside."""
+    fig, (top, bottom) = subplots(2, 1, figsize=(9.0, 6.0), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    models: list[tuple[Any, list[str]]] = []  # each distinct reference model once, with its systems
     for res in results:
         s = res.series
         if s is None:
             continue
-        colour = SYSTEM_COLOURS.get(res.run.system, "k")
-        top.plot(s.t, s.yr, "--", color=colour, lw=1.0)
-        top.plot(s.t, s.y, "-", color=colour, lw=1.3, label=f"{res.run.system}: F = {res.F:.2f} %, "
-                                                             f"P = {res.P_mm:.2f} mm")
-        bottom.plot(s.t, 1000.0 * s.e, "-", color=colour, lw=1.1)
+        look = SYSTEM_STYLES.get(res.run.system, {"color": "k", "lw": 1.3, "ls": "-"})
+        line = {"color": look["color"], "lw": look["lw"], "ls": look["ls"]}
+        top.plot(s.t, s.y, label=f"{res.run.system}: F = {res.F:.2f} %, P = {res.P_mm:.2f} mm", **line)
+        bottom.plot(s.t, 1000.0 * s.e, **line)
+        for yr, names in models:
+            if yr.shape == s.yr.shape and np.allclose(yr, s.yr, rtol=0.0, atol=1e-12 * max(1.0, float(np.max(
+                    np.abs(yr))))):
+                names.append(res.run.system)
+                break
+        else:
+            models.append((s.yr, [res.run.system]))
     first = next(r for r in results if r.series is not None).series
     assert first is not None
-    top.plot(first.t, first.r, color="0.5", lw=0.8, label="reference r")
-    top.set_ylabel("position (m)")
-    top.legend(fontsize=8, loc="lower right")
+    for (yr, names), ls in zip(models, (":", (0, (6, 3)), "-.", (0, (1, 1))), strict=False):
+        who = names[0] if len(names) == 1 else "nested" if all(n.startswith("nested") for n in names) else \
+            ", ".join(names)
+        top.plot(first.t, yr, ls=ls, color="k", lw=1.0, label=f"reference model $y_r$ ({who})")
+    top.plot(first.t, first.r, color="0.6", lw=0.8, label="reference r")
+    top.set_ylabel("position y (m)")
+    _legend_beside(top, fontsize=8)
     top.grid(True, lw=0.3)
     bottom.set_ylabel("error yr − y (mm)")
     bottom.set_xlabel("time (s)")
     bottom.grid(True, lw=0.3)
-    fig.suptitle(title + " (solid: position; dashed: its reference model)", fontsize=10)
+    fig.suptitle(title + " (coloured: positions; black: reference models)", fontsize=10)
     save_figure(fig, path)
