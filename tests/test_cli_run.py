@@ -105,7 +105,7 @@ def test_a_failed_sweep_leaves_earlier_results_untouched(small: Path, tmp_path: 
     def broken(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(experiment, "plot_versus_frequency", broken)
+    monkeypatch.setattr(experiment, "_sweep_charts", broken)  # an interrupt while the figures are made
     code, _, err = run_cli("sweep", str(small), "--out", str(out))
     assert code == 130
     assert err.strip() == (f"error: interrupted (SIGINT); nothing was written to {out} "
