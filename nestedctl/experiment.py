@@ -526,7 +526,8 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         if robust is not None:
             write_csv(robust, tmp / "robustness.csv")
             plot_robustness(df, tmp / "robustness.png", f"{spec.name}: F over {spec.samples} samples")
-        if params and robust is None:
+        periodic = "reference" not in df.columns  # a usable bandwidth needs frequencies
+        if params and robust is None and periodic:
             bw = bandwidth_frame(df, params)
             write_csv(bw, tmp / "bandwidth.csv")
             if len(params) == 1:
@@ -551,7 +552,7 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
             studies.sampling_plots(df, listed, tmp, spec.name)
         if modes is not None and robust is None:
             write_csv(modes, tmp / "belt_modes.csv")
-            belt = studies.belt_summary(modes, bandwidth_frame(df, params) if params else None)
+            belt = studies.belt_summary(modes, bandwidth_frame(df, params) if params and periodic else None)
             if not belt.empty:
                 write_csv(belt, tmp / "belt_summary.csv")
                 (tmp / "belt_summary.md").write_text(

@@ -778,15 +778,17 @@ def plot_robustness(runs: pd.DataFrame, path: Path, title: str) -> None:
     """Distribution of F per system at each frequency: boxes 25-75 %, whiskers 5-95 %."""
     plt = _pyplot()
     systems = list(dict.fromkeys(runs["system"]))
-    freqs = sorted(set(runs["freq_hz"]))
+    keyed = "reference" in runs.columns  # runs without a frequency: a box per reference
+    key = "reference" if keyed else "freq_hz"
+    freqs = list(dict.fromkeys(runs["reference"])) if keyed else sorted(set(runs["freq_hz"]))
     fig, axes = plt.subplots(1, len(systems), figsize=(3.2 * len(systems) + 1, 4.5), sharey=True, squeeze=False)
     for ax, system in zip(axes[0], systems, strict=True):
         sub = runs[runs["system"] == system]
-        data = [sub.loc[sub["freq_hz"] == f, "F"].to_numpy() for f in freqs]
-        ax.boxplot(data, whis=(5, 95), showfliers=False, tick_labels=[f"{f:g}" for f in freqs])
+        data = [sub.loc[sub[key] == f, "F"].to_numpy() for f in freqs]
+        ax.boxplot(data, whis=(5, 95), showfliers=False, tick_labels=[str(f) if keyed else f"{f:g}" for f in freqs])
         ax.axhline(95.0, color="k", ls=":", lw=1)
         ax.set_title(system, fontsize=10)
-        ax.set_xlabel("frequency (Hz)")
+        ax.set_xlabel("reference" if keyed else "frequency (Hz)")
         ax.grid(True, lw=0.3)
     axes[0][0].set_ylabel("Figure of merit F (%)")
     fig.suptitle(title + " (boxes 25-75 %, whiskers 5-95 %, dotted: 95 %)", fontsize=10)

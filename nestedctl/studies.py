@@ -156,7 +156,7 @@ def plot_sampling(df: pd.DataFrame, params: Sequence[str], path: Path, title: st
         sub = sub[sub[k] == v]
     point = "reference" if "reference" in sub.columns else "freq_hz"
     places = list(dict.fromkeys(sub[point])) if point == "reference" else sorted(set(sub["freq_hz"]))
-    fig, axes = _figure(len(places))
+    fig, axes = _figure(len(places), width=max(5.2, 9.0 / max(len(places), 1)))  # room for the title
     styles = list(dict.fromkeys(sub[styled_by])) if styled_by else [None]
     for ax, f in zip(axes, places, strict=True):
         at = sub[sub[point] == f]

@@ -187,6 +187,26 @@ def test_the_early_and_the_streamed_step_sweep_write_the_same_files(tmp_path: Pa
         assert (tmp_path / "early" / name).read_bytes() == (tmp_path / "streamed" / name).read_bytes(), name
 
 
+def test_a_monte_carlo_step_is_tabled_and_boxed_by_its_reference(tmp_path: Path) -> None:
+    drawn = "samples: 3\nseed: 1\nplant:\n  beta: {distribution: uniform, low: 1.2, high: 1.4}\n"
+    text = STEP.replace("plant:\n", drawn)
+    experiment.run_sweep(load_spec(_step_spec(tmp_path, text)), tmp_path / "o")
+    robust = pd.read_csv(tmp_path / "o" / "robustness.csv")
+    assert list(robust["reference"]) == ["step 20 mm at 0.5 s"] * 2 and list(robust["samples"]) == [3, 3]
+    assert robust["F_q50"].notna().all()  # not dropped for want of a frequency
+    assert (tmp_path / "o" / "robustness.png").exists()
+
+
+def test_a_sampled_step_gets_its_sampling_table_and_no_bandwidth(tmp_path: Path) -> None:
+    text = STEP + "controller: {sample_period: [0.001, 0.005]}\n"
+    experiment.run_sweep(load_spec(_step_spec(tmp_path, text)), tmp_path / "o")
+    samp = pd.read_csv(tmp_path / "o" / "sampling.csv")
+    assert list(samp["system"]) == ["standard", "nested-reduced"]
+    assert list(samp["reference"]) == ["step 20 mm at 0.5 s"] * 2 and samp["F_continuous"].notna().all()
+    assert not (tmp_path / "o" / "bandwidth.csv").exists()  # a usable bandwidth needs frequencies
+    assert (tmp_path / "o" / "sampling.png").exists()
+
+
 # ----------------------------------------------------------------------------- item 3: the figures
 
 def test_coinciding_systems_stay_apart_by_style() -> None:
