@@ -181,7 +181,7 @@ def test_a_users_manifest_does_not_make_a_folder_nestedctls(work: Path, tmp_path
     assert written_by(decoy) is None and written_by(work / "fit") is None
     before = snapshot(tmp_path)
     for command, folder in (("sweep", "decoy2"), ("fit-friction", "fit")):
-        extra = ("--against", "table2") if command == "fit-friction" else ()
+        extra = ("--compare", "table2") if command == "fit-friction" else ()
         code, _, err = run_cli(command, "small.yaml", *extra, "--out", folder)
         assert code == 1
         assert err.splitlines() == [f"error: --out: '{folder}' exists and was not written by nestedctl; choose a new "
