@@ -31,6 +31,13 @@ from tests.conftest import assert_same_poles, run_cli
 CASES = [(1.3, 1.3, 1.0, 0.25, 0.25 / 3), (2.0, 0.5, 2.0, 0.3, 0.05)]
 #: Placed z-poles agree with exp(s T) to this (absolute; |z| <= 1).
 Z_TOL = 1e-11
+#: The recorded controller's u against the plain controller's: the same A, B and u row, so the
+#: same states, but python-control forms y = C x + D w with a 3-row C instead of a 1-row one and
+#: BLAS may add the (at most 7) products in another order. That rounds u differently by at most
+#: about 7 ulps of the sum of the products' magnitudes; numpy 2.4 gives 1.4e-14 at |u| = 77, 1.7e-16
+#: of that sum (one ulp). 1e-14 of the sum (about 45 ulps) leaves room for any BLAS and is still
+#: ten orders below what a wrong gain or a wrong row would change.
+REORDERED_SUM_RTOL = 1e-14
 
 
 def designs(case: tuple[float, ...], T: float) -> tuple[DiscreteTrackingDesign, DiscreteNestedDesign]:
@@ -343,7 +350,10 @@ def test_recorded_controllers_also_output_x3_and_the_x3_fed_back() -> None:
         rec = std.controller(recorded=True) if system == "standard" else nested.controller(system, recorded=True)
         assert list(rec.output_labels) == ["u", "x3", "x3fb"]
         res = control.forced_response(rec, U=w.T, return_x=True)
-        np.testing.assert_array_equal(res.outputs[0], np.ravel(control.forced_response(plain, U=w.T).outputs))
+        u = np.ravel(control.forced_response(plain, U=w.T).outputs)
+        C, D = np.asarray(rec.C)[0], np.asarray(rec.D)[0]
+        sizes = np.abs(C) @ np.abs(res.states) + np.abs(D) @ np.abs(w.T)  # sum of |products| per sample
+        assert np.all(np.abs(res.outputs[0] - u) <= REORDERED_SUM_RTOL * sizes), system
         names = list(rec.state_labels)
         x3 = res.states[names.index("xa" if system == "standard" else "x3")]
         if system == "nested-observer":
