@@ -14,6 +14,9 @@ within the machine's noise).
 Before compiling, the friction models' forces are generated into nestedctl/_friction_models.h
 from nestedctl/friction.py (each model class's CODE and C_FORCE, and the module's CODE_* and P_*
 constants), read with ``ast``: nothing of nestedctl is imported, so the build needs no numpy.
+
+A build that fails (no C compiler, or one that cannot compile or link) ends in one line naming the
+compiler it tried and what to install (:class:`BuildKernel`), instead of setuptools' trace.
 """
 
 import ast
@@ -22,6 +25,8 @@ import textwrap
 from pathlib import Path
 
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+from setuptools.errors import CCompilerError, ExecError, PlatformError
 
 HERE = Path(__file__).resolve().parent
 FRICTION = HERE / "nestedctl" / "friction.py"
@@ -95,6 +100,38 @@ else:
     flags = ["-std=c99", "-O2", "-fvect-cost-model=dynamic", "-fno-math-errno", "-fno-trapping-math",
              "-ffp-contract=off", "-g0"]
 
-setup(ext_modules=[Extension("nestedctl._engine", sources=["nestedctl/_engine.c"],
+#: What to install for a C compiler, per system (also in README.md's Quick start).
+GET_A_COMPILER = ("Debian/Ubuntu: sudo apt install build-essential python3-dev; Fedora: sudo dnf install gcc "
+                  "python3-devel; macOS: xcode-select --install; Windows: Microsoft C++ Build Tools")
+
+
+def _compiler_name(compiler: object) -> str:
+    """The compiler command a build tried: unix's ``compiler_so[0]`` (CC if set), MSVC's ``cl.exe``."""
+    so = getattr(compiler, "compiler_so", None)
+    if so:
+        return str(so[0])
+    return str(getattr(compiler, "cc", None) or getattr(compiler, "compiler_type", None) or "cc")
+
+
+def build_failure(compiler: object, exc: BaseException) -> str:
+    """The one line a failed kernel build ends in."""
+    what = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    return (f"error: cannot build nestedctl's C kernel (nestedctl/_engine.c) with the C compiler "
+            f"{_compiler_name(compiler)!r} ({what}); install a C compiler ({GET_A_COMPILER}), or name one "
+            "with CC=..., and install again")
+
+
+class BuildKernel(build_ext):
+    """build_ext whose compile and link errors end the build with :func:`build_failure`'s line."""
+
+    def run(self) -> None:
+        try:
+            super().run()
+        except (CCompilerError, ExecError, PlatformError) as exc:  # CompileError and LinkError are CCompilerErrors
+            raise SystemExit(build_failure(self.compiler, exc)) from None
+
+
+setup(cmdclass={"build_ext": BuildKernel},
+      ext_modules=[Extension("nestedctl._engine", sources=["nestedctl/_engine.c"],
                              depends=["nestedctl/_friction_models.h"], extra_compile_args=flags,
                              py_limited_api=False)])
