@@ -8,8 +8,13 @@ the period before it must agree within :data:`STEADY_TOL` points, else the run i
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike
+
+#: numpy's trapezoidal rule: ``trapezoid`` from numpy 2.0, ``trapz`` (the same function) before.
+_trapezoid: Any = np.trapezoid if hasattr(np, "trapezoid") else np.trapz  # type: ignore[attr-defined]
 
 #: Largest change of F (points) between the last two periods for a run to count as periodic.
 STEADY_TOL = 0.1
@@ -45,7 +50,7 @@ def figure_of_merit(t: ArrayLike, y: ArrayLike, yr: ArrayLike, freq: float, peri
     stop = t[-1] - periods_back / freq
     m = _window(t, stop - 1.0 / freq, stop)
     e = yr[m] - y[m]
-    return merit_from_integrals(float(np.trapezoid(e * e, t[m])), float(np.trapezoid(yr[m] ** 2, t[m])))
+    return merit_from_integrals(float(_trapezoid(e * e, t[m])), float(_trapezoid(yr[m] ** 2, t[m])))
 
 
 def peak_error_mm(t: ArrayLike, y: ArrayLike, yr: ArrayLike, freq: float) -> float:

@@ -635,6 +635,14 @@ def plot_parameter(df: pd.DataFrame, param: str, value: str, path: Path, ylabel:
     (plotter or Plotter()).draw(chart, path)
 
 
+def _box_labels(labels: list[str]) -> dict[str, list[str]]:
+    """``boxplot``'s keyword for the boxes' tick labels: ``tick_labels`` from matplotlib 3.9 (which
+    deprecates ``labels``), ``labels`` before."""
+    import matplotlib
+
+    return {"tick_labels" if matplotlib.__version_info__ >= (3, 9) else "labels": labels}
+
+
 def plot_robustness(runs: pd.DataFrame, path: Path, title: str) -> None:
     """Distribution of F per system at each frequency: boxes 25-75 %, whiskers 5-95 %."""
     plt = _pyplot()
@@ -644,7 +652,7 @@ def plot_robustness(runs: pd.DataFrame, path: Path, title: str) -> None:
     for ax, system in zip(axes[0], systems, strict=True):
         sub = runs[runs["system"] == system]
         data = [sub.loc[sub["freq_hz"] == f, "F"].to_numpy() for f in freqs]
-        ax.boxplot(data, whis=(5, 95), showfliers=False, tick_labels=[f"{f:g}" for f in freqs])
+        ax.boxplot(data, whis=(5, 95), showfliers=False, **_box_labels([f"{f:g}" for f in freqs]))
         ax.axhline(95.0, color="k", ls=":", lw=1)
         ax.set_title(system, fontsize=10)
         ax.set_xlabel("frequency (Hz)")
