@@ -7,6 +7,7 @@ eqs. (10), (12) and (13) are those of SPEC.md (``beta L1v``, ``beta L2v``, ``K c
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
@@ -505,3 +506,225 @@ def nested_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: floa
     reduced = reduced_order_observer(Ao, bo, float(np.real(bessel_poles(1, tso, pole_source)[0])))
     return NestedDesign(alpha, beta, ts, tsv, tso, inner, _frozen(A1), _frozen(b1), _frozen(c1),
                         outer, observer, reduced)
+
+
+# --- many designs at once (Monte Carlo draws) -------------------------------------------------------
+# standard_designs and nested_designs design many models (alpha, beta) for the same settling times in
+# one pass of stacked numpy operations: the operations of the functions above, on stacks of matrices
+# (matmul, solve and eigvals of a stack run the same BLAS/LAPACK routine on each matrix, so the gains
+# agree with the one-at-a-time ones, to the last bit on numpy 2.4; tests/test_i21_mcdesign.py checks
+# them to BATCH_RTOL and the placed eigenvalues to POLE_RTOL). A model that a check refuses, or whose
+# poles the batch does not place, is designed on its own by the function above: the same result, or
+# the same DesignError.
+
+#: Relative agreement of a design of the batch with the one-at-a-time design (tests).
+BATCH_RTOL = 1e-12
+
+Result = Any  # a design, or the DesignError that its one-at-a-time design raises
+Mask = NDArray[np.bool_]
+
+
+def _sorted_rows(z: CArray) -> CArray:
+    """:func:`sorted_poles` of each row of a stack of pole sets."""
+    order = np.lexsort((np.round(z.imag, 9), np.round(z.real, 9)), axis=-1)
+    return np.take_along_axis(z, order, axis=-1)
+
+
+def _full_rank_rows(m: Array) -> Mask:
+    """:func:`_is_full_rank` of each matrix of a stack."""
+    norms = np.linalg.norm(m, axis=-2)
+    ok = np.all(np.isfinite(norms), axis=-1) & np.all(norms != 0.0, axis=-1)
+    out = np.zeros(len(m), dtype=bool)
+    if np.any(ok):
+        s = np.linalg.svd(m[ok] / norms[ok][:, None, :], compute_uv=False)
+        out[ok] = s[:, -1] > RANK_RCOND * s[:, 0]
+    return out
+
+
+def _ctrb_rows(a: Array, b: Array) -> Array:
+    """:func:`ctrb` of each (a, b) of a stack: (N, n, n)."""
+    cols = [b]
+    for _ in range(a.shape[-1] - 1):
+        cols.append((a @ cols[-1][..., None])[..., 0])
+    return np.stack(cols, axis=-1)
+
+
+def _place_rows(a: Array, b: Array, poles: CArray) -> tuple[Array, Mask]:
+    """:func:`place_siso` (Ackermann's formula and its checks) for a stack ``a`` (N, n, n), ``b`` (N, n)
+    and one pole set: the gains (N, n) and which rows were placed (the others are left to place_siso)."""
+    n_rows, n = b.shape
+    k = np.zeros((n_rows, n))
+    ok = np.all(np.isfinite(a), axis=(1, 2)) & np.all(np.isfinite(b), axis=1)
+    if poles.size != n or not np.all(np.isfinite(poles)):
+        return k, np.zeros(n_rows, dtype=bool)
+    ok[ok] = _full_rank_rows(_ctrb_rows(a[ok], b[ok]))
+    if not np.any(ok):
+        return k, ok
+    a_ok, b_ok = (a, b) if np.all(ok) else (a[ok], b[ok])
+    phi = np.zeros_like(a_ok)
+    for c in np.real(np.poly(poles)):  # _ackermann, on the stack
+        phi = phi @ a_ok + c * np.eye(n)
+    e_n = np.zeros((len(a_ok), n, 1))
+    e_n[:, -1] = 1.0
+    with np.errstate(all="ignore"):
+        x = np.linalg.solve(_ctrb_rows(a_ok, b_ok).transpose(0, 2, 1), e_n)[..., 0]
+        gains = (x[:, None, :] @ phi)[:, 0, :]
+    placed = np.all(np.isfinite(gains), axis=1)
+    if np.any(placed):  # _check_poles_achieved, on the stack
+        req = sorted_poles(poles)
+        scale = max(1.0, float(np.max(np.abs(req))))
+        m = max(int(np.sum(np.abs(req - z) <= 1e-9 * scale)) for z in req)
+        tol = max(POLE_RTOL, 10.0 * float(np.finfo(float).eps) ** (1.0 / m)) * scale
+        closed = a_ok[placed] - b_ok[placed][:, :, None] * gains[placed][:, None, :]
+        ach = _sorted_rows(np.linalg.eigvals(closed).astype(complex))
+        placed[placed] = np.max(np.abs(ach - req), axis=1) <= tol
+    k[ok] = gains
+    ok[ok] = placed
+    return k, ok
+
+
+def _tracking_rows(A: Array, b: Array, c: Array, poles: CArray) -> tuple[dict[str, Array], Mask]:
+    """:func:`integral_tracking` for a stack of plants ``A`` (N, n, n), ``b`` (N, n), one ``c`` and one
+    pole set: the stacked L1, L2 and Ar, and which rows were placed."""
+    n_rows, n = b.shape
+    Ad = np.zeros((n_rows, n + 1, n + 1))
+    Ad[:, :n, :n] = A
+    Ad[:, n, :n] = -c
+    bd = np.zeros((n_rows, n + 1))
+    bd[:, :n] = b
+    Ld, ok = _place_rows(Ad, bd, poles)
+    L1, L2 = Ld[:, :n], -Ld[:, n]
+    Ar = np.zeros((n_rows, n + 1, n + 1))
+    Ar[:, :n, :n] = A - b[:, :, None] * L1[:, None, :]
+    Ar[:, :n, n] = b * L2[:, None]
+    Ar[:, n, :n] = -c
+    return {"L1": L1, "L2": L2, "Ar": Ar}, ok
+
+
+def _frozen_poles(p: ArrayLike) -> CArray:
+    """:func:`sorted_poles`, read-only (one array shared by the designs of a batch)."""
+    out = sorted_poles(p)
+    out.setflags(write=False)
+    return out
+
+
+def _rows(stack: Array) -> list[Array]:
+    """The rows of a stack as read-only arrays: one shared array if all rows are equal (the parts of a
+    design that the drawn value does not enter), else views of one read-only copy (small per row)."""
+    if len(stack) and np.array_equal(stack, np.broadcast_to(stack[:1], stack.shape)):
+        return [_frozen(stack[0])] * len(stack)
+    return list(_frozen(stack))
+
+
+def _trackings(A: list[Array], b: list[Array], c: Array, poles: CArray, got: dict[str, Array],
+               sel: Mask) -> list[TrackingDesign]:
+    """The TrackingDesign of each selected row of :func:`_tracking_rows` (integral_tracking's fields)."""
+    n = c.size
+    br = np.zeros(n + 1)
+    br[n] = 1.0
+    cf, pf = _frozen(c), _frozen_poles(poles)
+    brf, crf = _frozen(br), _frozen(np.concatenate([c, [0.0]]))
+    rows = zip(A, b, _rows(got["L1"][sel]), got["L2"][sel].tolist(), _rows(got["Ar"][sel]), strict=True)
+    return [TrackingDesign(a_, b_, cf, pf, l1, l2, ar, brf, crf) for a_, b_, l1, l2, ar in rows]
+
+
+def _model_rows(alpha: ArrayLike, beta: ArrayLike, times: tuple[float, float | None, float | None],
+                source: PoleSource) -> tuple[Array, Array, Mask, tuple[float, float, float]]:
+    """The models as float arrays, which rows pass every check of the one-at-a-time design (the settling
+    times' checks, common to all rows, are made once), and the times resolved as nested_design does."""
+    try:
+        a, b = np.asarray(alpha, dtype=float).ravel(), np.asarray(beta, dtype=float).ravel()
+    except (TypeError, ValueError):  # not numbers: each one refused by the one-at-a-time design
+        a, b = np.asarray(alpha, dtype=object).ravel(), np.asarray(beta, dtype=object).ravel()
+        return a, b, np.zeros(a.size, dtype=bool), (0.0, 0.0, 0.0)
+    ok = np.zeros(a.size, dtype=bool)
+    try:
+        ts = check_settling_time("ts", times[0])
+        tsv = ts * PAPER_TSV_RATIO if times[1] is None else check_settling_time("tsv", times[1])
+        tso = tsv * PAPER_TSO_RATIO if times[2] is None else check_settling_time("tso", times[2])
+        if not tso < tsv < ts or design_range_problems(0.0, ts, tsv, tso, source):
+            return a, b, ok, (ts, tsv, tso)
+    except DesignError:
+        return a, b, ok, (0.0, 0.0, 0.0)
+    with np.errstate(all="ignore"):
+        ok = (np.isfinite(a) & (a > 0) & np.isfinite(b) & (b >= BETA_RANGE[0]) & (b <= BETA_RANGE[1])
+              & (a <= MAX_LOOP_POLE) & ~(a * ts > MAX_ALPHA_TS))
+    return a, b, ok, (ts, tsv, tso)
+
+
+def _fill(out: list[Result], ok: Mask, one: Callable[[int], Any]) -> list[Result]:
+    """Design each row that the batch did not on its own: its design, or the DesignError it raises."""
+    for i in np.flatnonzero(~ok).tolist():
+        try:
+            out[i] = one(i)
+        except DesignError as exc:
+            out[i] = exc
+    return out
+
+
+def standard_designs(alpha: ArrayLike, beta: ArrayLike, ts: float = PAPER_TS,
+                     pole_source: PoleSource = "table") -> list[Result]:
+    """:func:`standard_design` of each model (``alpha[i]``, ``beta[i]``) for one settling time, in one
+    batch: each item the design standard_design gives, or the DesignError it raises."""
+    a, b, ok, (ts_, _, _) = _model_rows(alpha, beta, (ts, None, None), pole_source)
+    out: list[Result] = [None] * a.size
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        A = np.zeros((idx.size, 2, 2))
+        A[:, 0, 1] = 1.0
+        A[:, 1, 1] = -a[idx]
+        bb = np.zeros((idx.size, 2))
+        bb[:, 1] = b[idx]
+        c = np.array([1.0, 0.0])
+        poles = bessel_poles(3, ts_, pole_source)
+        got, placed = _tracking_rows(A, bb, c, poles)
+        for i, d in zip(idx[placed].tolist(), _trackings(_rows(A[placed]), _rows(bb[placed]), c, poles, got,
+                                                          placed), strict=True):
+            out[i] = d
+        ok[idx[~placed]] = False
+    return _fill(out, ok, lambda i: standard_design(a[i], b[i], ts, pole_source))
+
+
+def nested_designs(alpha: ArrayLike, beta: ArrayLike, ts: float = PAPER_TS, tsv: float | None = None,
+                   tso: float | None = None, pole_source: PoleSource = "table") -> list[Result]:
+    """:func:`nested_design` of each model (``alpha[i]``, ``beta[i]``) for one set of settling times, in
+    one batch: each item the design nested_design gives, or the DesignError it raises."""
+    a, b, ok, (ts_, tsv_, tso_) = _model_rows(alpha, beta, (ts, tsv, tso), pole_source)
+    out: list[Result] = [None] * a.size
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        al, be, n = a[idx], b[idx], idx.size
+        s2v = bessel_poles(2, tsv_, pole_source)
+        A_in, b_in, c_in = -al[:, None, None], be[:, None], np.array([1.0])  # the inner velocity loop
+        inner, ok_in = _tracking_rows(A_in, b_in, c_in, s2v)
+        L1v, L2v = inner["L1"][:, 0], inner["L2"]
+        A1 = np.zeros((n, 3, 3))  # eq. (9)/(10)
+        A1[:, 0, 1] = 1.0
+        A1[:, 1, 1] = -(al + be * L1v)
+        A1[:, 1, 2] = be * L2v
+        A1[:, 2, 1] = -1.0
+        b1, c1 = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+        outer_poles = np.concatenate([s2v, bessel_poles(2, ts_, pole_source)])
+        outer, ok_out = _tracking_rows(A1, np.broadcast_to(b1, (n, 3)), c1, outer_poles)
+        Ao, bo, co = A1[:, 1:, 1:], np.array([0.0, 1.0]), np.array([1.0, 0.0])
+        co_n = np.broadcast_to(co, (n, 2))
+        observable = _full_rank_rows(_ctrb_rows(Ao.transpose(0, 2, 1), co_n).transpose(0, 2, 1))
+        obs_poles = bessel_poles(2, tso_, pole_source)
+        K, ok_obs = _place_rows(Ao.transpose(0, 2, 1), co_n, obs_poles)
+        a12, a22 = Ao[:, 0, 1], Ao[:, 1, 1]
+        p = float(np.real(bessel_poles(1, tso_, pole_source)[0]))
+        with np.errstate(all="ignore"):
+            ok_red = ~(np.abs(a12) <= RANK_RCOND * np.maximum(1.0, np.max(np.abs(Ao), axis=(1, 2))))
+            l_gain = (a22 - p) / a12
+        g = ok_in & ok_out & observable & ok_obs & ok_red
+        ok[idx[~g]] = False
+        m = int(np.sum(g))
+        inners = _trackings(_rows(A_in[g]), _rows(b_in[g]), c_in, s2v, inner, g)
+        A1s, b1f, c1f = _rows(A1[g]), _frozen(b1), _frozen(c1)
+        outers = _trackings(A1s, [b1f] * m, c1, outer_poles, outer, g)
+        Aos, bof, cof, obs_sorted = _rows(Ao[g]), _frozen(bo), _frozen(co), _frozen_poles(obs_poles)
+        for j, (i, k, l_) in enumerate(zip(idx[g].tolist(), _rows(K[g]), l_gain[g].tolist(), strict=True)):
+            out[i] = NestedDesign(float(a[i]), float(b[i]), ts_, tsv_, tso_, inners[j], A1s[j], b1f, c1f, outers[j],
+                                  FullOrderObserver(Aos[j], bof, cof, obs_sorted, k),
+                                  ReducedOrderObserver(Aos[j], bof, p, l_))
+    return _fill(out, ok, lambda i: nested_design(a[i], b[i], ts, tsv, tso, pole_source))

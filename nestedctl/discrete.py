@@ -431,6 +431,20 @@ def discrete_nested_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA,
     return _nested_from(cont, check_sample_period(T), pole_source)
 
 
+def discrete_pair(std: TrackingDesign | DesignError | None, nested: NestedDesign | DesignError | None, alpha: float,
+                  beta: float, T: float, pole_source: PoleSource = "table"
+                  ) -> tuple[DiscreteTrackingDesign | None, DiscreteNestedDesign | None]:
+    """(discrete_standard_design, discrete_nested_design) from their continuous designs (made in a batch
+    by nestedctl.design.standard_designs and nested_designs; None: not wanted), a DesignError raised in
+    the order of the two calls, so that the same problem is reported first."""
+    if isinstance(std, DesignError):
+        raise std
+    d_std = None if std is None else _standard_from(std, float(alpha), float(beta), check_sample_period(T))
+    if isinstance(nested, DesignError):
+        raise nested
+    return d_std, None if nested is None else _nested_from(nested, check_sample_period(T), pole_source)
+
+
 def _nested_from(cont: NestedDesign, T: float, pole_source: PoleSource) -> DiscreteNestedDesign:
     alpha, beta = cont.alpha, cont.beta
     s_obs = bessel_poles(2, cont.tso, pole_source)

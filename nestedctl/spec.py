@@ -29,8 +29,8 @@ from nestedctl.design import (
     NestedDesign,
     TrackingDesign,
     design_range_problems,
-    nested_design,
-    standard_design,
+    nested_designs,
+    standard_designs,
 )
 from nestedctl.errors import ConfigError, DesignError
 from nestedctl.friction import MODELS, FrictionModel, make_model
@@ -711,60 +711,99 @@ def build_runs(spec: Experiment) -> list[Run]:
 
 
 def iter_runs(spec: Experiment) -> Iterator[Run]:
-    """The runs of :func:`build_runs`, one at a time (a sweep can simulate them block by block)."""
-    designs: dict[tuple[Any, ...], tuple[TrackingDesign, NestedDesign]] = {}
+    """The runs of :func:`build_runs`, one at a time (a sweep can simulate them block by block).
+
+    The points are taken :data:`DESIGN_BLOCK` at a time and the designs of a block made in one batch
+    (:func:`_designs`); consecutive points with the same friction parameters share their model."""
+    designs: dict[tuple[Any, ...], Any] = {}
     varied = spec.varied
     fkeys: list[tuple[str, str]] | None = None  # (path, name) of the friction parameters: the same at every point
     hardwares: dict[tuple[Any, ...], Hardware] = {}
     hkeys: list[str] | None = None  # the rig's keys: the same at every point
-    for point in spec.points():
-        ts, tsv, tso = _resolved_times(point)
-        alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
-        beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
-        key = (alpha, beta, ts, tsv, tso)
-        if key not in designs:
-            try:
-                if spec.design_period is None:
-                    designs[key] = (standard_design(alpha, beta, ts, spec.poles),  # type: ignore[arg-type]
-                                    nested_design(alpha, beta, ts, tsv, tso, spec.poles))  # type: ignore[arg-type]
-                else:  # designed in discrete time (nestedctl.discrete)
-                    from nestedctl.discrete import discrete_nested_design, discrete_standard_design
+    friction: FrictionModel | None = None
+    fparams: dict[str, Any] | None = None
+    points = spec.points()
+    while block := list(itertools.islice(points, DESIGN_BLOCK)):
+        keys = [_design_key(point) for point in block]
+        designs = _designs(spec, keys, designs)
+        for point, key in zip(block, keys, strict=True):
+            ts = key[2]
+            got = designs[key]
+            if isinstance(got, DesignError):
+                raise ConfigError(f"design ({_label_text(point, varied)}): {got}")
+            std, nested = got
+            if fkeys is None:
+                fkeys = [(k, k.split(".")[-1]) for k in point if k.startswith("plant.friction.")]
+            params = {name: point[k] for k, name in fkeys}
+            if friction is None or params != fparams:
+                try:
+                    friction = make_model(spec.friction_model, params, "plant.friction")
+                except ConfigError as exc:
+                    raise ConfigError([f"{e} ({_label_text(point, varied)})" for e in exc.errors]) from None
+                fparams = params
+            label = tuple((k, point[k]) for k in varied)
+            if spec.design_period is not None:
+                point = point | {"controller.sample_period": spec.design_period}
+            if hkeys is None:
+                hkeys = [k for k in point if k.startswith(RIG_PREFIXES)]
+            hw = hardware(point, spec.noise_seed, hardwares, hkeys)
+            step, duration = point["simulation.step"], point["simulation.duration"]
+            p_alpha, p_beta, amp = point["plant.alpha"], point["plant.beta"], point["reference.amplitude"]
+            settling = SETTLE_FACTOR * ts
+            for system in spec.systems:
+                design = std if system == "standard" else nested
+                for f in spec.freqs:
+                    signal, window = None, None
+                    if f == NON_PERIODIC:
+                        signal = signal_of(point, None, spec.path.parent if spec.path else None)
+                        window = point.get("reference.window")
+                    dur = duration or (default_duration(f, ts, step) if signal is None else
+                                       signal_duration(signal, ts, step))
+                    yield Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
+                              spec.on_unstable, signal, None if window is None else tuple(window))
 
-                    T = spec.design_period
-                    pair: Any = (discrete_standard_design(alpha, beta, ts, T, spec.poles),  # type: ignore[arg-type]
-                                 discrete_nested_design(alpha, beta, ts, tsv, tso, T,
-                                                        spec.poles))  # type: ignore[arg-type]
-                    designs[key] = pair
+
+#: Parameter points designed in one batch by :func:`iter_runs` (the designs of a block are dropped with it).
+DESIGN_BLOCK = 4096
+
+
+def _design_key(point: dict[str, Any]) -> tuple[float, float, float, float, float]:
+    """What a point's design depends on: the model's (alpha, beta) and the settling times (ts, tsv, tso)."""
+    alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
+    beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
+    return (alpha, beta, *_resolved_times(point))
+
+
+def _designs(spec: Experiment, block: list[tuple[Any, ...]], known: dict[tuple[Any, ...], Any]
+             ) -> dict[tuple[Any, ...], Any]:
+    """The (standard, nested) designs of a block of :func:`_design_key` keys (a DesignError for a
+    point that cannot be designed; None for a design that no system of the spec runs): those of
+    ``known`` kept, the others made in one batch for each set of settling times
+    (nestedctl.design.standard_designs, nested_designs), the same as one at a time."""
+    out: dict[tuple[Any, ...], Any] = {}
+    todo: dict[tuple[float, float, float], list[tuple[Any, ...]]] = {}
+    for key in block:
+        if key not in out:
+            out[key] = known.get(key)
+            if out[key] is None:
+                todo.setdefault(key[2:], []).append(key)
+    for (ts, tsv, tso), keys in todo.items():
+        alphas, betas = [k[0] for k in keys], [k[1] for k in keys]
+        none: list[Any] = [None] * len(keys)  # a design no system of the spec runs is not made
+        poles: Any = spec.poles
+        std = standard_designs(alphas, betas, ts, poles) if "standard" in spec.systems else none
+        nested = nested_designs(alphas, betas, ts, tsv, tso, poles) if set(spec.systems) - {"standard"} else none
+        for key, s, n in zip(keys, std, nested, strict=True):
+            if spec.design_period is None:
+                out[key] = s if isinstance(s, DesignError) else n if isinstance(n, DesignError) else (s, n)
+                continue
+            from nestedctl.discrete import discrete_pair  # designed in discrete time (nestedctl.discrete)
+
+            try:
+                out[key] = discrete_pair(s, n, key[0], key[1], spec.design_period, poles)
             except DesignError as exc:
-                raise ConfigError(f"design ({_label_text(point, varied)}): {exc}") from None
-        std, nested = designs[key]
-        if fkeys is None:
-            fkeys = [(k, k.split(".")[-1]) for k in point if k.startswith("plant.friction.")]
-        fparams = {name: point[k] for k, name in fkeys}
-        try:
-            friction = make_model(spec.friction_model, fparams, "plant.friction")
-        except ConfigError as exc:
-            raise ConfigError([f"{e} ({_label_text(point, varied)})" for e in exc.errors]) from None
-        label = tuple((k, point[k]) for k in varied)
-        if spec.design_period is not None:
-            point = point | {"controller.sample_period": spec.design_period}
-        if hkeys is None:
-            hkeys = [k for k in point if k.startswith(RIG_PREFIXES)]
-        hw = hardware(point, spec.noise_seed, hardwares, hkeys)
-        step, duration = point["simulation.step"], point["simulation.duration"]
-        p_alpha, p_beta, amp = point["plant.alpha"], point["plant.beta"], point["reference.amplitude"]
-        settling = SETTLE_FACTOR * ts
-        for system in spec.systems:
-            design = std if system == "standard" else nested
-            for f in spec.freqs:
-                signal, window = None, None
-                if f == NON_PERIODIC:
-                    signal = signal_of(point, None, spec.path.parent if spec.path else None)
-                    window = point.get("reference.window")
-                dur = duration or (default_duration(f, ts, step) if signal is None else
-                                   signal_duration(signal, ts, step))
-                yield Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
-                          spec.on_unstable, signal, None if window is None else tuple(window))
+                out[key] = exc
+    return out
 
 
 RIG_PREFIXES = ("plant.belt.", "controller.", "actuator.", "sensors.")
