@@ -351,11 +351,14 @@ def validate(
 ) -> None:
     """Check a spec and print the resolved run list (how many runs, what varies, the estimated
     simulation time) without running it."""
-    from nestedctl.spec import build_runs, load_spec
+    from nestedctl.spec import iter_runs, load_spec
 
     spec = load_spec(config, force=force)
-    runs = build_runs(spec)
-    typer.echo(f"{config}: valid. {len(runs)} runs = {spec.n_points} parameter point(s) x "
+    runs, n_runs = [], 0
+    for run in iter_runs(spec):  # every run built (and designed), the first 20 kept to be shown
+        runs += [run] if n_runs < 20 else []
+        n_runs += 1
+    typer.echo(f"{config}: valid. {n_runs} runs = {spec.n_points} parameter point(s) x "
                f"{len(spec.systems)} system(s) x {len(spec.freqs)} frequency(ies)")
     typer.echo(f"estimate: {spec.estimate()}")
     typer.echo(f"systems: {', '.join(spec.systems)}")
@@ -385,8 +388,8 @@ def validate(
     typer.echo(f"results: {_out_folder(spec, None)}/")
     for i, run in enumerate(runs[:20]):
         typer.echo(f"  run {i}: {run.describe()}, step {run.step:g} s, duration {run.duration:g} s")
-    if len(runs) > 20:
-        typer.echo(f"  ... and {len(runs) - 20} more")
+    if n_runs > 20:
+        typer.echo(f"  ... and {n_runs - 20} more")
 
 
 @app.command()

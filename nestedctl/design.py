@@ -130,6 +130,20 @@ def design_range_problems(alpha: float, ts: float, tsv: float | None = None, tso
     return out
 
 
+def range_suspects(alpha: ArrayLike, beta: ArrayLike, ts: ArrayLike, tsv: ArrayLike, tso: ArrayLike,
+                   source: PoleSource = "table") -> NDArray[np.bool_]:
+    """Which of many designs (arrays of alpha, beta, ts, tsv, tso) :func:`design_range_problems` may
+    find a problem in: the same tests on arrays, so that only those need its messages (a superset:
+    a value that is not a finite number is a suspect too)."""
+    a, b, t, tv, to = (np.asarray(x, dtype=float) for x in (alpha, beta, ts, tsv, tso))
+    with np.errstate(all="ignore"):
+        fine = ((b >= BETA_RANGE[0]) & (b <= BETA_RANGE[1]) & (t <= MAX_SETTLING_TIME) & (a <= MAX_LOOP_POLE)
+                & (a * t <= MAX_ALPHA_TS) & (_fastest_unit(3, source) / t <= MAX_LOOP_POLE)
+                & (_fastest_unit(2, source) / tv <= MAX_LOOP_POLE)
+                & (_fastest_unit(2, source) / to <= MAX_OBSERVER_POLE))
+    return np.asarray(~fine)
+
+
 def _check_range(alpha: float, ts: float, tsv: float | None = None, tso: float | None = None,
                  source: PoleSource = "table", beta: float | None = None) -> None:
     problems = design_range_problems(alpha, ts, tsv, tso, source, beta)

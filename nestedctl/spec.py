@@ -30,6 +30,7 @@ from nestedctl.design import (
     TrackingDesign,
     design_range_problems,
     nested_designs,
+    range_suspects,
     standard_designs,
 )
 from nestedctl.errors import ConfigError, DesignError
@@ -667,14 +668,21 @@ def _design_checks(spec: Experiment) -> list[str]:
     keys = [k for k in ("model.alpha", "model.beta") if spec.values[k] != (None,)]
     keys += [f"plant.{k[6:]}" for k in ("model.alpha", "model.beta") if spec.values[k] == (None,)]
     fixed = {k: None for k in ("model.alpha", "model.beta") if k not in keys}
+    rows: list[tuple[dict[str, Any], tuple[Any, ...]]] = []
     for sub, _ in spec.sub_points((*keys, *_TIMES)):
         point = fixed | sub
-        ts, tsv, tso = _resolved_times(point)
-        alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
-        beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
-        if not tso < tsv < ts or (alpha, beta, ts, tsv, tso) in seen:
+        key = _design_key(point)
+        ts, tsv, tso = key[2:]
+        if not tso < tsv < ts or key in seen:
             continue  # the order of the settling times is checked in _cross_checks
-        seen.add((alpha, beta, ts, tsv, tso))
+        seen.add(key)
+        rows.append((point, key))
+    cols = [[key[i] for _, key in rows] for i in range(5)]  # alpha, beta, ts, tsv, tso
+    suspects = range_suspects(cols[0], cols[1], cols[2], cols[3], cols[4], spec.poles).tolist()  # type: ignore[arg-type]
+    for (point, key), suspect in zip(rows, suspects, strict=True):
+        if not suspect:  # only the designs that the vectorized test suspects need the messages
+            continue
+        alpha, beta, ts, tsv, tso = key
         names = {"ts": "design.ts", "tsv": "design.tsv", "tso": "design.tso",
                  "alpha": "model.alpha" if point["model.alpha"] is not None else "plant.alpha",
                  "beta": "model.beta" if point["model.beta"] is not None else "plant.beta"}
