@@ -666,6 +666,11 @@ def _model_rows(alpha: ArrayLike, beta: ArrayLike, times: tuple[float, float | N
     return a, b, ok, (ts, tsv, tso)
 
 
+def _given(x: ArrayLike) -> list[Any]:
+    """The values as given (Python numbers, for the one-at-a-time design's messages)."""
+    return np.asarray(x).ravel().tolist() if isinstance(x, np.ndarray) else list(np.ravel(np.asarray(x, dtype=object)))
+
+
 def _fill(out: list[Result], ok: Mask, one: Callable[[int], Any]) -> list[Result]:
     """Design each row that the batch did not on its own: its design, or the DesignError it raises."""
     for i in np.flatnonzero(~ok).tolist():
@@ -696,7 +701,8 @@ def standard_designs(alpha: ArrayLike, beta: ArrayLike, ts: float = PAPER_TS,
                                                           placed), strict=True):
             out[i] = d
         ok[idx[~placed]] = False
-    return _fill(out, ok, lambda i: standard_design(a[i], b[i], ts, pole_source))
+    ga, gb = _given(alpha), _given(beta)
+    return _fill(out, ok, lambda i: standard_design(ga[i], gb[i], ts, pole_source))
 
 
 def nested_designs(alpha: ArrayLike, beta: ArrayLike, ts: float = PAPER_TS, tsv: float | None = None,
@@ -741,4 +747,5 @@ def nested_designs(alpha: ArrayLike, beta: ArrayLike, ts: float = PAPER_TS, tsv:
             out[i] = NestedDesign(float(a[i]), float(b[i]), ts_, tsv_, tso_, inners[j], A1s[j], b1f, c1f, outers[j],
                                   FullOrderObserver(Aos[j], bof, cof, obs_sorted, k),
                                   ReducedOrderObserver(Aos[j], bof, p, l_))
-    return _fill(out, ok, lambda i: nested_design(a[i], b[i], ts, tsv, tso, pole_source))
+    ga, gb = _given(alpha), _given(beta)
+    return _fill(out, ok, lambda i: nested_design(ga[i], gb[i], ts, tsv, tso, pole_source))

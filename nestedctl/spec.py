@@ -79,6 +79,12 @@ KINDS: dict[str, str] = {
 RUN_STEP_BUDGET = 2e10
 #: Engine throughput used for time estimates (run-steps per second).
 ENGINE_RATE = 11e6
+#: The set-up of one run beside its simulation, for time estimates and the budget (s): its design (in a
+#: batch), its Run and its rows of the tables. Measured on 16,000 Monte Carlo draws after the batching
+#: of issue 21 (each draw its own design, one system, one frequency): 0.08-0.10 ms to build, 0.03 ms
+#: to table (CPU time, on the 2 cores where the simulation runs at ENGINE_RATE); one-at-a-time designs
+#: cost 2.6-4.6 ms. In the budget it counts as SETUP_PER_RUN * ENGINE_RATE run-steps a run.
+SETUP_PER_RUN = 1.5e-4
 #: One run may take at most this many steps, --force or not (a step count must stay exact in
 #: double precision and an int64 kernel counter; 1e12 steps is a day of one core).
 MAX_STEPS_PER_RUN = 1e12
@@ -183,10 +189,12 @@ class Experiment:
 
     def estimate(self) -> str:
         """Runs, run-steps and the time they take at the engine's rate, in words."""
-        work = self.run_steps()
+        work, setup = self.run_steps(), self.n_runs * SETUP_PER_RUN
         return (f"{count_text(self.n_runs)} run{'' if self.n_runs == 1 else 's'}, {count_text(work)} run-steps: about "
                 f"{duration_text(work / ENGINE_RATE)} of simulation at {ENGINE_RATE / 1e6:g} M run-steps/s "
-                f"(the budget without --force: {RUN_STEP_BUDGET:.0e} run-steps)")
+                f"(the budget without --force: {RUN_STEP_BUDGET:.0e} run-steps), and {duration_text(setup)} to set up "
+                f"the runs ({SETUP_PER_RUN * 1e3:g} ms a run: designs, runs, tables): about "
+                f"{duration_text(work / ENGINE_RATE + setup)} in all")
 
     def resolved(self) -> dict[str, Any]:
         """The spec with every default filled in (for manifests and ``validate``)."""
@@ -648,14 +656,18 @@ def budget_errors(spec: Experiment, freqs: tuple[float, ...] | None = None,
     """The work budget: refuse (unless ``--force``) a spec of more than :data:`RUN_STEP_BUDGET`
     run-steps, with the estimate. ``freqs`` / ``systems`` restrict it to a selection of the runs."""
     work = spec.run_steps(freqs, systems)
-    if work <= RUN_STEP_BUDGET:
+    setup = spec.n_runs * SETUP_PER_RUN * ENGINE_RATE  # every run of the spec is built, a selection or not
+    if work + setup <= RUN_STEP_BUDGET:
         return []
     n = spec.n_points * len(spec.systems if systems is None else systems) * len(spec.freqs if freqs is None
                                                                                   else freqs)
-    return [f"the spec asks for {count_text(work)} run-steps ({count_text(n)} run{'' if n == 1 else 's'}), about "
-            f"{duration_text(work / ENGINE_RATE)} at the engine's {ENGINE_RATE / 1e6:g} M run-steps/s: beyond "
-            f"the budget of {RUN_STEP_BUDGET:.0e} run-steps (about {duration_text(RUN_STEP_BUDGET / ENGINE_RATE)});"
-            " use fewer runs or a larger simulation.step, or pass --force to run it anyway"]
+    named = (f" and the set-up of {count_text(spec.n_runs)} runs ({SETUP_PER_RUN * 1e3:g} ms each, as much as "
+             f"{count_text(setup)} run-steps)" if setup >= 0.01 * work else "")  # named where it shows
+    return [f"the spec asks for {count_text(work)} run-steps ({count_text(n)} run{'' if n == 1 else 's'}){named}, "
+            f"about {duration_text((work + setup) / ENGINE_RATE)} at the engine's {ENGINE_RATE / 1e6:g} M run-steps/s: "
+            f"beyond the budget of {RUN_STEP_BUDGET:.0e} run-steps (about "
+            f"{duration_text(RUN_STEP_BUDGET / ENGINE_RATE)}); use fewer runs or a larger simulation.step, or pass "
+            "--force to run it anyway"]
 
 
 
