@@ -50,7 +50,8 @@ def setup_cost() -> None:
         nested_design(1.3, b)
     one = (time.perf_counter() - t0) / len(betas)
     print(f"set-up of {n:,} drawn runs (each its own design, in batches): {best / n * 1e3:.3f} ms a run "
-          f"(spec.SETUP_PER_RUN: {SETUP_PER_RUN * 1e3:g} ms, with the tables); one nested_design at a time: "
+          f"(spec.SETUP_PER_RUN: {SETUP_PER_RUN * 1e3:g} ms, with the staging of the loops and the tables); "
+          "one nested_design at a time: "
           f"{one * 1e3:.2f} ms")
 
 

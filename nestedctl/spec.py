@@ -80,11 +80,13 @@ RUN_STEP_BUDGET = 2e10
 #: Engine throughput used for time estimates (run-steps per second).
 ENGINE_RATE = 11e6
 #: The set-up of one run beside its simulation, for time estimates and the budget (s): its design (in a
-#: batch), its Run and its rows of the tables. Measured on 16,000 Monte Carlo draws after the batching
-#: of issue 21 (each draw its own design, one system, one frequency): 0.08-0.10 ms to build, 0.03 ms
-#: to table (CPU time, on the 2 cores where the simulation runs at ENGINE_RATE); one-at-a-time designs
-#: cost 2.6-4.6 ms. In the budget it counts as SETUP_PER_RUN * ENGINE_RATE run-steps a run.
-SETUP_PER_RUN = 1.5e-4
+#: batch), its Run, its loop's matrices (simulate's staging) and its rows of the tables. Measured on
+#: 16,000 Monte Carlo draws after the batching of issue 21 (each draw its own design, one system, one
+#: frequency; wall time on the 2 cores where the engine runs near ENGINE_RATE, load about 3): building
+#: 0.09 ms, staging 0.52 ms (runs of 200 steps: 0.52 ms a run beyond their integration), tabling
+#: 0.03 ms. One-at-a-time designs cost 2.6-4.6 ms more. The budget counts SETUP_PER_RUN * ENGINE_RATE
+#: run-steps a run.
+SETUP_PER_RUN = 6e-4
 #: One run may take at most this many steps, --force or not (a step count must stay exact in
 #: double precision and an int64 kernel counter; 1e12 steps is a day of one core).
 MAX_STEPS_PER_RUN = 1e12
@@ -193,7 +195,7 @@ class Experiment:
         return (f"{count_text(self.n_runs)} run{'' if self.n_runs == 1 else 's'}, {count_text(work)} run-steps: about "
                 f"{duration_text(work / ENGINE_RATE)} of simulation at {ENGINE_RATE / 1e6:g} M run-steps/s "
                 f"(the budget without --force: {RUN_STEP_BUDGET:.0e} run-steps), and {duration_text(setup)} to set up "
-                f"the runs ({SETUP_PER_RUN * 1e3:g} ms a run: designs, runs, tables): about "
+                f"the runs ({SETUP_PER_RUN * 1e3:g} ms a run: designs, loops, tables): about "
                 f"{duration_text(work / ENGINE_RATE + setup)} in all")
 
     def resolved(self) -> dict[str, Any]:
