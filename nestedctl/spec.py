@@ -29,8 +29,9 @@ from nestedctl.design import (
     NestedDesign,
     TrackingDesign,
     design_range_problems,
-    nested_design,
-    standard_design,
+    nested_designs,
+    range_suspects,
+    standard_designs,
 )
 from nestedctl.errors import ConfigError, DesignError
 from nestedctl.friction import MODELS, FrictionModel, make_model
@@ -78,6 +79,14 @@ KINDS: dict[str, str] = {
 RUN_STEP_BUDGET = 2e10
 #: Engine throughput used for time estimates (run-steps per second).
 ENGINE_RATE = 11e6
+#: The set-up of one run beside its simulation, for time estimates and the budget (s): its design (in a
+#: batch), its Run, its loop's matrices (simulate's staging) and its rows of the tables. Measured on
+#: 16,000 Monte Carlo draws after the batching of issue 21 (each draw its own design, one system, one
+#: frequency; wall time on the 2 cores where the engine runs near ENGINE_RATE, load about 3): building
+#: 0.09 ms, staging 0.52 ms (runs of 200 steps: 0.52 ms a run beyond their integration), tabling
+#: 0.03 ms. One-at-a-time designs cost 2.6-4.6 ms more. The budget counts SETUP_PER_RUN * ENGINE_RATE
+#: run-steps a run.
+SETUP_PER_RUN = 6e-4
 #: One run may take at most this many steps, --force or not (a step count must stay exact in
 #: double precision and an int64 kernel counter; 1e12 steps is a day of one core).
 MAX_STEPS_PER_RUN = 1e12
@@ -184,10 +193,12 @@ class Experiment:
 
     def estimate(self) -> str:
         """Runs, run-steps and the time they take at the engine's rate, in words."""
-        work = self.run_steps()
+        work, setup = self.run_steps(), self.n_runs * SETUP_PER_RUN
         return (f"{count_text(self.n_runs)} run{'' if self.n_runs == 1 else 's'}, {count_text(work)} run-steps: about "
                 f"{duration_text(work / ENGINE_RATE)} of simulation at {ENGINE_RATE / 1e6:g} M run-steps/s "
-                f"(the budget without --force: {RUN_STEP_BUDGET:.0e} run-steps)")
+                f"(the budget without --force: {RUN_STEP_BUDGET:.0e} run-steps), and {duration_text(setup)} to set up "
+                f"the runs ({SETUP_PER_RUN * 1e3:g} ms a run: designs, loops, tables): about "
+                f"{duration_text(work / ENGINE_RATE + setup)} in all")
 
     def resolved(self) -> dict[str, Any]:
         """The spec with every default filled in (for manifests and ``validate``)."""
@@ -794,14 +805,18 @@ def budget_errors(spec: Experiment, freqs: tuple[float, ...] | None = None,
     """The work budget: refuse (unless ``--force``) a spec of more than :data:`RUN_STEP_BUDGET`
     run-steps, with the estimate. ``freqs`` / ``systems`` restrict it to a selection of the runs."""
     work = spec.run_steps(freqs, systems)
-    if work <= RUN_STEP_BUDGET:
+    setup = spec.n_runs * SETUP_PER_RUN * ENGINE_RATE  # every run of the spec is built, a selection or not
+    if work + setup <= RUN_STEP_BUDGET:
         return []
     n = spec.n_points * len(spec.systems if systems is None else systems) * len(spec.freqs if freqs is None
                                                                                   else freqs)
-    return [f"the spec asks for {count_text(work)} run-steps ({count_text(n)} run{'' if n == 1 else 's'}), about "
-            f"{duration_text(work / ENGINE_RATE)} at the engine's {ENGINE_RATE / 1e6:g} M run-steps/s: beyond "
-            f"the budget of {RUN_STEP_BUDGET:.0e} run-steps (about {duration_text(RUN_STEP_BUDGET / ENGINE_RATE)});"
-            " use fewer runs or a larger simulation.step, or pass --force to run it anyway"]
+    named = (f" and the set-up of {count_text(spec.n_runs)} runs ({SETUP_PER_RUN * 1e3:g} ms each, as much as "
+             f"{count_text(setup)} run-steps)" if setup >= 0.01 * work else "")  # named where it shows
+    return [f"the spec asks for {count_text(work)} run-steps ({count_text(n)} run{'' if n == 1 else 's'}){named}, "
+            f"about {duration_text((work + setup) / ENGINE_RATE)} at the engine's {ENGINE_RATE / 1e6:g} M run-steps/s: "
+            f"beyond the budget of {RUN_STEP_BUDGET:.0e} run-steps (about "
+            f"{duration_text(RUN_STEP_BUDGET / ENGINE_RATE)}); use fewer runs or a larger simulation.step, or pass "
+            "--force to run it anyway"]
 
 
 
@@ -814,14 +829,21 @@ def _design_checks(spec: Experiment) -> list[str]:
     keys = [k for k in ("model.alpha", "model.beta") if spec.values[k] != (None,)]
     keys += [f"plant.{k[6:]}" for k in ("model.alpha", "model.beta") if spec.values[k] == (None,)]
     fixed = {k: None for k in ("model.alpha", "model.beta") if k not in keys}
+    rows: list[tuple[dict[str, Any], tuple[Any, ...]]] = []
     for sub, _ in spec.sub_points((*keys, *_TIMES)):
         point = fixed | sub
-        ts, tsv, tso = _resolved_times(point)
-        alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
-        beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
-        if not tso < tsv < ts or (alpha, beta, ts, tsv, tso) in seen:
+        key = _design_key(point)
+        ts, tsv, tso = key[2:]
+        if not tso < tsv < ts or key in seen:
             continue  # the order of the settling times is checked in _cross_checks
-        seen.add((alpha, beta, ts, tsv, tso))
+        seen.add(key)
+        rows.append((point, key))
+    cols = [[key[i] for _, key in rows] for i in range(5)]  # alpha, beta, ts, tsv, tso
+    suspects = range_suspects(cols[0], cols[1], cols[2], cols[3], cols[4], spec.poles).tolist()  # type: ignore[arg-type]
+    for (point, key), suspect in zip(rows, suspects, strict=True):
+        if not suspect:  # only the designs that the vectorized test suspects need the messages
+            continue
+        alpha, beta, ts, tsv, tso = key
         names = {"ts": "design.ts", "tsv": "design.tsv", "tso": "design.tso",
                  "alpha": "model.alpha" if point["model.alpha"] is not None else "plant.alpha",
                  "beta": "model.beta" if point["model.beta"] is not None else "plant.beta"}
@@ -858,60 +880,99 @@ def build_runs(spec: Experiment) -> list[Run]:
 
 
 def iter_runs(spec: Experiment) -> Iterator[Run]:
-    """The runs of :func:`build_runs`, one at a time (a sweep can simulate them block by block)."""
-    designs: dict[tuple[Any, ...], tuple[TrackingDesign, NestedDesign]] = {}
+    """The runs of :func:`build_runs`, one at a time (a sweep can simulate them block by block).
+
+    The points are taken :data:`DESIGN_BLOCK` at a time and the designs of a block made in one batch
+    (:func:`_designs`); consecutive points with the same friction parameters share their model."""
+    designs: dict[tuple[Any, ...], Any] = {}
     varied = spec.varied
     fkeys: list[tuple[str, str]] | None = None  # (path, name) of the friction parameters: the same at every point
     hardwares: dict[tuple[Any, ...], Hardware] = {}
     hkeys: list[str] | None = None  # the rig's keys: the same at every point
-    for point in spec.points():
-        ts, tsv, tso = _resolved_times(point)
-        alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
-        beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
-        key = (alpha, beta, ts, tsv, tso)
-        if key not in designs:
-            try:
-                if spec.design_period is None:
-                    designs[key] = (standard_design(alpha, beta, ts, spec.poles),  # type: ignore[arg-type]
-                                    nested_design(alpha, beta, ts, tsv, tso, spec.poles))  # type: ignore[arg-type]
-                else:  # designed in discrete time (nestedctl.discrete)
-                    from nestedctl.discrete import discrete_nested_design, discrete_standard_design
+    friction: FrictionModel | None = None
+    fparams: dict[str, Any] | None = None
+    points = spec.points()
+    while block := list(itertools.islice(points, DESIGN_BLOCK)):
+        keys = [_design_key(point) for point in block]
+        designs = _designs(spec, keys, designs)
+        for point, key in zip(block, keys, strict=True):
+            ts = key[2]
+            got = designs[key]
+            if isinstance(got, DesignError):
+                raise ConfigError(f"design ({_label_text(point, varied)}): {got}")
+            std, nested = got
+            if fkeys is None:
+                fkeys = [(k, k.split(".")[-1]) for k in point if k.startswith("plant.friction.")]
+            params = {name: point[k] for k, name in fkeys}
+            if friction is None or params != fparams:
+                try:
+                    friction = make_model(spec.friction_model, params, "plant.friction")
+                except ConfigError as exc:
+                    raise ConfigError([f"{e} ({_label_text(point, varied)})" for e in exc.errors]) from None
+                fparams = params
+            label = tuple((k, point[k]) for k in varied)
+            if spec.design_period is not None:
+                point = point | {"controller.sample_period": spec.design_period}
+            if hkeys is None:
+                hkeys = [k for k in point if k.startswith(RIG_PREFIXES)]
+            hw = hardware(point, spec.noise_seed, hardwares, hkeys)
+            step, duration = point["simulation.step"], point["simulation.duration"]
+            p_alpha, p_beta, amp = point["plant.alpha"], point["plant.beta"], point["reference.amplitude"]
+            settling = SETTLE_FACTOR * ts
+            for system in spec.systems:
+                design = std if system == "standard" else nested
+                for f in spec.freqs:
+                    signal, window = None, None
+                    if f == NON_PERIODIC:
+                        signal = signal_of(point, None, spec.path.parent if spec.path else None)
+                        window = point.get("reference.window")
+                    dur = duration or (default_duration(f, ts, step) if signal is None else
+                                       signal_duration(signal, ts, step))
+                    yield Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
+                              spec.on_unstable, signal, None if window is None else tuple(window))
 
-                    T = spec.design_period
-                    pair: Any = (discrete_standard_design(alpha, beta, ts, T, spec.poles),  # type: ignore[arg-type]
-                                 discrete_nested_design(alpha, beta, ts, tsv, tso, T,
-                                                        spec.poles))  # type: ignore[arg-type]
-                    designs[key] = pair
+
+#: Parameter points designed in one batch by :func:`iter_runs` (the designs of a block are dropped with it).
+DESIGN_BLOCK = 4096
+
+
+def _design_key(point: dict[str, Any]) -> tuple[float, float, float, float, float]:
+    """What a point's design depends on: the model's (alpha, beta) and the settling times (ts, tsv, tso)."""
+    alpha = point["model.alpha"] if point["model.alpha"] is not None else point["plant.alpha"]
+    beta = point["model.beta"] if point["model.beta"] is not None else point["plant.beta"]
+    return (alpha, beta, *_resolved_times(point))
+
+
+def _designs(spec: Experiment, block: list[tuple[Any, ...]], known: dict[tuple[Any, ...], Any]
+             ) -> dict[tuple[Any, ...], Any]:
+    """The (standard, nested) designs of a block of :func:`_design_key` keys (a DesignError for a
+    point that cannot be designed; None for a design that no system of the spec runs): those of
+    ``known`` kept, the others made in one batch for each set of settling times
+    (nestedctl.design.standard_designs, nested_designs), the same as one at a time."""
+    out: dict[tuple[Any, ...], Any] = {}
+    todo: dict[tuple[float, float, float], list[tuple[Any, ...]]] = {}
+    for key in block:
+        if key not in out:
+            out[key] = known.get(key)
+            if out[key] is None:
+                todo.setdefault(key[2:], []).append(key)
+    for (ts, tsv, tso), keys in todo.items():
+        alphas, betas = [k[0] for k in keys], [k[1] for k in keys]
+        none: list[Any] = [None] * len(keys)  # a design no system of the spec runs is not made
+        poles: Any = spec.poles
+        std = standard_designs(alphas, betas, ts, poles) if "standard" in spec.systems else none
+        nested = nested_designs(alphas, betas, ts, tsv, tso, poles) if set(spec.systems) - {"standard"} else none
+        for key, s, n in zip(keys, std, nested, strict=True):
+            if spec.design_period is None:
+                out[key] = s if isinstance(s, DesignError) else n if isinstance(n, DesignError) else (s, n)
+                continue
+            from nestedctl.discrete import discrete_pair  # designed in discrete time (nestedctl.discrete)
+
+            try:
+                out[key] = discrete_pair(s, n, key[0], key[1], spec.design_period, poles)
             except DesignError as exc:
-                raise ConfigError(f"design ({_label_text(point, varied)}): {exc}") from None
-        std, nested = designs[key]
-        if fkeys is None:
-            fkeys = [(k, k.split(".")[-1]) for k in point if k.startswith("plant.friction.")]
-        fparams = {name: point[k] for k, name in fkeys}
-        try:
-            friction = make_model(spec.friction_model, fparams, "plant.friction")
-        except ConfigError as exc:
-            raise ConfigError([f"{e} ({_label_text(point, varied)})" for e in exc.errors]) from None
-        label = tuple((k, point[k]) for k in varied)
-        if spec.design_period is not None:
-            point = point | {"controller.sample_period": spec.design_period}
-        if hkeys is None:
-            hkeys = [k for k in point if k.startswith(RIG_PREFIXES)]
-        hw = hardware(point, spec.noise_seed, hardwares, hkeys)
-        step, duration = point["simulation.step"], point["simulation.duration"]
-        p_alpha, p_beta, amp = point["plant.alpha"], point["plant.beta"], point["reference.amplitude"]
-        settling = SETTLE_FACTOR * ts
-        for system in spec.systems:
-            design = std if system == "standard" else nested
-            for f in spec.freqs:
-                signal, window = None, None
-                if f == NON_PERIODIC:
-                    signal = signal_of(point, None, spec.path.parent if spec.path else None)
-                    window = point.get("reference.window")
-                dur = duration or (default_duration(f, ts, step) if signal is None else
-                                   signal_duration(signal, ts, step))
-                yield Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
-                          spec.on_unstable, signal, None if window is None else tuple(window))
+                out[key] = exc
+    return out
 
 
 RIG_PREFIXES = ("plant.belt.", "controller.", "actuator.", "sensors.")
