@@ -88,7 +88,7 @@ COMMANDS = {
     "simulate": ["simulate", "sim.yaml", "--out", "res", "-q"],
     "fit": ["fit", "long.yaml", "--params", "plant.friction.Fs", "--compare", "table2", "--force", "--out", "res",
             "-q"],
-    "fit-friction": ["fit-friction", "long.yaml", "--against", "table2", "--force", "--out", "res", "-q"],
+    "fit-friction": ["fit-friction", "long.yaml", "--compare", "table2", "--force", "--out", "res", "-q"],
 }
 
 
@@ -143,7 +143,7 @@ QUICK = {
                                                  "standard", "--out", "OUT"]),
     "export": ("nestedctl.export.write_export", ["export", "--system", "standard", "--sample-period", "0.001",
                                                  "--out", "OUT"]),
-    "validate": ("nestedctl.spec.build_runs", ["validate", "configs/table2.yaml"]),
+    "validate": ("nestedctl.spec.iter_runs", ["validate", "configs/table2.yaml"]),
 }
 
 
