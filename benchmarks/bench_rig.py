@@ -23,8 +23,8 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from nestedctl.batch import simulate
 from nestedctl.blocks import Belt, Hardware
-from nestedctl.simulate import simulate
 from nestedctl.spec import build_runs, load_spec
 
 ROOT = Path(__file__).resolve().parent.parent

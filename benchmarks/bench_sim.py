@@ -57,7 +57,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
-from nestedctl.simulate import DEFAULT_STEP
+from nestedctl.batch import DEFAULT_STEP
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -98,7 +98,7 @@ import time
 from dataclasses import replace
 import numpy as np
 from nestedctl import engine
-from nestedctl.simulate import simulate
+from nestedctl.batch import simulate
 from nestedctl.spec import build_runs, load_spec
 
 which, n = sys.argv[1], int(sys.argv[2])
@@ -271,7 +271,7 @@ def main() -> None:
     ap.add_argument("--no-reference", action="store_true", help="skip the reference C builds (need a C compiler)")
     ap.add_argument("--warm-repeats", type=int, default=7, help="warm Table II sweeps of each kind (median)")
     args = ap.parse_args()
-    from nestedctl.simulate import simulate
+    from nestedctl.batch import simulate
     from nestedctl.spec import build_runs, load_spec
 
     kernels = ["c", "numba"] if HAVE_NUMBA else ["c"]

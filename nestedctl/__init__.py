@@ -4,8 +4,8 @@ The public Python API (imported lazily, so that ``import nestedctl`` stays cheap
 
 - :class:`Spec` -- an experiment spec, built in Python or read with ``Spec.from_yaml(path)``;
 - :func:`sweep` -- run a spec, get the runs as a pandas DataFrame (files only when asked);
-- :func:`simulate` -- run a spec's runs and get their time series (``nestedctl.simulate`` is also
-  the batched simulator's module; calling it calls :func:`nestedctl.api.simulate`);
+- :func:`simulate` -- run a spec's runs and get their time series (the batched simulator
+  underneath is the module :mod:`nestedctl.batch`);
 - :func:`standard_design`, :func:`nested_design` -- the designs, records
   (:class:`TrackingDesign`, :class:`NestedDesign`) that carry python-control ``StateSpace``
   objects: both ``reference_model`` (r to y), ``plant`` (the design model, u to y) and
@@ -46,8 +46,6 @@ __all__ = ["ConfigError", "DesignError", "NestedCtlError", "NestedDesign", "Simu
 
 
 def __getattr__(name: str) -> Any:
-    if name == "simulate":  # the module nestedctl.simulate, callable as nestedctl.api.simulate
-        return import_module("nestedctl.simulate")
     if name in _LAZY:
         return getattr(import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'nestedctl' has no attribute {name!r}")

@@ -74,10 +74,10 @@ def simulate(spec: SpecLike, *, system: str | None = None, freq: float | None = 
     y_m, yr_m, e_m, u_V, x3, x3_fb); each frame's ``attrs`` hold the run's F (%) and P (mm).
     ``record_every`` (steps) defaults to the spec's ``simulation.record_every``.
     """
+    from nestedctl.batch import simulate as run_batch
     from nestedctl.errors import ConfigError
     from nestedctl.experiment import run_name
     from nestedctl.outputs import series_frame
-    from nestedctl.simulate import simulate as run_batch
 
     exp = experiment(spec)
     runs = [r for r in build_runs(exp) if (system is None or r.system == system)

@@ -508,9 +508,9 @@ def simulate(
     <out>/responses.png (every system's position against its reference model). At most 500 runs
     (choose them with --system and --freq).
     """
+    from nestedctl.batch import simulate as run_batch
     from nestedctl.experiment import MAX_TIMESERIES_RUNS, results_frame, write_series
     from nestedctl.outputs import staged_dir, write_csv
-    from nestedctl.simulate import simulate as run_batch
     from nestedctl.spec import budget_errors, build_runs, count_text, load_spec, series_errors
 
     spec = load_spec(config, force=True)  # the budget is checked below, on the selected runs

@@ -25,6 +25,7 @@ import numpy as np
 
 from nestedctl import __version__, references, studies
 from nestedctl._lazy import LazyModule
+from nestedctl.batch import Run, RunResult
 from nestedctl.errors import ConfigError
 from nestedctl.figures import Chart, Charts, Plotter
 from nestedctl.loops import ARCHITECTURES, NESTED
@@ -43,7 +44,6 @@ from nestedctl.outputs import (
     staged_dir,
     write_csv,
 )
-from nestedctl.simulate import Run, RunResult
 from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, iter_runs, read_text, show
 
 if TYPE_CHECKING:

@@ -143,13 +143,13 @@ def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any
     the friction's viscous slope, a belt) and rig (the velocity measurement, a delay), sampled at
     ``exp.T``: as sweep checks a run's loop before simulating it (the same loop matrix,
     :func:`nestedctl.blocks.loop_eigenvalues`, and the same verdict,
-    :func:`nestedctl.simulate.sampled_loop_problem`).
+    :func:`nestedctl.batch.sampled_loop_problem`).
 
     Returns ``({"max_abs_z": ..., "plant": {...}}, problem)``: problem is None for a stable loop, else
     ``"the sampled loop is unstable (largest |z| = ...)"``."""
     from nestedctl import blocks
+    from nestedctl.batch import sampled_loop_problem
     from nestedctl.friction import make_model, viscous_slope
-    from nestedctl.simulate import sampled_loop_problem
     from nestedctl.spec import hardware
 
     point = next(spec.points())

@@ -62,10 +62,10 @@ import pandas as pd
 from pydantic import BaseModel
 from scipy import optimize
 
+from nestedctl.batch import Run, simulate
 from nestedctl.errors import ConfigError, DesignError, SimulationError
 from nestedctl.friction import PARAMETERS, Stribeck, Table, make_model
 from nestedctl.schema import DISTRIBUTION_TYPES, Spec, show
-from nestedctl.simulate import Run, simulate
 from nestedctl.spec import VISCOUS_PARAMETER, Experiment, build_runs, design_point, parse_spec
 
 #: Parameters never fitted (switches and file names) ...

@@ -66,7 +66,7 @@ if TYPE_CHECKING:
 
     import pandas as pd
 
-    from nestedctl.simulate import RunResult, Series
+    from nestedctl.batch import RunResult, Series
 
     #: A table as columns: a DataFrame, or a mapping of each column's name to its values (equal lengths),
     #: such as a sweep's results before pandas is imported (nestedctl.experiment.results_columns).

@@ -31,8 +31,8 @@ from types import FrameType
 from typing import Any
 
 from nestedctl import _signals, engine
+from nestedctl.batch import CHUNK, Run, RunResult, simulate
 from nestedctl.errors import NestedCtlError
-from nestedctl.simulate import CHUNK, Run, RunResult, simulate
 
 #: Seconds to wait for a Dask scheduler to answer.
 DASK_TIMEOUT = 5.0

@@ -50,9 +50,9 @@ PAPER_FREQS = (0.2, 0.5, 0.8, 1.0, 1.5, 2.0)
 PAPER_AMPLITUDE = 0.05
 POLE_SOURCES = ("table", "generated")
 SYSTEMS = ("standard", "nested-measured", "nested-observer", "nested-reduced")  # = nestedctl.loops.ARCHITECTURES
-#: The default fixed step (s); = nestedctl.simulate.DEFAULT_STEP.
+#: The default fixed step (s); = nestedctl.batch.DEFAULT_STEP.
 DEFAULT_STEP = 1e-3
-#: Default duration max(MIN_DURATION, SETTLE_FACTOR Ts + 2 / f); = nestedctl.simulate.
+#: Default duration max(MIN_DURATION, SETTLE_FACTOR Ts + 2 / f); = nestedctl.batch.
 SETTLE_FACTOR = 3.0
 MIN_DURATION = 8.0
 #: The longest ``name`` (bytes): a file name may have 255, and the staging folders

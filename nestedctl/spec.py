@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from nestedctl.batch import DEFAULT_STEP, MIN_DURATION, SETTLE_FACTOR, Run, default_duration, signal_duration
 from nestedctl.blocks import IDEAL, Belt, Hardware
 from nestedctl.design import (
     NestedDesign,
@@ -57,7 +58,6 @@ from nestedctl.schema import (
     tso_error,
     tsv_error,
 )
-from nestedctl.simulate import DEFAULT_STEP, MIN_DURATION, SETTLE_FACTOR, Run, default_duration, signal_duration
 
 __all__ = ["BYTES_PER_RUN", "MAX_RUNS", "PAPER_AMPLITUDE", "PAPER_FREQS", "POLE_SOURCES", "RUN_STEP_BUDGET",
            "Experiment", "Spec", "budget_errors", "build_runs", "count_text", "design_point", "load_spec",

@@ -22,10 +22,10 @@ import numpy as np
 
 from nestedctl import blocks
 from nestedctl._lazy import LazyModule
+from nestedctl.batch import Run, RunResult
 from nestedctl.figures import SYSTEM_STYLES, save_figure, subplots
 from nestedctl.friction import viscous_slope
 from nestedctl.outputs import param_label, param_value
-from nestedctl.simulate import Run, RunResult
 
 if TYPE_CHECKING:
     import pandas as pd

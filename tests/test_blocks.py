@@ -13,13 +13,13 @@ import yaml
 from scipy import linalg
 
 from nestedctl import blocks, engine
+from nestedctl.batch import Run, default_duration, simulate
 from nestedctl.blocks import Belt, Hardware
 from nestedctl.design import nested_design, standard_design
 from nestedctl.errors import ConfigError, SimulationError
 from nestedctl.friction import Stribeck, Viscous
 from nestedctl.loops import ARCHITECTURES, closed_loop
 from nestedctl.schema import Spec
-from nestedctl.simulate import Run, default_duration, simulate
 from nestedctl.spec import parse_spec
 from tests.conftest import run_cli
 

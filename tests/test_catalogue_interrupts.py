@@ -109,12 +109,12 @@ def test_sigterm_to_the_main_process_stops_its_workers(earlier: Path) -> None:
 
 
 def test_an_interrupt_in_process_exits_130_with_one_line(earlier: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import nestedctl.simulate
+    import nestedctl.batch
 
     def stop(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(nestedctl.simulate, "simulate", stop)
+    monkeypatch.setattr(nestedctl.batch, "simulate", stop)
     code, _, err = run_cli("simulate", str(earlier / "quick.yaml"), "--out", str(earlier / "sim"))
     assert code == 130
     assert err.strip() == "error: interrupted (SIGINT); nothing was written (earlier results are untouched)"

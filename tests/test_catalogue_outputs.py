@@ -155,7 +155,7 @@ def no_computation(monkeypatch: pytest.MonkeyPatch) -> None:
     def computed(*args: object, **kwargs: object) -> None:
         raise AssertionError("the computation ran before the output target was checked")
 
-    for module, name in ((nestedctl.parallel, "execute"), (importlib.import_module("nestedctl.simulate"), "simulate"),
+    for module, name in ((nestedctl.parallel, "execute"), (importlib.import_module("nestedctl.batch"), "simulate"),
                          (nestedctl.fit, "fit_friction")):
         monkeypatch.setattr(module, name, computed)
 

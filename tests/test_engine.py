@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import nestedctl.simulate as simulate_module
+import nestedctl.batch as simulate_module
 from nestedctl import engine
+from nestedctl.batch import Run, RunResult, default_duration, simulate
 from nestedctl.design import nested_design, standard_design
 from nestedctl.engine import _bump, bump_table
 from nestedctl.errors import SimulationError
 from nestedctl.friction import LuGre, Stribeck, Table, Viscous
 from nestedctl.loops import ARCHITECTURES
-from nestedctl.simulate import Run, RunResult, default_duration, simulate
 
 BUMP_TOL = 1e-10
 

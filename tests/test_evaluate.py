@@ -10,11 +10,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from nestedctl.batch import RunResult, simulate
 from nestedctl.evaluate import Columns, LogError, evaluate_log, read_log, recover_frequency, setting_from_spec
 from nestedctl.experiment import run_name
 from nestedctl.outputs import series_frame, write_csv
 from nestedctl.references import Sine, Step, Trapezoid, exact_output
-from nestedctl.simulate import RunResult, simulate
 from nestedctl.spec import build_runs, load_spec
 from tests.conftest import run_cli
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from nestedctl.batch import simulate
 from nestedctl.experiment import paper_layout, results_frame
-from nestedctl.simulate import simulate
 from nestedctl.spec import build_runs, parse_spec
 from tests.conftest import run_cli
 

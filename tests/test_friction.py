@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nestedctl.batch import Run, default_duration, simulate
 from nestedctl.design import nested_design, standard_design
 from nestedctl.errors import ConfigError, SimulationError
 from nestedctl.friction import CoulombViscous, LuGre, Stribeck, Table, Viscous, make_model, stiffness
-from nestedctl.simulate import Run, default_duration, simulate
 
 V = np.linspace(-0.5, 0.5, 1001)
 

@@ -225,7 +225,7 @@ def test_api_simulate_refuses_record_every_0() -> None:
 
 
 def test_low_level_simulate_names_a_bad_run() -> None:
-    from nestedctl.simulate import simulate
+    from nestedctl.batch import simulate
 
     with pytest.raises(TypeError, match=r"runs\[0\]: NoneType is not a Run"):
         simulate([None])  # type: ignore[list-item]

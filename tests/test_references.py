@@ -128,7 +128,7 @@ def test_sine_equals_steady_state_plus_transient() -> None:
 
 def test_sine_equals_the_engine_reference_model() -> None:
     spec = parse_spec({"reference": {"freqs": [1.5]}, "systems": ["standard", "nested-reduced"]})
-    from nestedctl.simulate import simulate
+    from nestedctl.batch import simulate
 
     for res in simulate(build_runs(spec), record_every=1):
         assert res.series is not None

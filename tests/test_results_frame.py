@@ -8,8 +8,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from nestedctl.batch import RunResult
 from nestedctl.experiment import DECIMALS, results_frame
-from nestedctl.simulate import RunResult
 from nestedctl.spec import build_runs, parse_spec
 
 
@@ -54,7 +54,7 @@ def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.Monke
     """The sweep builds and simulates an ideal-loop spec a block at a time (memory flat but for the
     table); blocks of 5 runs give the very table of all runs at once."""
     from nestedctl import experiment
-    from nestedctl.simulate import simulate
+    from nestedctl.batch import simulate
     from nestedctl.spec import build_runs, parse_spec
 
     spec = parse_spec({"samples": 7, "plant": {"beta": {"distribution": "uniform", "low": 1.0, "high": 1.6},
@@ -74,7 +74,7 @@ def test_a_streamed_sweep_in_local_processes_tables_the_runs_as_one_batch_and_dr
     """With --jobs the blocks go to one pool of processes, one block ahead of the one awaited: the same
     table as all runs at once here, and never more than AHEAD + 1 blocks of runs drawn unanswered."""
     from nestedctl import experiment, parallel
-    from nestedctl.simulate import simulate
+    from nestedctl.batch import simulate
     from nestedctl.spec import build_runs, parse_spec
 
     spec = parse_spec({"samples": 7, "plant": {"beta": {"distribution": "uniform", "low": 1.0, "high": 1.6},

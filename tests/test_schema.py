@@ -157,7 +157,7 @@ def test_schema_defaults_are_the_simulators() -> None:
 
     from nestedctl import schema
 
-    sim = importlib.import_module("nestedctl.simulate")
+    sim = importlib.import_module("nestedctl.batch")
     assert (schema.DEFAULT_STEP, schema.SETTLE_FACTOR, schema.MIN_DURATION) == (
         sim.DEFAULT_STEP, sim.SETTLE_FACTOR, sim.MIN_DURATION)
     from nestedctl.loops import ARCHITECTURES

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from nestedctl.batch import DEFAULT_STEP, Run, RunResult, default_duration, simulate
 from nestedctl.design import nested_design, standard_design
 from nestedctl.errors import SimulationError
 from nestedctl.friction import Stribeck, Viscous
 from nestedctl.loops import ARCHITECTURES, closed_loop
-from nestedctl.simulate import DEFAULT_STEP, Run, RunResult, default_duration, simulate
 from nestedctl.spec import build_runs, load_spec
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
@@ -167,7 +167,7 @@ def test_divergence_during_the_run_names_the_run(monkeypatch: pytest.MonkeyPatch
     # a-priori check off and let an unstable loop explode
     import importlib
 
-    monkeypatch.setattr(importlib.import_module("nestedctl.simulate"), "UNSTABLE_TOL", np.inf)
+    monkeypatch.setattr(importlib.import_module("nestedctl.batch"), "UNSTABLE_TOL", np.inf)
     run = _run("standard", Viscous(), 0.5, beta=-1.3)
     with pytest.raises(SimulationError, match=r"run 0 \(standard, f = 0.5 Hz\): the simulation diverged at t = "):
         simulate([run])
@@ -248,7 +248,7 @@ def test_the_bounded_step_check_decides_as_the_exact_one() -> None:
 def test_a_bad_run_in_a_later_chunk_is_named_by_its_index_in_the_batch(monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib
 
-    monkeypatch.setattr(importlib.import_module("nestedctl.simulate"), "CHUNK", 2)
+    monkeypatch.setattr(importlib.import_module("nestedctl.batch"), "CHUNK", 2)
     runs = [_run("standard", Stribeck(), 0.5, beta=b) for b in (1.1, 1.2, 1.3, -1.3, 1.2)]
     with pytest.raises(SimulationError, match=r"^run 3 \(standard, f = 0.5 Hz\): the closed loop is unstable"):
         simulate(runs)

@@ -143,7 +143,7 @@ def test_exponent_numbers_are_numbers(tmp_path: Path) -> None:
 def test_robustness_study_varies_the_viscous_coefficient_it_claims_to() -> None:
     from dataclasses import replace
 
-    from nestedctl.simulate import simulate
+    from nestedctl.batch import simulate
 
     shipped = load_spec(CONFIGS / "robustness.yaml")
     assert "plant.friction.sigma" in shipped.random and "plant.alpha" not in shipped.varied

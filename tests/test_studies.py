@@ -146,7 +146,7 @@ def test_a_streamed_rig_sweep_gives_the_same_tables_in_blocks_and_in_processes(
     modes made with it), here in blocks of 5 and in two local processes: the very tables of the whole
     sweep at once, and a progress in runs."""
     from nestedctl import experiment, parallel, studies
-    from nestedctl.simulate import simulate
+    from nestedctl.batch import simulate
     from nestedctl.spec import build_runs, parse_spec
 
     spec = parse_spec({"plant": {"friction": {"model": "stribeck"},

@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 
 from nestedctl import experiment
+from nestedctl.batch import RunResult
 from nestedctl.experiment import (
     DECIMALS,
     PAPER_TABLES,
@@ -26,7 +27,6 @@ from nestedctl.experiment import (
 )
 from nestedctl.figures import Chart, layered, system_style
 from nestedctl.outputs import chart_versus_frequency, groups, sorted_rows
-from nestedctl.simulate import RunResult
 from nestedctl.spec import build_runs, parse_spec
 
 ROOT = Path(__file__).resolve().parent.parent

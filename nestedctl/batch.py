@@ -18,8 +18,6 @@ import dataclasses
 import functools
 import hashlib
 import math
-import sys
-import types
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -791,18 +789,3 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         results.append(RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], series, skipped.get(i, "ok")))
     return results
 
-
-class _CallableModule(types.ModuleType):
-    """This module, callable: ``nestedctl.simulate(spec, ...)`` is :func:`nestedctl.api.simulate`.
-
-    The package's public ``simulate`` and this submodule share a name; making the module
-    callable keeps both ``nestedctl.simulate(spec)`` and ``nestedctl.simulate.Run`` working.
-    """
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        from nestedctl.api import simulate as api_simulate
-
-        return api_simulate(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
