@@ -26,6 +26,7 @@ import signal
 import sys
 from collections.abc import Callable, Iterator
 from types import FrameType
+from typing import Any
 
 #: The signals that stop a command: Ctrl-C, SIGTERM (kill, a service manager) and SIGHUP (the terminal).
 STOPS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM) + (
@@ -41,6 +42,7 @@ before_exit: list[Callable[[], None]] = []
 
 _acted = False  # the first signal's KeyboardInterrupt raised, or its exit under way
 _holding = 0  # depth of held() sections
+_notes: list[list[int]] = []  # the lists of the held() sections open now
 
 
 def _act(signum: int) -> None:
@@ -60,6 +62,8 @@ def _act(signum: int) -> None:
 
 def _handler(signum: int, frame: FrameType | None) -> None:
     received.append(signum)
+    for got in _notes:
+        got.append(signum)
     if _acted or _holding:  # already stopping (or, held, acted upon at the section's end)
         return
     _act(signum)
@@ -86,20 +90,46 @@ def running() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def held() -> Iterator[None]:
-    """A section that a signal must not cut in two (taking or releasing an output's lock): a signal
-    that arrives within it is acted upon when it ends (``KeyboardInterrupt``, while running)."""
+def held() -> Iterator[list[int]]:
+    """A section that a signal must not cut in two (taking or releasing an output's lock, moving
+    results into place). Yields the list of the signals that arrive within it (the body may look,
+    e.g. to undo a move); each is acted upon when the section ends: under the command line's
+    handler as it would have been (``KeyboardInterrupt`` while running), elsewhere (library use) by
+    the handler that was in place, which the section stands in for meanwhile (signals only reach
+    the main thread: in another thread the section holds nothing)."""
     global _holding
+    import threading  # here: the module's import must not delay the handlers' installation
+
+    got: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+
+    def note(signum: int, frame: FrameType | None) -> None:
+        got.append(signum)
+
+    saved: dict[int, Any] = {}
+    for sig in STOPS:
+        old = signal.getsignal(sig)
+        if old is not _handler and old not in (signal.SIG_IGN, None):  # None: set outside Python
+            saved[sig] = old
+            signal.signal(sig, note)
     _holding += 1
+    _notes.append(got)
     try:
-        yield
+        yield got
     finally:
         _holding -= 1
+        _notes.remove(got)
+        for held_sig, old in saved.items():
+            signal.signal(held_sig, old)
+        for num in [n for n in got if n in saved]:  # held from another handler: handed to it now
+            if callable(handler := saved[num]):
+                handler(num, None)
+            else:
+                signal.raise_signal(num)
         if not _holding and received and not _acted:
-            import threading  # here: the module's import must not delay the handlers' installation
-
-            if threading.current_thread() is threading.main_thread():
-                _act(received[0])
+            _act(received[0])
 
 
 def check() -> None:

@@ -42,11 +42,9 @@ import os
 import re
 import secrets
 import shutil
-import signal
 import stat
 import struct
 import sys
-import threading
 import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -96,8 +94,6 @@ _NAME_MAX, _PATH_MAX = 255, 4096  # where the file system does not say
 #: ``.NAME.old-*``): a target may not be named so.
 _OWN_NAME = re.compile(r"\..+\.(lock|partial-.*|old-\d.*)", re.DOTALL)
 _SHOWN_KEPT = 5  # entries named in the note on the files kept
-#: The signals held while results are moved into place.
-_HELD_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
 def marker_text(command: str) -> str:
@@ -600,38 +596,6 @@ def _held(target: Path) -> Reservation | None:
     return _HELD.get(_key(target))
 
 
-@contextlib.contextmanager
-def _signals_held() -> Iterator[list[int]]:
-    """Hold SIGINT, SIGTERM and SIGHUP (their handlers only note them) for the body; then act on
-    each as its own handler would. Yields the list of those that arrived (the body may look)."""
-    got: list[int] = []
-    saved: dict[int, Any] = {}
-    if threading.current_thread() is not threading.main_thread():
-        yield got
-        return
-
-    def note(signum: int, _frame: Any) -> None:
-        got.append(signum)
-
-    try:
-        for sig in _HELD_SIGNALS:
-            old = signal.getsignal(sig)
-            if old in (signal.SIG_IGN, None):
-                continue  # ignored stays ignored; None: a handler not installed from Python
-            saved[sig] = old
-            signal.signal(sig, note)
-        yield got
-    finally:
-        for sig, old in saved.items():
-            signal.signal(sig, old)
-        for sig in got:
-            old = saved[sig]
-            if callable(old):
-                old(sig, None)
-            else:
-                signal.raise_signal(sig)
-
-
 def _listing(folder: Path) -> list[str]:
     """Every file (and link) under ``folder`` (not following links), as relative POSIX paths, sorted;
     the marker and the list left out."""
@@ -699,7 +663,7 @@ def _swap(tmp: Path, target: Path, res: Reservation) -> tuple[list[str], bool]:
             os.rename(tmp / rel, target / rel)
             moved.pop()
 
-    with _signals_held() as got:
+    with _signals.held() as got:
         try:
             for rel in theirs:
                 for p in [*Path(rel).parents][:-1][::-1]:

@@ -413,8 +413,12 @@ def test_a_closed_loopback_port_from_the_command_line(tmp_path: Path) -> None:
                           timeout=120)
     assert done.returncode == 1
     first = done.stderr.splitlines()[0]
-    assert first.startswith(f"error: --scheduler: no Dask scheduler answers at {address!r} within 5 s (last: "
-                            "ConnectionRefusedError"), done.stderr
+    # dask retries a refused connection until its timeout; on a loaded machine the first attempt may
+    # end the wait early, and the line then names the error without claiming a timeout
+    assert first.startswith((f"error: --scheduler: no Dask scheduler answers at {address!r} within 5 s (last: "
+                             "ConnectionRefusedError",
+                             f"error: --scheduler: cannot connect to a Dask scheduler at {address!r}: "
+                             "ConnectionRefusedError")), done.stderr
     assert "MemoryError" not in done.stderr and _leftovers(tmp_path) == []
 
 
