@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -51,3 +53,19 @@ def live_processes(field: int, value: int) -> list[int]:
         if int(fields[field]) == value and fields[0] != "Z":
             pids.append(int(stat.parent.name))
     return pids
+
+
+#: s to wait, after a command took its output's lock, for it to be well into its work (the loop)
+INTO_THE_WORK = 0.5
+
+
+def wait_until_writing(target: Path, proc: subprocess.Popen[str], timeout: float = 120.0) -> None:
+    """Wait until the command ``proc`` holds the lock of its output ``target`` (``.NAME.lock`` beside
+    it): from then on it is in its body, past its imports and checks, so that a signal meets the work
+    and not the start-up, however loaded the machine is; then :data:`INTO_THE_WORK` more."""
+    lock = target.with_name(f".{target.name}.lock")
+    deadline = time.monotonic() + timeout
+    while not lock.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert lock.exists(), f"{lock} never appeared (exit {proc.poll()})"
+    time.sleep(INTO_THE_WORK)

@@ -19,14 +19,13 @@ from pathlib import Path
 import pytest
 
 from nestedctl import parallel
-from tests.conftest import LONG_SPEC, live_processes, run_cli
+from tests.conftest import LONG_SPEC, live_processes, run_cli, wait_until_writing
 
 #: Two runs of 10^9 steps, for two worker processes.
 LONG_TWO = LONG_SPEC.replace("freqs: [0.5]", "freqs: [0.5, 1.0]")
 #: The same run at its default duration (seconds of work).
 QUICK = LONG_SPEC.replace("simulation: {duration: 1.0e+6}\n", "")
 EXIT_WITHIN = 10.0  # s, a generous bound on "stops within about 2 s"
-START_WAIT = 4.0  # s after the start: imports done, the (cached) engine loaded, the loop running
 GONE_WITHIN = 10.0  # s for every process of the session to be gone
 
 
@@ -67,7 +66,7 @@ def _interrupt(root: Path, spec: str, sig: signal.Signals, *extra: str, to_group
             while len(live_processes(2, proc.pid)) < workers + 2 and time.monotonic() < deadline:
                 time.sleep(0.2)
             assert len(live_processes(2, proc.pid)) >= workers + 2
-        time.sleep(START_WAIT)
+        wait_until_writing(root / "results", proc)
         assert proc.poll() is None, proc.communicate()
         if to_group:
             os.killpg(proc.pid, sig)

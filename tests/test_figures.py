@@ -17,7 +17,7 @@ import pytest
 
 import nestedctl.figures as figures
 from nestedctl.figures import FONT_CACHE_NOTE, Chart, Plotter, draw, font_cache_missing
-from tests.conftest import LONG_SPEC, live_processes
+from tests.conftest import LONG_SPEC, live_processes, wait_until_writing
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -274,7 +274,7 @@ def test_an_interrupted_sweep_leaves_no_worker(tmp_path: Path, sig: signal.Signa
         while len(live_processes(3, proc.pid)) < 2 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert len(live_processes(3, proc.pid)) >= 2
-        time.sleep(3.0)  # into the long run
+        wait_until_writing(tmp_path / "out", proc)  # into the long run
         assert proc.poll() is None
         proc.send_signal(sig)
         started = time.monotonic()

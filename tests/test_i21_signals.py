@@ -24,14 +24,13 @@ import pytest
 
 from nestedctl import _signals, figures, parallel
 from nestedctl.errors import NestedCtlError
-from tests.conftest import LONG_SPEC, live_processes
+from tests.conftest import LONG_SPEC, live_processes, wait_until_writing
 
 ROOT = Path(__file__).resolve().parent.parent
 LONG_TWO = LONG_SPEC.replace("freqs: [0.5]", "freqs: [0.5, 1.0]")
 #: The long run with few records, for simulate (its time series stay small).
 LONG_SIM = LONG_SPEC.replace("simulation: {duration: 1.0e+6}", "simulation: {duration: 1.0e+6, record_every: 1000000}")
 EXIT_WITHIN = 10.0  # s, a generous bound on "stops within about 2 s"
-START_WAIT = 4.0  # s after the start: imports done, the loop running
 GONE_WITHIN = 10.0  # s for every process of the session to be gone
 
 needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
@@ -105,7 +104,7 @@ def test_sighup_stops_every_command_with_one_line_and_129(specs: Path, command: 
     try:
         if command == "sweep-jobs2":
             _wait_workers(proc, 2)
-        time.sleep(START_WAIT)
+        wait_until_writing(specs / "res", proc)
         assert proc.poll() is None, proc.communicate()
         if to_group:
             os.killpg(proc.pid, signal.SIGHUP)
