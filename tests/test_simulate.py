@@ -228,7 +228,7 @@ def test_loops_for_many_betas_equal_the_loops_one_by_one() -> None:
 def test_the_bounded_step_check_decides_as_the_exact_one() -> None:
     # the fastest dynamics are only bounded where the bound already passes the step check:
     # the check's verdict must be the exact one's, on either side of the limit
-    from nestedctl import simulate as sim
+    from nestedctl import batch as sim
 
     runs = build_runs(load_spec(CONFIGS / "table2.yaml"))
     loops = [closed_loop(r.system, r.design, r.plant_beta) for r in runs]
@@ -259,7 +259,7 @@ def test_the_reference_steps_of_a_stack_equal_those_one_by_one() -> None:
     # bit, and scipy's to rounding
     from scipy import linalg
 
-    from nestedctl import simulate as sim
+    from nestedctl import batch as sim
     from nestedctl._expm import expm
 
     runs = build_runs(load_spec(CONFIGS / "table2.yaml"))
