@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -10,6 +11,13 @@ import numpy as np
 from typer.testing import CliRunner
 
 from nestedctl.cli import app
+
+# A shell that starts the suite in the background (`bash .ci/run &`, no job control) ignores Ctrl-C
+# in it, and every command the tests start would inherit that: nestedctl keeps an ignored SIGINT
+# ignored (as nohup means it), so the interrupt tests would see no interrupt. The suite itself runs
+# with Ctrl-C as a terminal gives it.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 #: Tolerance on placed poles (relative to the largest pole magnitude).
 POLE_TOL = 1e-8
