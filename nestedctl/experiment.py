@@ -165,6 +165,15 @@ def point_keys(runs: Any) -> list[str]:
     return ["reference", "freq_hz"] if "reference" in runs.columns else ["freq_hz"]
 
 
+def _cell_number(cell: object) -> float:
+    """A table cell as a number (NaN where it is none): Python's float, so that a cell beyond the float
+    range reads as inf whatever pandas' version (its own parser gives NaN there before 2.2)."""
+    try:
+        return float(str(cell))
+    except ValueError:
+        return math.nan
+
+
 def load_paper_table(name: str, base: Path | None = None) -> pd.DataFrame:
     """A published table: ``table2`` / ``table3`` (shipped with the package) or a CSV file path.
 
@@ -189,7 +198,7 @@ def load_paper_table(name: str, base: Path | None = None) -> pd.DataFrame:
         raise ConfigError(f"outputs.compare: {name!r} needs a freq_hz column (and F_<system>, P_<system>_mm)")
     for col in df.columns:
         cells = df[col].str.strip().replace({"True": "1", "False": "0"})  # a table that sweep wrote (steady_*)
-        num = pd.to_numeric(cells, errors="coerce").astype(float)
+        num = cells.map(_cell_number).astype(float)  # Python's float: 1e400 is inf with every pandas
         text_cell = num.isna() & df[col].notna()
         bad = text_cell | np.isinf(num)
         if col == "freq_hz":

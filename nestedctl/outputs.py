@@ -705,7 +705,7 @@ def _say_kept(theirs: list[str], had_list: bool, target: Path, what: str) -> Non
                                                else "")
     why = "that nestedctl did not write" if had_list else "that this run did not write"
     noun = "entry" if len(theirs) == 1 else "entries"
-    print(f"note: {what}: kept {len(theirs)} {noun} in {str(target)!r} {why}: {shown}", file=sys.stderr)
+    print(f"note: {what}: kept {len(theirs)} {noun} in {str(target)!r} {why}: {shown}", file=sys.stderr, flush=True)
 
 
 @contextlib.contextmanager

@@ -294,9 +294,13 @@ def test_help_shows_plain_names_and_min_f_one_default() -> None:
     assert "Usage: nestedctl fit [OPTIONS] CONFIG" in out and "--min-f FLOAT" in out
     min_f = out.split("--min-f FLOAT")[1].split("\n  --")[0]
     assert min_f.count("[default:") == 1 and "[default: 0, every cell]" in " ".join(min_f.split())
-    assert "--format TEXT..." in run_cli("export", "-h")[1]
+    export_help = run_cli("export", "-h")[1]
+    # a repeatable option: TEXT... (Typer >= 0.17 draws its own help) or TEXT (older Typer); never <list[str]>
+    assert re.search(r"--format TEXT(\.\.\.)? ", export_help)
+    assert not re.search(r"<\w+(\[\w+\])?>|\{\w+\}", export_help)  # no <list[str]>, <float>, {config}
     assert "--format [table|json]" in run_cli("design", "-h")[1]
-    assert "Usage: nestedctl evaluate [OPTIONS] LOG..." in run_cli("evaluate", "-h")[1]
+    # LOG... (Typer >= 0.17) or LOG (older Typer) for the variadic argument; plain either way
+    assert re.search(r"Usage: nestedctl evaluate \[OPTIONS\] LOG(\.\.\.)?\n", run_cli("evaluate", "-h")[1])
 
 
 @pytest.mark.parametrize(("args", "suggestion"), [
