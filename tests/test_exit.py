@@ -1,32 +1,20 @@
-"""The command line's exit (nestedctl.__main__.leave): the status, the message and every line of output
-as ``sys.exit`` gives them, the atexit functions run, without the interpreter's tear-down."""
+"""The command line's exit (``python -m nestedctl``, a plain ``sys.exit``): the status, the message and
+every line of output; a reader gone is no failure; an interrupted sweep is one line and leaves nothing."""
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
-import textwrap
+import time
 from pathlib import Path
 
 import pytest
 
+from tests.conftest import LONG_SPEC, live_processes, wait_until_writing
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-_LEAVE = textwrap.dedent("""
-    import atexit, sys
-    from nestedctl.__main__ import leave
-    atexit.register(lambda: print("atexit ran"))
-    print("printed", end="")  # buffered: leave flushes it
-    leave(eval(sys.argv[1]))
-""")
-
-
-@pytest.mark.parametrize(("code", "status", "err"), [("None", 0, ""), ("0", 0, ""), ("3", 3, ""),
-                                                      ("'error: a message'", 1, "error: a message\n")])
-def test_leave_exits_as_sys_exit_does(code: str, status: int, err: str) -> None:
-    done = subprocess.run([sys.executable, "-c", _LEAVE, code], capture_output=True, text=True, cwd=ROOT)
-    assert (done.returncode, done.stdout, done.stderr) == (status, "printedatexit ran\n", err)
 
 
 def test_the_command_line_exits_with_its_status_and_its_whole_output(tmp_path: Path) -> None:
@@ -45,8 +33,6 @@ def test_a_reader_gone_before_the_output_is_no_traceback() -> None:
     and with the status it would have had (0): a reader that stops reading is no failure of the command,
     and the status must not depend on when the reader went (issue 21: ``validate | head -1`` exited 1
     only sometimes)."""
-    import os
-
     r, w = os.pipe()
     os.close(r)
     try:
@@ -55,3 +41,34 @@ def test_a_reader_gone_before_the_output_is_no_traceback() -> None:
     finally:
         os.close(w)
     assert done.returncode == 0 and done.stderr == ""
+
+
+def _wait_gone(field: int, value: int, within: float = 10.0) -> list[int]:
+    deadline = time.monotonic() + within  # a killed process of another parent is reaped by init
+    while live_processes(field, value) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return live_processes(field, value)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_sweep_is_one_line_and_leaves_nothing(tmp_path: Path, sig: signal.Signals) -> None:
+    (tmp_path / "long.yaml").write_text(LONG_SPEC)
+    proc = subprocess.Popen([sys.executable, "-m", "nestedctl", "sweep", str(tmp_path / "long.yaml"), "--out",
+                             str(tmp_path / "out"), "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, start_new_session=True)
+    try:
+        wait_until_writing(tmp_path / "out", proc)  # into the long run
+        assert proc.poll() is None
+        proc.send_signal(sig)
+        started = time.monotonic()
+        _, err = proc.communicate(timeout=10)
+        stopped = time.monotonic() - started
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 128 + sig.value and stopped < 5
+    assert err == f"error: interrupted ({sig.name}); nothing was written to {tmp_path / 'out'}\n"
+    assert _wait_gone(3, proc.pid) == []  # the session: nothing of it left running
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.yaml"]
