@@ -24,10 +24,7 @@ side within one run, not across machines.
 - **Start-up:** a cold first run (fresh process, empty matplotlib and numba caches) and warm
   runs of ``nestedctl sweep configs/table2.yaml`` through the console entry point; the baseline
   is the numba kernel, cold (compiling) and warm (from its cache). The warm figure is the median
-  of ``--warm-repeats`` runs of the command as a user runs it (its figures by a worker process on
-  two cores or more), alternating with the same sweep with its figures forced into the main
-  process (``NESTEDCTL_FIGURES=here``: how they were drawn before), and with the floor of drawing them: the
-  figures' worker given the sweep's two charts at once, with nothing else to do.
+  of ``--warm-repeats`` runs of the command as a user runs it (its figures drawn in its process).
 - **Peak RSS:** of each process on its own, read from ``VmHWM`` in ``/proc/self/status`` at
   exit (a new address space per exec; ``ru_maxrss`` would be inherited from the parent).
 - **python-control:** the Table II grid with ``control.input_output_response`` (scipy's RK45
@@ -88,7 +85,7 @@ atexit.register(_report)
 """
 
 _CLI = _PRELUDE + r"""
-from nestedctl.__main__ import main  # the console entry point (it starts the figures' worker early)
+from nestedctl.__main__ import main  # the console entry point
 sys.argv = ["nestedctl", *sys.argv[1:]]
 main()
 """
@@ -189,44 +186,6 @@ def run_process(script: str, kernel: str, args: list[str], env: dict[str, str] |
     return {"process_wall_s": wall, **figures}
 
 
-#: The warm Table II sweep's ways of drawing its figures (nestedctl.figures.ENV): as the command chooses,
-#: and in the main process; beside them, the floor.
-WARM_MODES = ("auto", "here")
-FIG_ENV = "NESTEDCTL_FIGURES"
-
-
-def _draw_floor(tmp: Path, caches: dict[str, str]) -> float:
-    """The floor of drawing the Table II sweep's two figures: the wall time of the figures' worker
-    (``python -m nestedctl.figures``) given the sweep's two charts at once, with nothing else to do
-    (it starts, imports matplotlib, draws them in two processes side by side and exits)."""
-    charts = tmp / "charts.pickle"
-    if not charts.exists():
-        charts.write_bytes(_record_charts(tmp))
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", **caches}
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "nestedctl.figures", "--quiet"], input=charts.read_bytes(), env=env,
-                   check=True, cwd=ROOT)
-    return time.perf_counter() - start
-
-
-def _record_charts(tmp: Path) -> bytes:
-    """The charts the Table II sweep draws, recorded (not drawn) by a sweep in this process."""
-    import pickle
-
-    from nestedctl.experiment import run_sweep
-    from nestedctl.figures import Chart, Plotter
-    from nestedctl.spec import load_spec
-
-    recorded: list[tuple[Chart, Path]] = []
-
-    class Recorder(Plotter):
-        def draw(self, chart: Chart, path: Path) -> None:
-            recorded.append((chart, tmp / f"floor-{path.name}"))
-
-    run_sweep(load_spec(TABLE2), tmp / "t2-recorded", plotter=Recorder())
-    return b"".join(pickle.dumps(item) for item in recorded)  # the stream the worker reads
-
-
 def python_control_run(run: Any) -> tuple[float, float]:
     """One run with control.input_output_response; returns (F, wall seconds)."""
     import control
@@ -269,7 +228,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="1,000-sample Monte Carlo instead of 10,000")
     ap.add_argument("--baseline-runs", type=int, default=24, help="python-control runs (24: the Table II grid)")
     ap.add_argument("--no-reference", action="store_true", help="skip the reference C builds (need a C compiler)")
-    ap.add_argument("--warm-repeats", type=int, default=7, help="warm Table II sweeps of each kind (median)")
+    ap.add_argument("--warm-repeats", type=int, default=7, help="warm Table II sweeps (median)")
     args = ap.parse_args()
     from nestedctl.batch import simulate
     from nestedctl.spec import build_runs, load_spec
@@ -297,29 +256,22 @@ def main() -> None:
                                         "startup_wall_s": small["process_wall_s"], "run_steps": steps,
                                         "run_steps_per_s": steps / extra, "peak_rss_mb": big["peak_rss_mb"],
                                         "startup_peak_rss_mb": small["peak_rss_mb"]}
-        # 3. cold first run and warm runs of the Table II sweep; the warm ones alternating: as the command
-        # chooses by itself (a figures' worker on two cores or more), its figures drawn in the main
-        # process, and the floor of drawing them
+        # 3. cold first run and warm runs of the Table II sweep
         for k in kernels:
             caches = {"MPLCONFIGDIR": str(Path(tmp) / f"mpl-{k}"), "NUMBA_CACHE_DIR": str(Path(tmp) / f"numba-{k}")}
             cold = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out", str(Path(tmp) / f"t2-{k}-cold")],
                                caches)
-            warm: dict[str, list[float]] = {mode: [] for mode in (*WARM_MODES, "floor")}
-            peak: dict[str, float] = {}  # of the main process
+            warm: list[float] = []
+            peak = 0.0
             loads = []
             for i in range(args.warm_repeats if k == "c" else 1):
-                for mode in WARM_MODES if k == "c" else ("auto",):
-                    loads.append(os.getloadavg()[0])
-                    run = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out",
-                                                str(Path(tmp) / f"t2-{k}-{mode}-{i}")], {**caches, FIG_ENV: mode})
-                    warm[mode].append(run["process_wall_s"])
-                    peak[mode] = max(peak.get(mode, 0.0), run["peak_rss_mb"])
-                if k == "c":
-                    warm["floor"].append(_draw_floor(Path(tmp), caches))
-            figures[f"table2_sweep_{k}"] = {"cold_s": cold["process_wall_s"], "warm_s": float(np.median(warm["auto"])),
-                                            "peak_rss_mb": peak.get("here", peak["auto"]),
-                                            "peak_rss_mb_main_process": peak,
-                                            "warm_runs_s": {m: v for m, v in warm.items() if v},
+                loads.append(os.getloadavg()[0])
+                run = run_process(_CLI, k, ["sweep", str(TABLE2), "--quiet", "--out", str(Path(tmp) / f"t2-{k}-{i}")],
+                                  caches)
+                warm.append(run["process_wall_s"])
+                peak = max(peak, run["peak_rss_mb"])
+            figures[f"table2_sweep_{k}"] = {"cold_s": cold["process_wall_s"], "warm_s": float(np.median(warm)),
+                                            "peak_rss_mb": peak, "warm_runs_s": warm,
                                             "load_average_1min": [min(loads), max(loads)]}
     # 4. python-control on the Table II grid against simulate()
     table = build_runs(load_spec(TABLE2))
@@ -380,11 +332,9 @@ def main() -> None:
          base("mc_sweep_numba", "startup_wall_s", lambda x: f"{x:.2f} s"), "-"),
         ("table2 sweep, cold first run", f"{t2['cold_s']:.2f} s",
          base("table2_sweep_numba", "cold_s", lambda x: f"{x:.2f} s"), "< 5 s"),
-        ("table2 sweep, warm: median (min-max)", _spread(wr["auto"]),
-         base("table2_sweep_numba", "warm_s", lambda x: f"{x:.2f} s"), "< 1 s"),
-        ("  figures in the main process", _spread(wr["here"]), "-", "-"),
-        ("  floor: the figures' worker alone, the 2 PNGs", _spread(wr["floor"]), "-", "-"),
-        ("peak RSS, table2 sweep (figures in-process)", f"{t2['peak_rss_mb']:.0f} MB",
+        ("table2 sweep, warm: median (min-max)", _spread(wr),
+         base("table2_sweep_numba", "warm_s", lambda x: f"{x:.2f} s"), "< 2 s"),
+        ("peak RSS, table2 sweep", f"{t2['peak_rss_mb']:.0f} MB",
          base("table2_sweep_numba", "peak_rss_mb", lambda x: f"{x:.0f} MB"), "-"),
         ("peak RSS, Monte Carlo 20 via sweep", f"{mc['startup_peak_rss_mb']:.0f} MB",
          base("mc_sweep_numba", "startup_peak_rss_mb", lambda x: f"{x:.0f} MB"), "-"),
@@ -400,8 +350,8 @@ def main() -> None:
         print(f"{name:<46} {new:>14} {old:>26} {target:>9}")
     print(f"(python-control: largest |F difference| {dF:.2g} points over {len(base_runs)} runs, "
           f"rtol {BASELINE_RTOL:g}, atol {BASELINE_ATOL:g})")
-    print(f"(warm table2 sweep: {args.warm_repeats} of each, alternating, median (min-max); the command as a user "
-          f"runs it, a figures' worker on two cores or more; load average "
+    print(f"(warm table2 sweep: {args.warm_repeats} runs, median (min-max), the command as a user runs it; "
+          f"load average "
           f"{t2['load_average_1min'][0]:.2f}-{t2['load_average_1min'][1]:.2f} during them)")
     if ref:
         print(f"(reference C: the same batch, alternating with the kernel twice; largest |F difference| from the "

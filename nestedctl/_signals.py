@@ -9,8 +9,8 @@ would cut short is what leaves nothing behind, and it takes a second or two at m
 
 Before a command starts (interpreter start-up, imports, option parsing) and after it has finished
 (its output folder in place, its lock released: :func:`running` ends after both), there is nothing
-to clean up but the figures' worker started early (:data:`before_exit`): the handler prints one
-line itself and exits at once, instead of letting a traceback or Click's 'Aborted!' out.
+to clean up: the handler prints one line itself and exits at once, instead of letting a traceback
+or Click's 'Aborted!' out.
 SIGHUP (a closed terminal, a dropped ssh session) is SIGTERM's twin: the same line, exit 129;
 if the terminal is gone the line is lost, the clean-up is not.
 
@@ -24,7 +24,7 @@ import contextlib
 import os
 import signal
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from types import FrameType
 from typing import Any
 
@@ -36,9 +36,6 @@ STOPS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM) + (
 received: list[int] = []
 #: "starting" (before the command), "running" or "finished".
 phase = "starting"
-#: Called (in order) before the handler exits at once outside a command's body: stop what was
-#: started before the command (the figures' worker started early, nestedctl.figures).
-before_exit: list[Callable[[], None]] = []
 
 _acted = False  # the first signal's KeyboardInterrupt raised, or its exit under way
 _holding = 0  # depth of held() sections
@@ -54,9 +51,6 @@ def _act(signum: int) -> None:
     tail = "; nothing was written" if phase == "starting" else " after the command had finished"
     with contextlib.suppress(OSError):  # no terminal any more (SIGHUP): the clean-up still runs
         os.write(2, f"error: interrupted ({name}){tail}\n".encode())
-    for stop in before_exit:
-        with contextlib.suppress(Exception):
-            stop()
     os._exit(128 + signum)
 
 

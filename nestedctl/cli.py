@@ -11,15 +11,12 @@ from collections.abc import Callable, Iterator
 from enum import StrEnum
 from functools import wraps
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import typer
 
 from nestedctl import _signals
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
-
-if TYPE_CHECKING:
-    from nestedctl.figures import Plotter
 
 # The engine runs one thread per core; OpenBLAS's threads (idle spinning after each small
 # LAPACK call of the set-up) would only compete with them. Before numpy is first imported.
@@ -721,16 +718,8 @@ def sweep(
         raise fail(f"--jobs: {jobs} must be >= 1")
     if jobs is not None and scheduler is not None:
         raise fail("--jobs: give either --jobs or --scheduler, not both")
-    from nestedctl.figures import plotter
-
-    # the figures' worker first: it imports matplotlib while pandas, numpy and the spec load here
-    with plotter(quiet) as plots:
-        _sweep(config, out, timeseries, quiet, jobs, scheduler, force, plots)
-
-
-def _sweep(config: Path, out: Path | None, timeseries: bool, quiet: bool, jobs: int | None, scheduler: str | None,
-           force: bool, plots: Plotter) -> None:
     from nestedctl.experiment import claims_skipped, run_sweep
+    from nestedctl.figures import Plotter
     from nestedctl.spec import load_spec
 
     if scheduler is not None:
@@ -744,7 +733,7 @@ def _sweep(config: Path, out: Path | None, timeseries: bool, quiet: bool, jobs: 
     try:
         outcome = run_sweep(spec, folder, timeseries or spec.timeseries, progress=update, jobs=jobs,
                             scheduler=scheduler, what=_target_names(out)[0], name_what=_target_names(out)[1],
-                            plotter=plots)
+                            plotter=Plotter(quiet))
     except OutputError as exc:  # the target itself: the message says what was (not) written
         close()
         raise fail(str(exc)) from None

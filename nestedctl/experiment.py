@@ -453,8 +453,7 @@ def run_sweep(spec: Experiment, out: Path, timeseries: bool = False,
     ``jobs`` / ``scheduler`` (default: the spec's ``executor``) say where the batches run. ``out`` is
     checked and locked before the first run (:func:`nestedctl.outputs.reserve`); ``what`` /
     ``name_what`` name it in messages (``--out`` when the user gave it). ``plotter`` draws the
-    figures against frequency (:func:`nestedctl.figures.plotter`, whose worker the command line
-    starts before its imports); by default every figure is drawn here.
+    figures against frequency (a :class:`nestedctl.figures.Plotter`, by default one that is not quiet).
     """
     with reserve(out, "sweep", what, name_what):
         return _run_sweep(spec, out, timeseries, progress, jobs, scheduler, plotter or Plotter())
@@ -510,10 +509,7 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         med = robust.rename(columns={"F_q50": "F", "P_mm_q50": "P_mm"})
         med["steady"] = df.groupby([*listed, "system", *point_keys(df)], sort=False,
                                    dropna=False)["steady"].all().to_numpy()
-    # the figures first, as soon as the runs are tabled: a worker draws them while the tables are made
-    # and written (plotter.pending waits for them before the folder is moved into place, and stops the
-    # worker if anything fails)
-    with staged_dir(out, command="sweep") as tmp, plotter.pending():
+    with staged_dir(out, command="sweep") as tmp:
         label = {"table2": "Table II", "table3": "Table III"}.get(spec.compare or "", str(spec.compare))
         source: Columns
         chart_paper: Columns | None
@@ -526,7 +522,7 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
         lines = list(listed if robust is not None else params)
         median = " (median over the samples)" if spec.samples else ""
         _sweep_charts(source, lines, tmp, spec.name, median, chart_paper, label, plotter)
-        if cols is not None:  # pandas from here on, while the worker draws
+        if cols is not None:  # pandas from here on
             df = pd.DataFrame(cols).round(DECIMALS)
             paper = load_paper_table(spec.compare) if spec.compare else None
         table = paper_layout(med, listed) if robust is not None else paper_layout(df, params)

@@ -5,7 +5,7 @@ without the ``__main__`` guard.
 The signal tests run the console entry point (``python -m nestedctl``) in its own session on a spec
 that would compute for minutes, send the signal, and check the exit code (within a generous bound),
 the one line, that no lock or staging folder is left beside the output, and that no process of the
-session is left (workers, the figures' worker, multiprocessing's resource tracker).
+session is left (workers, multiprocessing's resource tracker).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from nestedctl import _signals, figures, parallel
+from nestedctl import _signals, parallel
 from nestedctl.errors import NestedCtlError
 from tests.conftest import LONG_SPEC, live_processes, wait_until_writing
 
@@ -117,7 +117,7 @@ def test_sighup_stops_every_command_with_one_line_and_129(specs: Path, command: 
     assert proc.returncode == 128 + signal.SIGHUP, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: interrupted (SIGHUP); nothing was written"), err
-    assert _wait_gone(proc.pid) == []  # workers, the figures' worker, the resource tracker: all gone
+    assert _wait_gone(proc.pid) == []  # workers, the resource tracker: all gone
     assert _leftovers(specs) == []  # no .res.lock, no .res.partial-*
     assert not (specs / "res").exists()
 
@@ -229,13 +229,6 @@ def test_a_worker_whose_parent_already_went_ends_at_once() -> None:
     done = subprocess.run([sys.executable, "-c", "from nestedctl import _signals\n_signals.die_with_parent(1)\n"
                            "print('still running')"], capture_output=True, text=True, timeout=60)
     assert (done.returncode, done.stdout) == (1, "")
-
-
-def test_the_figures_worker_is_told_its_parent(monkeypatch: pytest.MonkeyPatch) -> None:
-    started: list[list[str]] = []
-    monkeypatch.setattr(figures.subprocess, "Popen", lambda args, **kwargs: started.append(args))
-    figures._start(quiet=True)
-    assert started and started[0][3:5] == ["--parent", str(os.getpid())]
 
 
 # --- stdout full, closed, or a reader gone -----------------------------------------------------
