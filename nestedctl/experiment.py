@@ -19,12 +19,12 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib import metadata, resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from nestedctl import __version__, references, studies
-from nestedctl._lazy import LazyModule
 from nestedctl.batch import Run, RunResult
 from nestedctl.errors import ConfigError
 from nestedctl.figures import Chart, Charts, Plotter
@@ -45,13 +45,6 @@ from nestedctl.outputs import (
     write_csv,
 )
 from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, iter_runs, read_text, show
-
-if TYPE_CHECKING:
-    import pandas as pd
-
-    from nestedctl.outputs import Columns
-else:  # imported on first use: a Table II sweep sends its figures before (nestedctl._lazy)
-    pd = LazyModule("pandas")
 
 #: The paper's threshold for "well described by its reference model" (Sec. III).
 THRESHOLD = 95.0
@@ -111,8 +104,8 @@ def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
 
 
 def results_columns(results: Sequence[RunResult]) -> dict[str, Any] | None:
-    """The columns of :func:`results_frame` (before its rounding to :data:`DECIMALS`), without pandas,
-    when every run has the same parameters (a spec's runs); None otherwise."""
+    """The columns of :func:`results_frame` (before its rounding to :data:`DECIMALS`) when every run has
+    the same parameters (a spec's runs); None otherwise."""
     names = tuple(k for k, _ in results[0].run.label) if results else ()
     if not results or any(tuple(k for k, _ in res.run.label) != names for res in results):
         return None
@@ -130,11 +123,6 @@ def results_columns(results: Sequence[RunResult]) -> dict[str, Any] | None:
         cols["status"] = [res.status for res in results]
         cols["steady"] = cols["steady"] | np.isnan(F)
     return cols
-
-
-def rounded(cols: dict[str, Any]) -> dict[str, Any]:
-    """``cols`` with the numbers of :data:`DECIMALS` rounded as :func:`results_frame` rounds them."""
-    return {k: np.round(np.asarray(v, dtype=float), DECIMALS[k]) if k in DECIMALS else v for k, v in cols.items()}
 
 
 def _plain(v: Any) -> Any:
@@ -209,16 +197,6 @@ def load_paper_table(name: str, base: Path | None = None) -> pd.DataFrame:
         raise ConfigError(f"outputs.compare: {name!r} line {i + 2}, column freq_hz: {df['freq_hz'].iloc[i]:g} Hz "
                           f"is given twice (also on line {first + 2}); give each frequency once")
     return df
-
-
-def paper_columns(name: str) -> dict[str, list[float]]:
-    """A published table shipped with the package (``table2`` / ``table3``) as columns of numbers, read
-    without pandas (a sweep sends its figures before importing it); the numbers of :func:`load_paper_table`."""
-    import csv
-
-    with resources.files("nestedctl.data").joinpath(PAPER_TABLES[name]).open() as fh:
-        head, *body = list(csv.reader(fh))
-    return {c: [float(row[j]) if row[j] else math.nan for row in body] for j, c in enumerate(head)}
 
 
 def comparison(ours: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
@@ -475,20 +453,10 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
               for k, v in spec.values.items()) or spec.design_period is not None
     params = spec.varied
     listed = spec.swept
-    # one point (Table II, say), one block of runs: the figures are made from the results' columns and
-    # sent to the worker before pandas is imported (0.2 s), which then overlaps their drawing
-    early = (not timeseries and not rig and not spec.samples and not params and 1 <= spec.n_runs <= STREAM_BLOCK
-             and (spec.compare is None or spec.compare in PAPER_TABLES))
-    paper = (load_paper_table(spec.compare, spec.path.parent if spec.path else None)
-             if spec.compare and not early else None)
+    paper = load_paper_table(spec.compare, spec.path.parent if spec.path else None) if spec.compare else None
     modes: pd.DataFrame | None = None
-    cols: dict[str, Any] | None = None
-    if early:
-        results: list[RunResult] = []
-        got = execute(build_runs(spec), jobs, scheduler, progress=progress)
-        cols, n_runs = results_columns(got), len(got)
-        assert cols is not None  # a spec's runs share their parameters, and there is one at least
-    elif not timeseries:
+    results: list[RunResult]
+    if not timeseries:
         # metrics only (here, in local processes or on Dask): the runs built and simulated a block at a
         # time, each block's Run and RunResult objects dropped once its rows (and, on the rig, its
         # continuous twins and loop modes) are made: memory holds the tables only
@@ -504,27 +472,17 @@ def _run_sweep(spec: Experiment, out: Path, timeseries: bool, progress: Callable
             df = _with_twins(df, runs, jobs, scheduler)
         if any(r.hardware.belt is not None for r in runs) and not spec.samples:
             modes = studies.belt_modes(runs, df, params)
-    robust = robustness_frame(df, listed) if spec.samples and not early else None
+    robust = robustness_frame(df, listed) if spec.samples else None
     if robust is not None:  # the paper's layout of the medians
         med = robust.rename(columns={"F_q50": "F", "P_mm_q50": "P_mm"})
         med["steady"] = df.groupby([*listed, "system", *point_keys(df)], sort=False,
                                    dropna=False)["steady"].all().to_numpy()
     with staged_dir(out, command="sweep") as tmp:
         label = {"table2": "Table II", "table3": "Table III"}.get(spec.compare or "", str(spec.compare))
-        source: Columns
-        chart_paper: Columns | None
-        if cols is not None:  # the columns as runs.csv rounds them; the paper's table read without pandas
-            source = rounded(cols)
-            chart_paper = paper_columns(spec.compare) if spec.compare else None
-        else:
-            source = med if robust is not None else df
-            chart_paper = paper if not params else None
         lines = list(listed if robust is not None else params)
         median = " (median over the samples)" if spec.samples else ""
-        _sweep_charts(source, lines, tmp, spec.name, median, chart_paper, label, plotter)
-        if cols is not None:  # pandas from here on
-            df = pd.DataFrame(cols).round(DECIMALS)
-            paper = load_paper_table(spec.compare) if spec.compare else None
+        _sweep_charts(med if robust is not None else df, lines, tmp, spec.name, median,
+                      paper if not params else None, label, plotter)
         table = paper_layout(med, listed) if robust is not None else paper_layout(df, params)
         comp = comparison(table, paper) if paper is not None and not params else None
         claims = paper_claims(table) if claims_skipped(spec) is None else []
@@ -668,15 +626,15 @@ def _streamed_frame(spec: Experiment, progress: Callable[[int], None] | None, jo
 MAX_LINES = 10
 
 
-def _sweep_charts(source: Columns, lines: list[str], tmp: Path, name: str, median: str,
-                  paper: Columns | None, label: str, plotter: Plotter) -> None:
-    """merit.png and peak_error.png (the nested systems') of a sweep, from its table (the results' columns
-    on the short path, a DataFrame otherwise: the same charts). Sine references: against frequency, a line
-    per system, or with swept parameters a panel per system and a line per parameter value (at most
-    :data:`MAX_LINES`; the last parameters held at one value, see :func:`_plottable`). Other references
-    (no frequency): a bar per system, or against the first swept parameter."""
+def _sweep_charts(source: pd.DataFrame, lines: list[str], tmp: Path, name: str, median: str,
+                  paper: pd.DataFrame | None, label: str, plotter: Plotter) -> None:
+    """merit.png and peak_error.png (the nested systems') of a sweep, from its table. Sine references:
+    against frequency, a line per system, or with swept parameters a panel per system and a line per
+    parameter value (at most :data:`MAX_LINES`; the last parameters held at one value, see
+    :func:`_plottable`). Other references (no frequency): a bar per system, or against the first swept
+    parameter."""
     keyed = "reference" in source
-    nested = _select(source, np.asarray(source["system"]) != "standard")
+    nested = source[source["system"] != "standard"]
     for value, ylabel, what, sub, threshold in (
             ("F", "Figure of merit F (%)", "figure of merit", source, THRESHOLD),
             ("P_mm", "Peak tracking error P (mm)", "peak tracking error", nested, None)):
@@ -688,28 +646,17 @@ def _sweep_charts(source: Columns, lines: list[str], tmp: Path, name: str, media
         if keyed and not lines:
             chart = chart_per_system(sub, value, ylabel, title, threshold)
         elif keyed:
-            assert isinstance(sub, pd.DataFrame)
             shown, group, held = _plottable(sub, ["system", *lines[1:]], value, per_system=False)
             chart = chart_versus_parameter(shown, lines[0], value, ylabel, title + held, threshold, group)
         elif not lines:
             chart = chart_versus_frequency(sub, value, ylabel, title, threshold, paper=paper, paper_label=label)
         else:
-            assert isinstance(sub, pd.DataFrame)
             shown, group, held = _plottable(sub, ["system", *lines], value)
             if len(group) > 1:
                 chart = panels_versus_frequency(shown, value, ylabel, title, group[1:], threshold, held)
             else:  # the one parameter has too many values: held at one, a line per system
                 chart = chart_versus_frequency(shown, value, ylabel, title + held, threshold)
         plotter.draw(chart, path)
-
-
-def _select(table: Columns, mask: Any) -> Columns:
-    """The rows of ``table`` (a DataFrame, or columns as :func:`results_columns` makes them) where ``mask``."""
-    if not isinstance(table, dict):
-        selected: pd.DataFrame = table[mask]
-        return selected
-    idx = np.flatnonzero(mask)
-    return {k: v[idx] if isinstance(v, np.ndarray) else [v[i] for i in idx] for k, v in table.items()}
 
 
 def _plottable(df: pd.DataFrame, group: list[str], value: str = "F",

@@ -46,31 +46,20 @@ import stat
 import struct
 import sys
 import zlib
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
+import pandas as pd
 
 from nestedctl import _signals
-from nestedctl._lazy import LazyModule
 from nestedctl.errors import OutputError
 from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, Plotter, draw, layered, save_figure, subplots, system_style
 
 if TYPE_CHECKING:
-    from typing import TypeAlias
-
-    import pandas as pd
-
     from nestedctl.batch import RunResult, Series
-
-    #: A table as columns: a DataFrame, or a mapping of each column's name to its values (equal lengths),
-    #: such as a sweep's results before pandas is imported (nestedctl.experiment.results_columns).
-    Columns: TypeAlias = pd.DataFrame | Mapping[str, Any]
-else:  # imported on first use: a Table II sweep sends its figures before (nestedctl._lazy)
-    pd = LazyModule("pandas")
 
 try:
     import fcntl
@@ -898,29 +887,6 @@ def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np
     plt.close(fig)
 
 
-def _missing(v: Any) -> bool:
-    return v is None or (isinstance(v, float) and math.isnan(v))
-
-
-def groups(table: Columns, by: Sequence[str]) -> list[tuple[tuple[Any, ...], NDArray[np.int64]]]:
-    """The rows (their positions) of each distinct combination of the ``by`` columns, in the order the
-    combinations first appear, rows in order: ``DataFrame.groupby(by, sort=False)``, without pandas
-    (a row with a missing key is left out, as groupby's ``dropna`` does)."""
-    rows: dict[tuple[Any, ...], list[int]] = {}
-    for i, key in enumerate(zip(*(list(table[c]) for c in by), strict=True)):
-        if not any(_missing(k) for k in key):
-            rows.setdefault(key, []).append(i)
-    return [(key, np.array(idx, dtype=np.int64)) for key, idx in rows.items()]
-
-
-def sorted_rows(values: Any) -> NDArray[np.int64]:
-    """The order ``sort_values`` puts ``values`` in (numpy's quicksort, missing values last)."""
-    v = np.asarray(values, dtype=float)
-    nan = np.isnan(v)
-    idx = np.arange(len(v))
-    return np.concatenate([idx[~nan][v[~nan].argsort(kind="quicksort")], idx[nan]])
-
-
 #: The unit of each key a spec may sweep (axis labels and legends; "" for a pure number).
 PARAM_UNITS: dict[str, str] = {
     "design.ts": "s", "design.tsv": "s", "design.tso": "s", "design.tsv_ratio": "", "design.tso_ratio": "",
@@ -971,24 +937,25 @@ def _floor_note(chart: Chart, values: Any) -> None:
                    label=f"F below {F_FLOOR:g} % (at {np.nanmin(v):.0f} % lowest; runs.csv)")
 
 
-def chart_versus_frequency(df: Columns, value: str, ylabel: str, title: str, threshold: float | None = None,
-                           paper: Columns | None = None, group: Sequence[str] = ("system",),
+def chart_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: str, threshold: float | None = None,
+                           paper: pd.DataFrame | None = None, group: Sequence[str] = ("system",),
                            paper_label: str = "Table II") -> Chart:
     """``value`` against frequency, one line per group (in the order they appear, each sorted by frequency);
-    optionally the paper's points and a threshold. ``df`` and ``paper`` are tables as columns. A system's
-    line has the system's look (:data:`nestedctl.figures.SYSTEM_STYLES`), other groups :func:`layered` ones;
-    the legend is outside the axes; F below :data:`F_FLOOR` is marked on the lower edge."""
+    optionally the paper's points and a threshold. A system's line has the system's look
+    (:data:`nestedctl.figures.SYSTEM_STYLES`), other groups :func:`layered` ones; the legend is outside the
+    axes; F below :data:`F_FLOOR` is marked on the lower edge."""
     chart = Chart("Reference frequency (Hz)", ylabel, title, size=(8.6, 4.5))
-    freq = np.asarray(df["freq_hz"], dtype=float)
     values = np.asarray(df[value], dtype=float)
-    found = groups(df, list(group))
-    for i, (key, rows) in enumerate(found):
+    grouped = df.groupby(list(group), sort=False)
+    for i, (key, sub) in enumerate(grouped):
+        key = key if isinstance(key, tuple) else (key,)
         name = ", ".join(str(k) for k in key)
-        rows = rows[sorted_rows(freq[rows])]
-        style = system_style(str(key[0]), i, len(found)) if len(group) == 1 else layered(i, len(found))
-        chart.plot(freq[rows], values[rows], "", label=name, **style)
+        sub = sub.sort_values("freq_hz")
+        freq, ys = sub["freq_hz"].to_numpy(dtype=float), sub[value].to_numpy(dtype=float)
+        style = system_style(str(key[0]), i, grouped.ngroups) if len(group) == 1 else layered(i, grouped.ngroups)
+        chart.plot(freq, ys, "", label=name, **style)
         if value == "F":
-            _floor(chart, freq[rows], values[rows], style["color"])
+            _floor(chart, freq, ys, style["color"])
         if paper is not None and len(group) == 1:
             sysname = key[0]
             col = f"{value.split('_')[0]}_{str(sysname).replace('-', '_')}"
@@ -1005,8 +972,8 @@ def chart_versus_frequency(df: Columns, value: str, ylabel: str, title: str, thr
     return chart
 
 
-def plot_versus_frequency(df: Columns, value: str, path: Path, ylabel: str, title: str,
-                          threshold: float | None = None, paper: Columns | None = None,
+def plot_versus_frequency(df: pd.DataFrame, value: str, path: Path, ylabel: str, title: str,
+                          threshold: float | None = None, paper: pd.DataFrame | None = None,
                           group: Sequence[str] = ("system",), paper_label: str = "Table II",
                           plotter: Plotter | None = None) -> None:
     """Draw :func:`chart_versus_frequency` into ``path`` (by ``plotter``, else here and now)."""
@@ -1014,7 +981,7 @@ def plot_versus_frequency(df: Columns, value: str, path: Path, ylabel: str, titl
     (plotter or Plotter()).draw(chart, path)
 
 
-def chart_per_system(df: Columns, value: str, ylabel: str, title: str, threshold: float | None = None) -> Chart:
+def chart_per_system(df: pd.DataFrame, value: str, ylabel: str, title: str, threshold: float | None = None) -> Chart:
     """``value`` of each run as a bar, a system's colour each, its value written above it: the figure for
     runs that are one per system, such as a step, a move or a trajectory reference (no frequency)."""
     vals = np.asarray(df[value], dtype=float)
@@ -1044,21 +1011,22 @@ def chart_per_system(df: Columns, value: str, ylabel: str, title: str, threshold
     return chart
 
 
-def chart_versus_parameter(df: Columns, param: str, value: str, ylabel: str, title: str,
+def chart_versus_parameter(df: pd.DataFrame, param: str, value: str, ylabel: str, title: str,
                            threshold: float | None = None, group: Sequence[str] = ("system",)) -> Chart:
     """``value`` against a swept parameter (its unit on the axis), one line per group (a system's look for
     a system), each sorted by the parameter; the legend outside the axes."""
     chart = Chart(param_label(param), ylabel, title, size=(8.6, 4.5))
-    xs = np.asarray(df[param], dtype=float)
     values = np.asarray(df[value], dtype=float)
-    found = groups(df, list(group))
-    for i, (key, rows) in enumerate(found):
-        rows = rows[sorted_rows(xs[rows])]
-        style = system_style(str(key[0]), i, len(found)) if len(group) == 1 else layered(i, len(found))
+    grouped = df.groupby(list(group), sort=False)
+    for i, (key, sub) in enumerate(grouped):
+        key = key if isinstance(key, tuple) else (key,)
+        sub = sub.sort_values(param)
+        xs, ys = sub[param].to_numpy(dtype=float), sub[value].to_numpy(dtype=float)
+        style = system_style(str(key[0]), i, grouped.ngroups) if len(group) == 1 else layered(i, grouped.ngroups)
         name = ", ".join(str(k) if j == 0 else param_value(group[j], k) for j, k in enumerate(key))
-        chart.plot(xs[rows], values[rows], "", label=name, **style)
+        chart.plot(xs, ys, "", label=name, **style)
         if value == "F":
-            _floor(chart, xs[rows], values[rows], style["color"])
+            _floor(chart, xs, ys, style["color"])
     if threshold is not None:
         chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
     if value == "F":
@@ -1076,18 +1044,18 @@ def panels_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: st
     for j, system in enumerate(systems):
         sub = df[df["system"] == system]
         chart = Chart("Reference frequency (Hz)", ylabel, system, legend=j == len(systems) - 1)
-        freq = np.asarray(sub["freq_hz"], dtype=float)
-        values = np.asarray(sub[value], dtype=float)
-        found = groups(sub, list(lines))
-        for i, (key, rows) in enumerate(found):
-            rows = rows[sorted_rows(freq[rows])]
-            style = layered(i, len(found))
+        grouped = sub.groupby(list(lines), sort=False)
+        for i, (key, line) in enumerate(grouped):
+            key = key if isinstance(key, tuple) else (key,)
+            line = line.sort_values("freq_hz")
+            freq, ys = line["freq_hz"].to_numpy(dtype=float), line[value].to_numpy(dtype=float)
+            style = layered(i, grouped.ngroups)
             label = ", ".join(param_value(p, k) for p, k in zip(lines, key, strict=True))
-            if not np.isfinite(values[rows]).any():  # nothing to draw: say so, not an empty legend entry
+            if not np.isfinite(ys).any():  # nothing to draw: say so, not an empty legend entry
                 label += " (no values: see runs.csv)"
-            chart.plot(freq[rows], values[rows], "", label=label, **style)
+            chart.plot(freq, ys, "", label=label, **style)
             if value == "F":
-                _floor(chart, freq[rows], values[rows], style["color"])
+                _floor(chart, freq, ys, style["color"])
         if threshold is not None:
             chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
         if value == "F":

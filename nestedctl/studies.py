@@ -16,21 +16,16 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from nestedctl import blocks
-from nestedctl._lazy import LazyModule
 from nestedctl.batch import Run, RunResult
 from nestedctl.figures import SYSTEM_STYLES, save_figure, subplots
 from nestedctl.friction import viscous_slope
 from nestedctl.outputs import param_label, param_value
-
-if TYPE_CHECKING:
-    import pandas as pd
-else:  # imported on first use: a Table II sweep sends its figures before (nestedctl._lazy)
-    pd = LazyModule("pandas")
 
 PERIOD = "controller.sample_period"
 #: Losses of F (points) whose sample period the sampling table reports.
