@@ -15,7 +15,7 @@ nestedctl simulate configs/fig8.yaml --out "$tmp/fig8" -q
 nestedctl sweep configs/sampling.yaml -q                    # results/sampling/ (committed)
 nestedctl sweep configs/belt-resonance.yaml -q              # results/belt-resonance/ (committed)
 nestedctl simulate configs/step.yaml --out "$tmp/step" -q
-nestedctl friction configs/table2.yaml --out docs/figures/friction.png --force  # the committed PNG predates the stamp
+nestedctl friction configs/table2.yaml --out docs/figures/friction.png
 cp "$tmp/tsv-tradeoff/bandwidth.png" docs/figures/tsv-tradeoff.png
 cp "$tmp/model-mismatch/bandwidth.png" docs/figures/model-mismatch.png
 cp "$tmp/lugre/merit.png" docs/figures/lugre-merit.png
