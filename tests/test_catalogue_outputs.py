@@ -333,7 +333,9 @@ def _disk_full(*args: object, **kwargs: object) -> None:
     ("sweep", "nestedctl.experiment.write_csv", "res"),
     ("simulate", "nestedctl.outputs.write_csv", "res-sim"),
     ("friction", "nestedctl.outputs.plot_friction", "res.png"),
-], ids=["sweep", "simulate", "friction"])
+    ("sweep", "nestedctl.outputs._listing", "res"),  # while writing the list of nestedctl's files
+    ("friction", "nestedctl.outputs._stamp_png", "res.png"),  # while marking the PNG as nestedctl's
+], ids=["sweep", "simulate", "friction", "sweep-the-list", "friction-the-stamp"])
 def test_a_full_disk_is_one_line_and_leaves_the_earlier_results(work: Path, tmp_path: Path, earlier: Path,
                                                                 monkeypatch: pytest.MonkeyPatch, command: str,
                                                                 patch: str, target: str) -> None:

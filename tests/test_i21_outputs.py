@@ -19,7 +19,7 @@ import pytest
 from nestedctl.errors import OutputError
 from nestedctl.outputs import FILES, MARKER, file_written_by, marker_text, reserve, staged_dir, written_by
 from tests.conftest import run_cli
-from tests.test_catalogue_outputs import SMALL, snapshot
+from tests.test_catalogue_outputs import SMALL, _disk_full, snapshot
 
 FOREIGN_PNG = b"\x89PNG\r\n\x1a\n the user's own picture"
 
@@ -391,26 +391,6 @@ def test_a_removed_working_folder_in_the_library(tmp_path: Path, monkeypatch: py
 
 
 # --- a full disk or an unwritable folder while writing ------------------------------------------------
-
-
-def _disk_full(*args: object, **kwargs: object) -> None:
-    raise OSError(errno.ENOSPC, "No space left on device")
-
-
-@pytest.mark.parametrize(("command", "patch", "target"), [
-    ("sweep", "nestedctl.outputs._listing", "res"),
-    ("friction", "nestedctl.outputs._stamp_png", "res.png"),
-], ids=["the-list", "the-stamp"])
-def test_a_full_disk_while_marking_is_one_line(work: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                               command: str, patch: str, target: str) -> None:
-    assert run_cli(command, "small.yaml", "--out", target, "-q" if command == "sweep" else "--vmax=0.5")[0] == 0
-    before = snapshot(tmp_path)
-    monkeypatch.setattr(patch, _disk_full)
-    code, _, err = run_cli(command, "small.yaml", "--out", target)
-    assert code == 1
-    assert err.splitlines() == [f"error: --out: cannot write the results into '{target}': No space left on device; "
-                                "nothing was written (earlier results there are untouched)"]
-    assert snapshot(tmp_path) == before
 
 
 def test_a_full_disk_for_the_lock_record_is_one_line(work: Path, tmp_path: Path,
