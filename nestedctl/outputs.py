@@ -972,15 +972,6 @@ def chart_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: str
     return chart
 
 
-def plot_versus_frequency(df: pd.DataFrame, value: str, path: Path, ylabel: str, title: str,
-                          threshold: float | None = None, paper: pd.DataFrame | None = None,
-                          group: Sequence[str] = ("system",), paper_label: str = "Table II",
-                          plotter: Plotter | None = None) -> None:
-    """Draw :func:`chart_versus_frequency` into ``path`` (by ``plotter``, else here and now)."""
-    chart = chart_versus_frequency(df, value, ylabel, title, threshold, paper, group, paper_label)
-    (plotter or Plotter()).draw(chart, path)
-
-
 def chart_per_system(df: pd.DataFrame, value: str, ylabel: str, title: str, threshold: float | None = None) -> Chart:
     """``value`` of each run as a bar, a system's colour each, its value written above it: the figure for
     runs that are one per system, such as a step, a move or a trajectory reference (no frequency)."""
