@@ -203,9 +203,11 @@ def test_a_failed_connection_gives_one_line_and_nothing_from_the_client(address:
     if address == "not-an-address":  # refused at once: the client's own error, no timeout claimed (M07b)
         assert done.stderr.strip() == (f"--scheduler: cannot connect to a Dask scheduler at {address!r}: "
                                        "ValueError: missing port number in address 'not-an-address'")
-    else:  # it did wait the whole timeout: said so, with the last error met
-        assert done.stderr.strip().startswith(f"--scheduler: no Dask scheduler answers at {address!r} within 1 s "
-                                              "(last: ConnectionRefusedError: ")
+    else:  # it did wait the whole timeout: said so, with the last error met (a refusal; or, on a loaded
+        # machine, the attempt that the deadline cut short: dask's own TimeoutError)
+        assert done.stderr.strip().startswith(tuple(
+            f"--scheduler: no Dask scheduler answers at {address!r} within 1 s (last: {last}"
+            for last in ("ConnectionRefusedError: ", "TimeoutError"))), done.stderr
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 

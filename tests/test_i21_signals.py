@@ -409,6 +409,8 @@ def test_a_closed_loopback_port_from_the_command_line(tmp_path: Path) -> None:
     # end the wait early, and the line then names the error without claiming a timeout
     assert first.startswith((f"error: --scheduler: no Dask scheduler answers at {address!r} within 5 s (last: "
                              "ConnectionRefusedError",
+                             f"error: --scheduler: no Dask scheduler answers at {address!r} within 5 s (last: "
+                             "TimeoutError",  # the last attempt cut short by the deadline (a loaded machine)
                              f"error: --scheduler: cannot connect to a Dask scheduler at {address!r}: "
                              "ConnectionRefusedError")), done.stderr
     assert "MemoryError" not in done.stderr and _leftovers(tmp_path) == []
