@@ -54,7 +54,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
-from nestedctl.batch import DEFAULT_STEP
+from nestedctl.catalog import DEFAULT_STEP
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent

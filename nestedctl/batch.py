@@ -28,23 +28,15 @@ from numpy.typing import NDArray
 from nestedctl import _signals, blocks, engine
 from nestedctl._expm import expm
 from nestedctl.blocks import IDEAL, Hardware
+from nestedctl.catalog import MIN_DURATION, SETTLE_FACTOR, STEPS_PER_RESONANCE
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
 from nestedctl.friction import FrictionModel, Table, stiffness, viscous_slope
 from nestedctl.loops import NX_RIGID, ClosedLoop, closed_loop, plant_rows
 from nestedctl.metrics import STEADY_TOL
 
-#: Default fixed step (s). With the Table II curve (sat sign, dv = 1.08 cm/s) halving it
-#: changes no Table II F or P by more than 1e-4 (with the sharp tanh curve, v_eps = 1e-3 m/s,
-#: 2e-5 points of F and 3e-5 mm of P); a linear plant tracks its reference model to
-#: 2e-12 m. Stiffer models (smaller v_eps, LuGre, Karnopp) need smaller steps: the step
-#: check refuses a step beyond RK4's stability bound and says which step would do.
-DEFAULT_STEP = 1e-3
 #: RK4's stability interval on the negative real axis is 2.785; refuse steps beyond this.
 MAX_H_LAMBDA = 2.5
-#: The paper's figures show 8 s; the default duration is max(8 s, 3 Ts + 2 / f).
-MIN_DURATION = 8.0
-SETTLE_FACTOR = 3.0
 CHUNK = 4096
 PROGRESS_CHUNK_MIN = 64
 #: Run-steps per call of the compiled engine (about 0.05 s of one core): a long batch is
@@ -405,10 +397,10 @@ class _Hardware:
         hw = run.hardware
         problem = None
         if hw.belt is not None:
-            need = 1.0 / (blocks.STEPS_PER_RESONANCE * hw.belt.f_res)
+            need = 1.0 / (STEPS_PER_RESONANCE * hw.belt.f_res)
             if run.step > need * (1 + 1e-9):
                 problem = (f"step {run.step:g} s cannot resolve the belt resonance at {hw.belt.f_res:g} Hz "
-                           f"({blocks.STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
+                           f"({STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
         if ctrl.dt:
             big = float(np.max(np.abs(eig[(j, "z")])))
             if problem is None:

@@ -30,6 +30,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nestedctl._expm import expm
+from nestedctl.catalog import (
+    ARCHITECTURES,
+    CONTROLLER_STATES,
+    MAX_CONTROLLER_STATES,
+    METHODS,
+)
 from nestedctl.design import NestedDesign, TrackingDesign
 
 if TYPE_CHECKING:
@@ -37,31 +43,12 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 
-#: Discretization methods of a sampled controller (those of python-control's ``sample_system`` that
-#: apply to a controller with a direct feedthrough; ``impulse`` does not).
-METHODS = ("zoh", "foh", "tustin", "euler", "backward_diff")
-#: Velocity measurement of a sampled controller: the true velocity, the backward difference of the
-#: measured position over T, or that difference through a first-order low-pass (a "dirty derivative").
-VELOCITY_MODES = ("ideal", "difference", "filtered")
-FRICTION_SITES = ("cart", "motor", "both")
-MEASURE_AT = ("motor", "cart")
-#: A belt resonance needs this many integration steps per period (RK4 on a lightly damped mode).
-STEPS_PER_RESONANCE = 10
 #: Controller outputs: the plant input, then the two recorded channels.
 OUT_U, OUT_X3, OUT_X3FB = range(3)
 
 # the controller's local coordinates while it is built: measured y, v, then its four possible states
 _LY, _LV, _LXA, _LX3, _LO1, _LO2 = range(6)
 _STATE_NAMES = {_LXA: "xa", _LX3: "x3", _LO1: "o1", _LO2: "o2"}
-#: The controller's states per architecture.
-CONTROLLER_STATES: dict[str, tuple[str, ...]] = {
-    "standard": ("xa",),
-    "nested-measured": ("xa", "x3"),
-    "nested-observer": ("xa", "x3", "o1", "o2"),
-    "nested-reduced": ("xa", "x3", "o1"),
-}
-#: The most states a controller has.
-MAX_CONTROLLER_STATES = 4
 
 
 @dataclass(frozen=True)
@@ -103,7 +90,6 @@ def controller_block(system: str, design: TrackingDesign | NestedDesign) -> Cont
 
     The observers use the design's linear model; the plant input uses the controller's own x3.
     """
-    from nestedctl.loops import ARCHITECTURES
 
     if system not in ARCHITECTURES:
         raise ValueError(f"system: {system!r} must be one of {', '.join(ARCHITECTURES)}")

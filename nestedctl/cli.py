@@ -16,6 +16,7 @@ from typing import Annotated, Any, Literal, TypeVar
 import typer
 
 from nestedctl import _signals
+from nestedctl.catalog import METHODS
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
 
 # The engine runs one thread per core; OpenBLAS's threads (idle spinning after each small
@@ -141,8 +142,6 @@ ForceOption = Annotated[bool, typer.Option("--force", help="Run a spec beyond th
                                                           "about 30 min); 'validate' prints the estimate.")]
 
 
-#: Ways of discretizing a continuous controller (nestedctl.discrete.METHODS, without importing it).
-METHODS: tuple[str, ...] = ("zoh", "tustin", "euler", "backward_diff", "foh")
 
 
 class OutputFormat(StrEnum):
@@ -335,8 +334,9 @@ def export(
     import dataclasses
 
     from nestedctl import __version__
+    from nestedctl.catalog import ARCHITECTURES as SYSTEMS
     from nestedctl.design import nested_design, standard_design
-    from nestedctl.discrete import SYSTEMS, discrete_nested_design, discrete_standard_design, sampled_controller
+    from nestedctl.discrete import discrete_nested_design, discrete_standard_design, sampled_controller
     from nestedctl.export import FORMATS, controller_export, sampled_loop, type_range_problem, write_export
     from nestedctl.outputs import staged_dir
 

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from nestedctl.catalog import PAPER_ALPHA, PAPER_BETA, PAPER_TS, PAPER_TSO_RATIO, PAPER_TSV_RATIO
 from nestedctl.errors import DesignError
 from nestedctl.poles import PoleSource, bessel_poles, check_positive, check_settling_time
 
@@ -40,12 +41,6 @@ MAX_ALPHA_TS = 1e3
 #: The model's input gain beta within this range (the gains scale as 1/beta; tested to the ends).
 BETA_RANGE = (1e-12, 1e12)
 
-#: The paper's values.
-PAPER_ALPHA = 1.3
-PAPER_BETA = 1.3
-PAPER_TS = 1.0
-PAPER_TSV_RATIO = 0.25  # Tsv = Ts / 4
-PAPER_TSO_RATIO = 1.0 / 3.0  # Tso = Tsv / 3
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]

@@ -40,10 +40,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from nestedctl.catalog import ARCHITECTURES as SYSTEMS
+from nestedctl.catalog import CONTROLLER_STATES, METHODS, PAPER_ALPHA, PAPER_BETA, PAPER_TS, TRANSFORMED_STATE_METHODS
 from nestedctl.design import (
-    PAPER_ALPHA,
-    PAPER_BETA,
-    PAPER_TS,
     FullOrderObserver,
     NestedDesign,
     ReducedOrderObserver,
@@ -65,20 +64,9 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
 
-#: The architectures (as in nestedctl.loops, without importing the engine).
-SYSTEMS: tuple[str, ...] = ("standard", "nested-measured", "nested-observer", "nested-reduced")
-#: Ways of discretizing a continuous controller (python-control's ``sample_system``).
-METHODS: tuple[str, ...] = ("zoh", "tustin", "euler", "backward_diff", "foh")
 #: The controllers' inputs and output, with units.
 INPUTS: tuple[tuple[str, str], ...] = (("r", "m"), ("y", "m"), ("v", "m/s"))
 OUTPUTS: tuple[tuple[str, str], ...] = (("u", "V"),)
-#: The controllers' states per architecture (the same names as the continuous controllers').
-CONTROLLER_STATES: dict[str, tuple[str, ...]] = {
-    "standard": ("xa",),
-    "nested-measured": ("xa", "x3"),
-    "nested-observer": ("xa", "x3", "o1", "o2"),
-    "nested-reduced": ("xa", "x3", "o1"),
-}
 #: What each controller state is (see :func:`state_meaning`).
 STATE_MEANING: dict[str, str] = {
     "xa": "position-error integrator, xa[k+1] = xa[k] + T (r[k] - y[k]) (m s)",
@@ -100,7 +88,7 @@ def state_meaning(state: str, system: str, method: str | None = None) -> str:
                 }.get(state, STATE_MEANING.get(state, ""))
     if method is not None:
         text += f" of the continuous controller, discretized by {method}"
-        if method in ("tustin", "backward_diff", "foh"):
+        if method in TRANSFORMED_STATE_METHODS:
             text += " (a transformed state)"
     return text
 #: An s-pole aliases when |Im(s)| T reaches this (the z-pole then stands for a slower s-pole).

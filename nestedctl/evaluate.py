@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import ConfigError, NestedCtlError
 from nestedctl.metrics import STEADY_TOL, merit_from_integrals
@@ -41,7 +42,6 @@ from nestedctl.references import Samples, Signal, Sine, exact_output, signal_of
 
 Array = NDArray[np.float64]
 
-ARCHITECTURES = ("standard", "nested-measured", "nested-observer", "nested-reduced")
 #: The columns ``simulate`` writes, and the plain names tried after them.
 DEFAULT_COLUMNS = {"t": ("t_s", "t"), "r": ("r_m", "r"), "y": ("y_m", "y"), "u": ("u_V", "u")}
 #: Largest log file (bytes).

@@ -26,9 +26,9 @@ import pandas as pd
 
 from nestedctl import __version__, references, studies
 from nestedctl.batch import Run, RunResult
+from nestedctl.catalog import ARCHITECTURES, NESTED, PAPER_TABLES
 from nestedctl.errors import ConfigError
 from nestedctl.figures import Chart, Charts, Plotter
-from nestedctl.loops import ARCHITECTURES, NESTED
 from nestedctl.metrics import STEADY_TOL
 from nestedctl.outputs import (
     chart_per_system,
@@ -50,7 +50,6 @@ from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, iter_runs, read_
 THRESHOLD = 95.0
 #: Printed precision of runs.csv / table.csv (decimals): F in %, P in mm, u in V.
 DECIMALS = {"F": 4, "F_prev": 4, "P_mm": 4, "P_prev_mm": 4, "u_peak_V": 4}
-PAPER_TABLES = {"table2": "table2.csv", "table3": "table3.csv"}
 #: sweep --timeseries writes a CSV and a PNG per run: refuse beyond this many runs.
 MAX_TIMESERIES_RUNS = 500
 

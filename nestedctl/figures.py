@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from nestedctl.catalog import BY_NAME
+
 #: Resolution of every PNG (dots per inch).
 DPI = 110
 
@@ -45,11 +47,14 @@ def save_figure(fig: Any, path: Path, rect: tuple[float, float, float, float] | 
 #: Each system's look in every figure: a colour, a marker and a width of its own, the later systems
 #: (drawn on top) thinner, with smaller markers and the nested-reduced dashed, so that lines which
 #: coincide (the nested variants often do) stay visible one inside the other.
+_C = {name: a.colour for name, a in BY_NAME.items()}
 SYSTEM_STYLES: dict[str, dict[str, Any]] = {
-    "standard": {"color": "C0", "ls": "-", "lw": 1.4, "marker": "o", "ms": 4.5},
-    "nested-measured": {"color": "C1", "ls": "-", "lw": 3.8, "marker": "s", "ms": 8.5, "mfc": "none", "mew": 1.3},
-    "nested-observer": {"color": "C2", "ls": "-", "lw": 2.2, "marker": "o", "ms": 6.0, "mfc": "none", "mew": 1.3},
-    "nested-reduced": {"color": "C3", "ls": "--", "lw": 1.1, "marker": "o", "ms": 3.0},
+    "standard": {"color": _C["standard"], "ls": "-", "lw": 1.4, "marker": "o", "ms": 4.5},
+    "nested-measured": {"color": _C["nested-measured"], "ls": "-", "lw": 3.8, "marker": "s", "ms": 8.5,
+                        "mfc": "none", "mew": 1.3},
+    "nested-observer": {"color": _C["nested-observer"], "ls": "-", "lw": 2.2, "marker": "o", "ms": 6.0,
+                        "mfc": "none", "mew": 1.3},
+    "nested-reduced": {"color": _C["nested-reduced"], "ls": "--", "lw": 1.1, "marker": "o", "ms": 3.0},
 }
 _MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">", "*")
 #: Colours after the ten of matplotlib's cycle (C0-C9): the light halves of its tab20 map.

@@ -16,20 +16,18 @@ The observers use the design's *linear* model; the plant input always uses the t
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, get_args
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from nestedctl.blocks import controller_block, interconnect, rigid_plant
+from nestedctl.catalog import CONTROLLER_STATES as STATE_NAMES
 from nestedctl.design import NestedDesign, TrackingDesign
 
 if TYPE_CHECKING:
     import control
 
-Architecture = Literal["standard", "nested-measured", "nested-observer", "nested-reduced"]
-ARCHITECTURES: tuple[str, ...] = get_args(Architecture)
-NESTED: tuple[str, ...] = ARCHITECTURES[1:]
 
 #: The rigid continuous loop's state: the cart, the four controller slots, the LuGre bristle state.
 NX_RIGID = 7
@@ -76,13 +74,9 @@ def plant_rows(loop: ClosedLoop, plant_betas: Array) -> Array:
 
 
 #: The controller's states in X, per architecture (the plant's are x1, x2; z is the friction's).
-CONTROLLER_STATES: dict[str, tuple[int, ...]] = {
-    "standard": (IXA,),
-    "nested-measured": (IXA, IX3),
-    "nested-observer": (IXA, IX3, IO1, IO2),
-    "nested-reduced": (IXA, IX3, IO1),
-}
 CONTROLLER_STATE_NAMES = {IXA: "xa", IX3: "x3", IO1: "o1", IO2: "o2"}
+_INDEX = {name: i for i, name in CONTROLLER_STATE_NAMES.items()}
+CONTROLLER_STATES: dict[str, tuple[int, ...]] = {s: tuple(_INDEX[n] for n in names) for s, names in STATE_NAMES.items()}
 
 
 def controller(system: str, design: TrackingDesign | NestedDesign) -> control.StateSpace:

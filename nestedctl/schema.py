@@ -43,18 +43,29 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from nestedctl.design import PAPER_ALPHA, PAPER_BETA, PAPER_TS, PAPER_TSO_RATIO, PAPER_TSV_RATIO
+from nestedctl.catalog import (
+    ARCHITECTURES as SYSTEMS,
+)
+from nestedctl.catalog import (
+    DEFAULT_STEP,
+    FRICTION_SITES,
+    MEASURE_AT,
+    METHODS,
+    PAPER_ALPHA,
+    PAPER_AMPLITUDE,
+    PAPER_BETA,
+    PAPER_FREQS,
+    PAPER_TABLES,
+    PAPER_TS,
+    PAPER_TSO_RATIO,
+    PAPER_TSV_RATIO,
+    POLE_SOURCES,
+    SETTLE_FACTOR,
+    STEPS_PER_RESONANCE,
+    VELOCITY_MODES,
+)
 from nestedctl.errors import ConfigError
 
-PAPER_FREQS = (0.2, 0.5, 0.8, 1.0, 1.5, 2.0)
-PAPER_AMPLITUDE = 0.05
-POLE_SOURCES = ("table", "generated")
-SYSTEMS = ("standard", "nested-measured", "nested-observer", "nested-reduced")  # = nestedctl.loops.ARCHITECTURES
-#: The default fixed step (s); = nestedctl.batch.DEFAULT_STEP.
-DEFAULT_STEP = 1e-3
-#: Default duration max(MIN_DURATION, SETTLE_FACTOR Ts + 2 / f); = nestedctl.batch.
-SETTLE_FACTOR = 3.0
-MIN_DURATION = 8.0
 #: The longest ``name`` (bytes): a file name may have 255, and the staging folders
 #: (``.NAME.partial-PID-XXXXXXXX``) and fit-friction's ``NAME-fit`` add to it.
 MAX_NAME_BYTES = 200
@@ -276,11 +287,6 @@ def one_or_list(schema: dict[str, Any]) -> None:
 # ----------------------------------------------------------------------------- sections
 
 Choice = str | list[str]
-#: Discretization methods of a sampled controller (= nestedctl.blocks.METHODS).
-METHODS = ("zoh", "foh", "tustin", "euler", "backward_diff")
-VELOCITY_MODES = ("ideal", "difference", "filtered")  # = nestedctl.blocks.VELOCITY_MODES
-#: A belt resonance needs this many steps a period (= nestedctl.blocks.STEPS_PER_RESONANCE).
-STEPS_PER_RESONANCE = 10
 
 
 def choice(v: Any, allowed: Sequence[str], what: str) -> Any:
@@ -308,11 +314,11 @@ class Belt(_Strict):
     zeta: Sweepable = Field(0.05, description="Damping ratio of the belt's mode (>= 0). Default 0.05.")
     mass_ratio: Sweepable = Field(1.0, description=(
         "Cart mass over the motor-side (reflected) mass; their sum is the rigid cart's. Default 1."))
-    friction_on: Literal["cart", "motor", "both"] = Field("cart", description=(
+    friction_on: Literal[FRICTION_SITES] = Field("cart", description=(  # type: ignore[valid-type]
         "Where the friction curve acts: cart, motor, or both (split by friction_split). Default cart."))
     friction_split: Sweepable = Field(0.5, description=(
         "With friction_on both: the share of the friction force on the motor side (0-1). Default 0.5."))
-    measure: Literal["motor", "cart"] = Field("motor", description=(
+    measure: Literal[MEASURE_AT] = Field("motor", description=(  # type: ignore[valid-type]
         "Where position and velocity are measured: motor (an encoder on the motor) or cart. F and P are "
         "always those of the cart. Default motor."))
 
@@ -334,12 +340,12 @@ class Belt(_Strict):
     @field_validator("friction_on", mode="before")
     @classmethod
     def _on(cls, v: Any) -> Any:
-        return _name(v, ("cart", "motor", "both"), "")
+        return _name(v, FRICTION_SITES, "")
 
     @field_validator("measure", mode="before")
     @classmethod
     def _measure(cls, v: Any) -> Any:
-        return _name(v, ("motor", "cart"), "")
+        return _name(v, MEASURE_AT, "")
 
 
 class Controller(_Strict):
@@ -826,7 +832,7 @@ class Outputs(_Strict):
         if v is not None and (not isinstance(v, str) or not v):
             raise _fail(f"{show(v)} must be table2, table3 or a CSV file")
         if v is not None:  # read the table now, so that a bad one is found before any run
-            from nestedctl.experiment import PAPER_TABLES, load_paper_table
+            from nestedctl.experiment import load_paper_table
 
             problem = None if v in PAPER_TABLES else path_problem(v)
             if problem:

@@ -24,8 +24,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from nestedctl.batch import DEFAULT_STEP, MIN_DURATION, SETTLE_FACTOR, Run, default_duration, signal_duration
+from nestedctl.batch import Run, default_duration, signal_duration
 from nestedctl.blocks import IDEAL, Belt, Hardware
+from nestedctl.catalog import DEFAULT_STEP, MIN_DURATION, PAPER_AMPLITUDE, PAPER_FREQS, POLE_SOURCES, SETTLE_FACTOR
 from nestedctl.design import (
     NestedDesign,
     TrackingDesign,
@@ -41,9 +42,6 @@ from nestedctl.schema import (
     BYTES_PER_RUN,
     DISTRIBUTION_TYPES,
     MAX_RUNS,
-    PAPER_AMPLITUDE,
-    PAPER_FREQS,
-    POLE_SOURCES,
     LogNormal,
     Normal,
     Spec,

@@ -12,13 +12,14 @@ import pytest
 import yaml
 from scipy import linalg
 
-from nestedctl import blocks, engine
+from nestedctl import blocks, catalog, engine
 from nestedctl.batch import Run, default_duration, simulate
 from nestedctl.blocks import Belt, Hardware
+from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, standard_design
 from nestedctl.errors import ConfigError, SimulationError
 from nestedctl.friction import Stribeck, Viscous
-from nestedctl.loops import ARCHITECTURES, closed_loop
+from nestedctl.loops import closed_loop
 from nestedctl.schema import Spec
 from nestedctl.spec import parse_spec
 from tests.conftest import run_cli
@@ -56,7 +57,7 @@ def test_interconnection_is_the_paper_loop(system: str) -> None:
     assert np.allclose(np.sort_complex(np.linalg.eigvals(lin[np.ix_(idx, idx)])), np.sort_complex(placed), atol=1e-8)
 
 
-@pytest.mark.parametrize("method", blocks.METHODS)
+@pytest.mark.parametrize("method", catalog.METHODS)
 @pytest.mark.parametrize("system", ARCHITECTURES)
 def test_discrete_matrices_are_python_controls(system: str, method: str) -> None:
     import control

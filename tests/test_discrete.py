@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from nestedctl.catalog import METHODS
 from nestedctl.design import nested_design, sorted_poles, standard_design
 from nestedctl.discrete import (
     CONTROLLER_STATES,
-    METHODS,
     SYSTEMS,
     DiscreteNestedDesign,
     DiscreteTrackingDesign,
@@ -308,7 +308,7 @@ def test_design_without_sample_period_is_unchanged() -> None:
                                   "for a slower pole (sample_period < 0.336 s)"),
      (["--method", "zoh"], "error: --method: needs --sample-period (the period to discretize at)"),
      (["--sample-period", "0.01", "--method", "magic"],
-      "error: --method: 'magic' must be one of zoh, tustin, euler, backward_diff, foh"),
+      "error: --method: 'magic' must be one of zoh, foh, tustin, euler, backward_diff"),
      (["--sample-period", "0.01", "--tsv", "2"], "error: design.tsv: 2 must be smaller than design.ts (1)")],
     ids=lambda x: " ".join(x) if isinstance(x, list) else "",
 )
@@ -365,8 +365,3 @@ def test_recorded_controllers_also_output_x3_and_the_x3_fed_back() -> None:
         np.testing.assert_allclose(res.outputs[1], x3, rtol=0, atol=1e-14)
         np.testing.assert_allclose(res.outputs[2], fb, rtol=0, atol=1e-14)
 
-
-def test_the_cli_offers_the_methods_the_library_takes() -> None:
-    from nestedctl.cli import METHODS as CLI_METHODS
-
-    assert CLI_METHODS == METHODS

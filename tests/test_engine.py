@@ -11,11 +11,11 @@ import pytest
 import nestedctl.batch as simulate_module
 from nestedctl import engine
 from nestedctl.batch import Run, RunResult, default_duration, simulate
+from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, standard_design
 from nestedctl.engine import _bump, bump_table
 from nestedctl.errors import SimulationError
 from nestedctl.friction import LuGre, Stribeck, Table, Viscous
-from nestedctl.loops import ARCHITECTURES
 
 BUMP_TOL = 1e-10
 

@@ -16,8 +16,9 @@ import control
 import numpy as np
 import pytest
 
+from nestedctl.catalog import ARCHITECTURES as SYSTEMS
 from nestedctl.design import nested_design
-from nestedctl.discrete import SYSTEMS, discrete_nested_design, discrete_standard_design, sampled_controller
+from nestedctl.discrete import discrete_nested_design, discrete_standard_design, sampled_controller
 from nestedctl.export import load_controller
 from tests.conftest import run_cli
 
@@ -226,7 +227,7 @@ BAD = [
                                  "slower pole (sample_period < 0.112 s)"),
     (["--system", "nested"], "error: --system: 'nested' must be one of standard, nested-measured, nested-observer, "
                              "nested-reduced"),
-    (["--method", "bilinear"], "error: --method: 'bilinear' must be one of zoh, tustin, euler, backward_diff, foh"),
+    (["--method", "bilinear"], "error: --method: 'bilinear' must be one of zoh, foh, tustin, euler, backward_diff"),
     (["--format", "xml"], "error: --format: 'xml' must be one of json, c, python"),
     (["--format", "c", "--format", "pdf"], "error: --format: 'pdf' must be one of json, c, python"),
     (["--u-max", "0"], "error: --u-max: 0.0 must be > 0"),

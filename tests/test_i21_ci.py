@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from nestedctl.experiment import PAPER_TABLES
+from nestedctl.catalog import PAPER_TABLES
 from tests.conftest import run_cli
 
 ROOT = Path(__file__).resolve().parent.parent

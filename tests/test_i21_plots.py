@@ -15,9 +15,9 @@ import pytest
 
 import nestedctl
 from nestedctl import experiment
+from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, plant_matrices, standard_design
 from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, draw, layered
-from nestedctl.loops import ARCHITECTURES
 from nestedctl.outputs import (
     F_FLOOR,
     chart_per_system,

@@ -152,19 +152,6 @@ def test_api_sweep_writes_nothing_and_matches_the_cli(tmp_path: Path, monkeypatc
         nestedctl.simulate(spec, system="standard", freq=0.7)
 
 
-def test_schema_defaults_are_the_simulators() -> None:
-    import importlib
-
-    from nestedctl import schema
-
-    sim = importlib.import_module("nestedctl.batch")
-    assert (schema.DEFAULT_STEP, schema.SETTLE_FACTOR, schema.MIN_DURATION) == (
-        sim.DEFAULT_STEP, sim.SETTLE_FACTOR, sim.MIN_DURATION)
-    from nestedctl.loops import ARCHITECTURES
-
-    assert schema.SYSTEMS == ARCHITECTURES
-
-
 def test_public_surface() -> None:
     for name in nestedctl.__all__:
         assert getattr(nestedctl, name) is not None

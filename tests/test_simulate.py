@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from nestedctl.batch import DEFAULT_STEP, Run, RunResult, default_duration, simulate
+from nestedctl.batch import Run, RunResult, default_duration, simulate
+from nestedctl.catalog import ARCHITECTURES, DEFAULT_STEP
 from nestedctl.design import nested_design, standard_design
 from nestedctl.errors import SimulationError
 from nestedctl.friction import Stribeck, Viscous
-from nestedctl.loops import ARCHITECTURES, closed_loop
+from nestedctl.loops import closed_loop
 from nestedctl.spec import build_runs, load_spec
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
