@@ -101,7 +101,7 @@ def _check_working_folder() -> None:
     try:
         os.getcwd()
     except FileNotFoundError:
-        from nestedctl.outputs import NO_WORKING_FOLDER
+        from nestedctl.folders import NO_WORKING_FOLDER
 
         raise fail(NO_WORKING_FOLDER) from None
 
@@ -338,7 +338,7 @@ def export(
     from nestedctl.design import nested_design, standard_design
     from nestedctl.discrete import discrete_nested_design, discrete_standard_design, sampled_controller
     from nestedctl.export import FORMATS, controller_export, sampled_loop, type_range_problem, write_export
-    from nestedctl.outputs import staged_dir
+    from nestedctl.folders import staged_dir
 
     _choice("--system", system, SYSTEMS)
     formats = tuple(dict.fromkeys(_choice("--format", f, FORMATS) for f in (fmt or ["json"])))
@@ -424,7 +424,7 @@ def _reserve(ctx: typer.Context, target: Path, command: str, out: Path | None,
              kind: Literal["dir", "file"] = "dir", force: bool = False) -> None:
     """Check and lock the output target now, before any computation; released when the command ends.
     ``force``: a file nestedctl did not write may be replaced."""
-    from nestedctl.outputs import reserve
+    from nestedctl.folders import reserve
 
     try:
         with _signals.held():  # a signal while it is taken: acted upon once it is registered for release
@@ -507,7 +507,8 @@ def simulate(
     """
     from nestedctl.batch import simulate as run_batch
     from nestedctl.experiment import MAX_TIMESERIES_RUNS, results_frame, write_series
-    from nestedctl.outputs import staged_dir, write_csv
+    from nestedctl.folders import staged_dir
+    from nestedctl.outputs import write_csv
     from nestedctl.spec import budget_errors, build_runs, count_text, load_spec, series_errors
 
     spec = load_spec(config, force=True)  # the budget is checked below, on the selected runs
@@ -634,7 +635,8 @@ def evaluate(
         unique_names,
     )
     from nestedctl.experiment import comparison, comparison_markdown, load_paper_table, paper_layout, table_markdown
-    from nestedctl.outputs import staged_dir, write_csv
+    from nestedctl.folders import staged_dir
+    from nestedctl.outputs import write_csv
     from nestedctl.spec import load_spec
 
     try:
@@ -793,8 +795,9 @@ def friction(
     """
     import numpy as np
 
+    from nestedctl.folders import staged_file
     from nestedctl.friction import make_model
-    from nestedctl.outputs import plot_friction, staged_file
+    from nestedctl.outputs import plot_friction
     from nestedctl.spec import load_spec
 
     if not (vmax > 0 and np.isfinite(vmax)):
@@ -919,8 +922,9 @@ def fit_cmd(
     import numpy as np
 
     from nestedctl.fit import fit_budget_errors, fit_spec, parse_bounds, spec_parameters
+    from nestedctl.folders import staged_dir
     from nestedctl.friction import make_model
-    from nestedctl.outputs import plot_fit, plot_friction, staged_dir, write_csv
+    from nestedctl.outputs import plot_fit, plot_friction, write_csv
     from nestedctl.spec import load_spec
 
     _check_fit_options(f_scale, p_scale, f_rel, f_max, min_f, max_evals)
@@ -1037,8 +1041,9 @@ def fit_friction_cmd(
     import numpy as np
 
     from nestedctl.fit import fit_budget_errors, fit_friction, friction_parameters
+    from nestedctl.folders import staged_dir
     from nestedctl.friction import make_model
-    from nestedctl.outputs import plot_friction, staged_dir, write_csv
+    from nestedctl.outputs import plot_friction, write_csv
     from nestedctl.spec import load_spec
 
     if compare is not None and against is not None and compare != against:

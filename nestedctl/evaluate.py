@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
-import stat
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +35,7 @@ from numpy.typing import NDArray
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import ConfigError, NestedCtlError
+from nestedctl.files import Kind, read_text
 from nestedctl.metrics import STEADY_TOL, merit_from_integrals
 from nestedctl.references import Samples, Signal, Sine, exact_output, signal_of
 
@@ -103,6 +102,11 @@ Hold = Literal["auto", "foh"]
 
 class LogError(NestedCtlError, ValueError):
     """A log cannot be scored (unreadable, a missing or bad column, too short, ...)."""
+
+
+#: How a log is read (:func:`nestedctl.files.read_text`) and named in its messages.
+LOG_FILE = Kind(error=LogError, max_bytes=MAX_LOG_BYTES, size_digits=0, called="a log", folder="a log file",
+                give="a CSV log", kinds=False, text="a UTF-8 CSV file", nul="a text CSV file")
 
 
 @dataclass(frozen=True)
@@ -189,37 +193,6 @@ def _column_list(columns: Sequence[str]) -> str:
     return ", ".join(parts) + (f" ({len(columns)} columns)" if len(columns) > 10 else "")
 
 
-def _read_text(path: Path, label: str) -> str:
-    try:
-        info = os.stat(path)
-    except FileNotFoundError:
-        raise LogError(f"{label}: no such file") from None
-    except (OSError, ValueError) as exc:
-        raise LogError(f"{label}: cannot read: {getattr(exc, 'strerror', None) or exc}") from None
-    if stat.S_ISDIR(info.st_mode):
-        raise LogError(f"{label}: is a folder, not a log file")
-    if not stat.S_ISREG(info.st_mode):
-        raise LogError(f"{label}: is not a regular file; give a CSV log")
-    if info.st_size > MAX_LOG_BYTES:
-        raise LogError(f"{label}: is {info.st_size / 1e6:.0f} MB, more than the {MAX_LOG_BYTES / 1e6:g} MB a log "
-                       "may be")
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except OSError as exc:
-        raise LogError(f"{label}: cannot read: {exc.strerror or exc}") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise LogError(f"{label}: is not a UTF-8 CSV file (byte 0x{data[exc.start]:02x} at position "
-                       f"{exc.start})") from None
-    nul = data.find(b"\0")
-    if nul >= 0:
-        line = data.count(b"\n", 0, nul) + 1
-        raise LogError(f"{label}: is not a text CSV file (a NUL byte at position {nul}, line {line})")
-    return text
-
-
 def read_log(path: Path, columns: Columns = Columns(), units: str = "m", resolution: float | None = None,
              time_unit: str = "s") -> Log:
     """Read a CSV log; time in ``time_unit`` (s, ms, us), r and y in ``units`` (m, mm, um, or
@@ -230,7 +203,7 @@ def read_log(path: Path, columns: Columns = Columns(), units: str = "m", resolut
     """
     check_units(units, resolution, time_unit, cli=False)
     label = str(path)
-    text = _read_text(path, label)
+    text = read_text(path, label, LOG_FILE)
     try:
         df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, skipinitialspace=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:

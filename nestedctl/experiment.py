@@ -29,6 +29,8 @@ from nestedctl.batch import Run, RunResult
 from nestedctl.catalog import ARCHITECTURES, NESTED, PAPER_TABLES
 from nestedctl.errors import ConfigError
 from nestedctl.figures import Chart, Charts, Plotter
+from nestedctl.files import read_text
+from nestedctl.folders import reserve, staged_dir
 from nestedctl.metrics import STEADY_TOL
 from nestedctl.outputs import (
     chart_per_system,
@@ -39,12 +41,10 @@ from nestedctl.outputs import (
     plot_parameter,
     plot_robustness,
     plot_timeseries,
-    reserve,
     series_frame,
-    staged_dir,
     write_csv,
 )
-from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, iter_runs, read_text, show
+from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, iter_runs, show
 
 #: The paper's threshold for "well described by its reference model" (Sec. III).
 THRESHOLD = 95.0

@@ -178,7 +178,7 @@ def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any
 
 def load_controller(path: str | Path) -> ControllerExport:
     """Read a JSON export back (the same matrices, bit for bit). Raises ConfigError for a bad file."""
-    from nestedctl.spec import read_text
+    from nestedctl.files import read_text
 
     path = Path(path)
     text = read_text(path, str(path))  # a regular file of at most 10 MB (a FIFO would block forever)

@@ -253,7 +253,7 @@ class Samples(_Piecewise):
     def from_csv(cls, path: Path, where: str = "reference.file") -> Samples:
         """Read a trajectory CSV with a header naming its columns ``t`` (or ``t_s``) and ``r`` (or
         ``r_m``). Raises :class:`ConfigError` ``<where>: ...`` naming the line of a bad value."""
-        from nestedctl.spec import read_text
+        from nestedctl.files import read_text
 
         text = read_text(path, f"{where}: {str(path)!r}")
         import pandas as pd

@@ -928,7 +928,7 @@ class _FrictionBase(_Strict):
         base = (info.context or {}).get("base")
         if not path.is_absolute() and base is not None:
             path = Path(base) / path
-        from nestedctl.spec import read_text
+        from nestedctl.files import read_text
 
         try:
             read_text(path, f"{FRICTION_WHERE}.file: {str(path)!r}")  # a regular UTF-8 file of at most 10 MB

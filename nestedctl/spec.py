@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import re
-import stat
 import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -36,6 +34,7 @@ from nestedctl.design import (
     standard_designs,
 )
 from nestedctl.errors import ConfigError, DesignError
+from nestedctl.files import read_text
 from nestedctl.friction import MODELS, FrictionModel, make_model
 from nestedctl.references import signal_of
 from nestedctl.schema import (
@@ -59,7 +58,7 @@ from nestedctl.schema import (
 
 __all__ = ["BYTES_PER_RUN", "MAX_RUNS", "PAPER_AMPLITUDE", "PAPER_FREQS", "POLE_SOURCES", "RUN_STEP_BUDGET",
            "Experiment", "Spec", "budget_errors", "build_runs", "count_text", "design_point", "load_spec",
-           "parse_spec", "read_text", "read_yaml", "series_errors", "show"]
+           "parse_spec", "read_yaml", "series_errors", "show"]
 
 #: Kind of each sweepable scalar, for the check of drawn values: "pos" (> 0), "ratio" (0 < x < 1).
 KINDS: dict[str, str] = {
@@ -88,8 +87,7 @@ SETUP_PER_RUN = 6e-4
 #: One run may take at most this many steps, --force or not (a step count must stay exact in
 #: double precision and an int64 kernel counter; 1e12 steps is a day of one core).
 MAX_STEPS_PER_RUN = 1e12
-#: A spec file (YAML) or a table file (CSV) larger than this is refused.
-MAX_FILE_BYTES = 10_000_000
+
 #: A YAML document may expand (through aliases) to at most this many nodes ("billion laughs").
 MAX_YAML_NODES = 1_000_000
 #: Time series a command may hold in memory (bytes; 6 channels of 8 bytes per recorded sample).
@@ -304,54 +302,6 @@ DISTRIBUTIONS: dict[str, tuple[str, str]] = {
     "normal": ("mean", "std"),
     "lognormal": ("median", "sigma"),
 }
-
-
-
-
-def check_file(path: Path, label: str) -> int:
-    """Check that ``path`` names a regular file of at most :data:`MAX_FILE_BYTES` before opening it
-    (a FIFO would block forever, ``/dev/zero`` would fill the memory); return its size.
-    Raise :class:`ConfigError` as ``<label>: <what is wrong>``."""
-    try:
-        info = os.stat(path)
-    except FileNotFoundError:
-        raise ConfigError(f"{label}: no such file") from None
-    except ValueError:  # embedded NUL byte
-        raise ConfigError(f"{label}: not a usable file name (it holds a NUL byte)") from None
-    except OSError as exc:
-        raise ConfigError(f"{label}: cannot read: {exc.strerror}") from None
-    if stat.S_ISDIR(info.st_mode):
-        raise ConfigError(f"{label}: is a folder, not a file")
-    if not stat.S_ISREG(info.st_mode):
-        kind = "a FIFO" if stat.S_ISFIFO(info.st_mode) else \
-            "a device" if stat.S_ISCHR(info.st_mode) or stat.S_ISBLK(info.st_mode) else "not a regular file"
-        raise ConfigError(f"{label}: is {kind}, not a regular file; give a file")
-    if info.st_size > MAX_FILE_BYTES:
-        raise ConfigError(f"{label}: is {info.st_size / 1e6:.1f} MB, more than the {MAX_FILE_BYTES / 1e6:g} MB "
-                          "a spec or table file may be")
-    return int(info.st_size)
-
-
-
-
-def read_text(path: Path, label: str) -> str:
-    """The text of a regular UTF-8 file of at most :data:`MAX_FILE_BYTES` (see :func:`check_file`)."""
-    check_file(path, label)
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except OSError as exc:
-        raise ConfigError(f"{label}: cannot read: {exc.strerror}") from None
-    with os.fdopen(fd, "rb") as fh:
-        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):  # replaced since the check
-            raise ConfigError(f"{label}: is not a regular file; give a file")
-        data = fh.read(MAX_FILE_BYTES + 1)
-    if len(data) > MAX_FILE_BYTES:
-        raise ConfigError(f"{label}: is more than the {MAX_FILE_BYTES / 1e6:g} MB a spec or table file may be")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        bad = f"byte 0x{data[exc.start]:02x} at position {exc.start}"
-        raise ConfigError(f"{label}: is not UTF-8 text ({bad})") from None
 
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from nestedctl.outputs import FILES, MARKER, marker_text, reserve
+from nestedctl.folders import FILES, MARKER, marker_text, reserve
 from tests.conftest import run_cli
 
 SMALL = """
@@ -190,7 +190,7 @@ def test_unwritable_output_folder(work: Path, tmp_path: Path, monkeypatch: pytes
 @pytest.fixture
 def locked(work: Path) -> Iterator[subprocess.Popen[str]]:
     """Another process holding the lock on work/res (as a sweep writing it would), until stdin closes."""
-    code = ("import sys\nfrom nestedctl.outputs import reserve\nwith reserve(sys.argv[1], 'sweep'):\n"
+    code = ("import sys\nfrom nestedctl.folders import reserve\nwith reserve(sys.argv[1], 'sweep'):\n"
             "    print('held', flush=True)\n    sys.stdin.read()\n")
     proc = subprocess.Popen([sys.executable, "-c", code, str(work / "res")], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True)
@@ -333,8 +333,8 @@ def _disk_full(*args: object, **kwargs: object) -> None:
     ("sweep", "nestedctl.experiment.write_csv", "res"),
     ("simulate", "nestedctl.outputs.write_csv", "res-sim"),
     ("friction", "nestedctl.outputs.plot_friction", "res.png"),
-    ("sweep", "nestedctl.outputs._listing", "res"),  # while writing the list of nestedctl's files
-    ("friction", "nestedctl.outputs._stamp_png", "res.png"),  # while marking the PNG as nestedctl's
+    ("sweep", "nestedctl.folders._listing", "res"),  # while writing the list of nestedctl's files
+    ("friction", "nestedctl.folders._stamp_png", "res.png"),  # while marking the PNG as nestedctl's
 ], ids=["sweep", "simulate", "friction", "sweep-the-list", "friction-the-stamp"])
 def test_a_full_disk_is_one_line_and_leaves_the_earlier_results(work: Path, tmp_path: Path, earlier: Path,
                                                                 monkeypatch: pytest.MonkeyPatch, command: str,

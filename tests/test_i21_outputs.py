@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from nestedctl.errors import OutputError
-from nestedctl.outputs import FILES, MARKER, file_written_by, marker_text, reserve, staged_dir, written_by
+from nestedctl.folders import FILES, MARKER, file_written_by, marker_text, reserve, staged_dir, written_by
 from tests.conftest import run_cli
 from tests.test_catalogue_outputs import SMALL, _disk_full, snapshot
 
@@ -142,7 +142,7 @@ def test_a_signal_during_the_move_undoes_it(work: Path, tmp_path: Path, earlier:
 KILLED_IN_THE_MOVE = """
 import os, sys
 from pathlib import Path
-from nestedctl.outputs import reserve, staged_dir
+from nestedctl.folders import reserve, staged_dir
 target = Path(sys.argv[1])
 real = Path.rename
 def killed(self, to):
@@ -208,7 +208,7 @@ def test_user_entries_named_like_staging_copies_are_kept(work: Path) -> None:
 KILLED_WHILE_WRITING = """
 import os, sys
 from pathlib import Path
-from nestedctl.outputs import reserve, staged_dir
+from nestedctl.folders import reserve, staged_dir
 target = Path(sys.argv[1])
 with reserve(target, "sweep"):
     with staged_dir(target) as tmp:

@@ -18,13 +18,7 @@ from nestedctl import experiment
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, plant_matrices, standard_design
 from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, draw, layered
-from nestedctl.outputs import (
-    F_FLOOR,
-    chart_per_system,
-    chart_versus_frequency,
-    chart_versus_parameter,
-    param_label,
-)
+from nestedctl.outputs import F_FLOOR, chart_per_system, chart_versus_frequency, chart_versus_parameter, param_label
 from nestedctl.spec import load_spec, parse_spec
 from tests.conftest import assert_same_poles
 
