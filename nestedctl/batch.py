@@ -29,6 +29,7 @@ from nestedctl import _signals, blocks, engine
 from nestedctl._expm import expm
 from nestedctl.blocks import IDEAL, Hardware
 from nestedctl.catalog import MIN_DURATION, SETTLE_FACTOR, STEPS_PER_RESONANCE
+from nestedctl.controllers import ControllerBlock
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
 from nestedctl.friction import FrictionModel, Table, stiffness, viscous_slope
@@ -262,16 +263,16 @@ class _Hardware:
         self.linear: dict[int, tuple[complex, float]] = {}
         self.problems: dict[int, str] = {}
         self.unstable: set[int] = set()  # the runs whose problem is an unstable sampled loop
-        self._ctrl: dict[tuple[Any, ...], blocks.ControllerBlock] = {}
+        self._ctrl: dict[tuple[Any, ...], ControllerBlock] = {}
         self._checks: dict[tuple[Any, ...], int] = {}  # a loop's key -> its index in _pending
-        self._pending: list[tuple[Run, blocks.PlantBlock, blocks.ControllerBlock, float, float]] = []
+        self._pending: list[tuple[Run, blocks.PlantBlock, ControllerBlock, float, float]] = []
         self._check_of: dict[int, int] = {}  # run -> its loop in _pending
         self._protos: dict[tuple[Any, ...], _Proto] = {}
 
     def arrays(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("layout", "bu", "coef", "hw", "cA", "cB", "cC", "cD", "seed")}
 
-    def controller(self, run: Run) -> blocks.ControllerBlock:
+    def controller(self, run: Run) -> ControllerBlock:
         hw = run.hardware
         key = (id(run.design), run.system, hw.sample_period, hw.method)
         got = self._ctrl.get(key)
@@ -311,7 +312,7 @@ class _Hardware:
             self._pending.append((run, plant, ctrl, viscous, steepest))
         self._check_of[i] = self._checks[key]
 
-    def _proto(self, run: Run, plant: blocks.PlantBlock, ctrl: blocks.ControllerBlock) -> _Proto:
+    def _proto(self, run: Run, plant: blocks.PlantBlock, ctrl: ControllerBlock) -> _Proto:
         """The layout, hardware figures and problem of a run's kind (all but its plant's beta)."""
         hw = run.hardware
         L = _LAYOUT_AT.__getitem__

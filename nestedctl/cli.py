@@ -269,12 +269,10 @@ def design(
         typer.echo(json.dumps(data, indent=2) if fmt is OutputFormat.json else design_table(data))
         return
     from nestedctl.discrete import (
-        discrete_design_dict,
-        discrete_design_table,
         discrete_nested_design,
         discrete_standard_design,
-        sampled_design_dict,
     )
+    from nestedctl.report import discrete_design_dict, discrete_design_table, sampled_design_dict
 
     with _sample_period_errors():
         if method is None:
@@ -634,10 +632,11 @@ def evaluate(
         table_problem,
         unique_names,
     )
-    from nestedctl.experiment import comparison, comparison_markdown, load_paper_table, paper_layout, table_markdown
+    from nestedctl.experiment import comparison, comparison_markdown, paper_layout, table_markdown
     from nestedctl.folders import staged_dir
     from nestedctl.outputs import write_csv
     from nestedctl.spec import load_spec
+    from nestedctl.tables import load_paper_table
 
     try:
         cols = Columns.parse(columns)
@@ -858,7 +857,7 @@ def _check_fit_options(f_scale: float, p_scale: float, f_rel: float, f_max: floa
 
 def _load_table(name: str, option: str, base: Path | None = None) -> Any:
     """A table to fit to, its errors naming ``option`` (--against, --compare or outputs.compare)."""
-    from nestedctl.experiment import load_paper_table
+    from nestedctl.tables import load_paper_table
 
     try:
         return load_paper_table(name, base)

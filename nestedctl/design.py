@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nestedctl.catalog import PAPER_ALPHA, PAPER_BETA, PAPER_TS, PAPER_TSO_RATIO, PAPER_TSV_RATIO
+from nestedctl.controllers import controller_block
 from nestedctl.errors import DesignError
 from nestedctl.poles import PoleSource, bessel_poles, check_positive, check_settling_time
 
@@ -244,11 +245,9 @@ class TrackingDesign:
     def controller(self) -> control.StateSpace:
         """The standard system's controller as a ``StateSpace`` from (r, y, v) to u (state: xa).
 
-        See :func:`nestedctl.loops.controller`; only for the position plant of eq. (6).
+        See :func:`nestedctl.controllers.controller_block`; only for the position plant of eq. (6).
         """
-        from nestedctl.loops import controller
-
-        return controller("standard", self)
+        return controller_block("standard", self).statespace()
 
 
 def integral_tracking(A: ArrayLike, b: ArrayLike, c: ArrayLike, poles: ArrayLike,
@@ -465,11 +464,9 @@ class NestedDesign(_NestedGains):
 
         ``system`` is nested-measured (state xa, x3), nested-observer (xa, x3 and the full-order
         observer's two states) or nested-reduced (xa, x3 and the reduced-order observer's w).
-        See :func:`nestedctl.loops.controller`.
+        See :func:`nestedctl.controllers.controller_block`.
         """
-        from nestedctl.loops import controller
-
-        return controller(system, self)
+        return controller_block(system, self).statespace()
 
 
 def nested_design(alpha: float = PAPER_ALPHA, beta: float = PAPER_BETA, ts: float = PAPER_TS,

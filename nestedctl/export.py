@@ -149,6 +149,7 @@ def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any
     ``"the sampled loop is unstable (largest |z| = ...)"``."""
     from nestedctl import blocks
     from nestedctl.batch import sampled_loop_problem
+    from nestedctl.controllers import ControllerBlock
     from nestedctl.friction import make_model, viscous_slope
     from nestedctl.spec import hardware
 
@@ -160,7 +161,7 @@ def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any
     slope = float(viscous_slope(friction, float(point["plant.alpha"])))
     method = exp.design.get("method") or "discrete design"
     n = exp.A.shape[0]
-    ctrl = blocks.ControllerBlock(exp.system, exp.A, exp.B, exp.C, exp.D, exp.states, tuple(range(n)), exp.T,
+    ctrl = ControllerBlock(exp.system, exp.A, exp.B, exp.C, exp.D, exp.states, tuple(range(n)), exp.T,
                                   method)
     z = blocks.loop_eigenvalues(plant, np.full(len(plant.sites), slope), ctrl, hw.velocity, hw.velocity_tau,
                                 hw.delay)

@@ -21,8 +21,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from nestedctl.blocks import controller_block, interconnect, rigid_plant
+from nestedctl.blocks import interconnect, rigid_plant
 from nestedctl.catalog import CONTROLLER_STATES as STATE_NAMES
+from nestedctl.controllers import controller_block
 from nestedctl.design import NestedDesign, TrackingDesign
 
 if TYPE_CHECKING:
@@ -54,7 +55,7 @@ def closed_loop(system: str, design: TrackingDesign | NestedDesign, plant_beta: 
     """Closed-loop matrices of ``system`` with the given design, for the rigid cart with input gain ``plant_beta``.
 
     The interconnection (:func:`nestedctl.blocks.interconnect`) of the rigid plant block and the
-    architecture's continuous controller block (:func:`nestedctl.blocks.controller_block`).
+    architecture's continuous controller block (:func:`nestedctl.controllers.controller_block`).
     """
     ctrl = controller_block(system, design)
     loop = interconnect(rigid_plant(plant_beta), ctrl, NX_RIGID)
@@ -83,7 +84,7 @@ def controller(system: str, design: TrackingDesign | NestedDesign) -> control.St
     """The controller of ``system`` as a python-control ``StateSpace`` from (r, y, v) to u.
 
     ``xc' = Ac xc + Bc [r, y, v]``, ``u = Cc xc + Dc [r, y, v]``, with ``xc`` the states of
-    :data:`CONTROLLER_STATES` (:func:`nestedctl.blocks.controller_block`). Closing it around the
+    :data:`CONTROLLER_STATES` (:func:`nestedctl.controllers.controller_block`). Closing it around the
     design model gives the design's poles (``tests/test_design.py``).
     """
     return controller_block(system, design).statespace()

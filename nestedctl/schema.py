@@ -832,7 +832,7 @@ class Outputs(_Strict):
         if v is not None and (not isinstance(v, str) or not v):
             raise _fail(f"{show(v)} must be table2, table3 or a CSV file")
         if v is not None:  # read the table now, so that a bad one is found before any run
-            from nestedctl.experiment import load_paper_table
+            from nestedctl.tables import load_paper_table
 
             problem = None if v in PAPER_TABLES else path_problem(v)
             if problem:

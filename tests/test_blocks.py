@@ -12,7 +12,7 @@ import pytest
 import yaml
 from scipy import linalg
 
-from nestedctl import blocks, catalog, engine
+from nestedctl import blocks, catalog, controllers, engine
 from nestedctl.batch import Run, default_duration, simulate
 from nestedctl.blocks import Belt, Hardware
 from nestedctl.catalog import ARCHITECTURES
@@ -42,7 +42,7 @@ def _run(system: str, friction: object = TABLE2, freq: float = 0.5, step: float 
 def test_interconnection_is_the_paper_loop(system: str) -> None:
     """The rigid plant and the continuous controller interconnect into the loop whose poles the design placed."""
     design = STD if system == "standard" else NESTED
-    ctrl = blocks.controller_block(system, design)
+    ctrl = controllers.controller_block(system, design)
     poles = blocks.loop_eigenvalues(blocks.rigid_plant(1.3), np.array([1.3]), ctrl)
     placed = STD.poles if system == "standard" else np.concatenate(
         [NESTED.outer.poles]
@@ -63,9 +63,9 @@ def test_discrete_matrices_are_python_controls(system: str, method: str) -> None
     import control
 
     design = STD if system == "standard" else NESTED
-    cont = blocks.controller_block(system, design)
+    cont = controllers.controller_block(system, design)
     T = 0.004
-    ours = blocks.sampled_controller(cont, T, method)
+    ours = controllers.sampled_controller(cont, T, method)
     theirs = control.sample_system(control.ss(cont.A, cont.B, cont.C, cont.D), T, method=method)
     for a, b in ((ours.A, theirs.A), (ours.B, theirs.B), (ours.C, theirs.C), (ours.D, theirs.D)):
         assert np.allclose(a, b, rtol=1e-13, atol=1e-15)
@@ -78,7 +78,7 @@ def test_discrete_matrices_are_python_controls(system: str, method: str) -> None
 
 def test_stiff_belt_is_the_rigid_cart_linearly() -> None:
     """A belt as stiff as you like: its slow poles are the rigid loop's, its own mode at f_res."""
-    ctrl = blocks.controller_block("nested-reduced", NESTED)
+    ctrl = controllers.controller_block("nested-reduced", NESTED)
     belt = blocks.belt_plant(1.3, Belt(500.0, 0.05, 1.0))
     poles = blocks.loop_eigenvalues(belt, np.array([1.3]), ctrl)
     rigid = blocks.loop_eigenvalues(blocks.rigid_plant(1.3), np.array([1.3]), ctrl)
@@ -119,7 +119,7 @@ def _exact_sampled_loop(system: str, T: float, n: int, velocity: str = "ideal", 
     """The linear cart (x'' = -1.3 x' + 1.3 u) under the sampled controller, by the exact ZOH
     difference equations: y at the sample instants 0, T, ..., n T."""
     design = STD if system == "standard" else NESTED
-    ctrl = blocks.sampled_controller(blocks.controller_block(system, design), T)
+    ctrl = controllers.sampled_controller(controllers.controller_block(system, design), T)
     A = np.array([[0.0, 1.0], [0.0, -1.3]])
     b = np.array([0.0, 1.3])
     gen = np.zeros((3, 3))
@@ -227,7 +227,7 @@ def test_a_soft_belt_is_excited_by_a_fast_inner_loop() -> None:
     belt = Belt(5.0, 0.05, 1.0)
     damping = []
     for tsv in (0.5, 0.25, 0.1, 0.05):
-        ctrl = blocks.controller_block("nested-reduced", nested_design(1.3, 1.3, 1.0, tsv, tsv / 4))
+        ctrl = controllers.controller_block("nested-reduced", nested_design(1.3, 1.3, 1.0, tsv, tsv / 4))
         z = blocks.loop_eigenvalues(blocks.belt_plant(1.3, belt), np.array([0.62]), ctrl)
         damping.append(float(np.min(-z.real / np.abs(z))))
     assert all(a > b for a, b in itertools.pairwise(damping)), damping

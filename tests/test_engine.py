@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import nestedctl.batch as simulate_module
-from nestedctl import engine
+from nestedctl import controllers, engine
 from nestedctl.batch import Run, RunResult, default_duration, simulate
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, standard_design
@@ -190,7 +190,6 @@ def test_the_cli_says_to_reinstall_when_the_kernel_is_missing(tmp_path: Path) ->
 def test_expm_agrees_with_scipy_on_the_engines_matrices_and_on_random_ones() -> None:
     from scipy import linalg
 
-    from nestedctl import blocks
     from nestedctl._expm import expm
     from nestedctl.loops import closed_loop
 
@@ -198,7 +197,7 @@ def test_expm_agrees_with_scipy_on_the_engines_matrices_and_on_random_ones() -> 
     loop = closed_loop("nested-observer", design, 1.3)
     mats = [simulate_module._reference_generator(loop, 2 * np.pi * f, 0.05, h)
             for f in (0.2, 2.0) for h in (1e-4, 1e-2)]
-    ctrl = blocks.controller_block("nested-observer", design)
+    ctrl = controllers.controller_block("nested-observer", design)
     n, m = ctrl.B.shape
     zoh = np.zeros((n + m, n + m))
     zoh[:n, :n], zoh[:n, n:] = ctrl.A, ctrl.B

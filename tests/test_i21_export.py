@@ -180,7 +180,7 @@ def test_the_fit_budget_counts_what_the_fit_does() -> None:
     from nestedctl.fit import fit_spec
 
     with pytest.raises(ConfigError, match="the fit may take"):  # the library refuses as well (force=False)
-        fit_spec(spec, __import__("nestedctl.experiment").experiment.load_paper_table("table2"),
+        fit_spec(spec, __import__("nestedctl.tables").tables.load_paper_table("table2"),
                  ["plant.friction.Fs"])
 
 
