@@ -21,9 +21,12 @@ Only the standard library is imported here, so the handler is in place before an
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import signal
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from types import FrameType
 from typing import Any
@@ -92,8 +95,6 @@ def held() -> Iterator[list[int]]:
     the handler that was in place, which the section stands in for meanwhile (signals only reach
     the main thread: in another thread the section holds nothing)."""
     global _holding
-    import threading  # here: the module's import must not delay the handlers' installation
-
     got: list[int] = []
     if threading.current_thread() is not threading.main_thread():
         yield got
@@ -154,14 +155,9 @@ def die_with_parent(parent: int, parent_is_main_thread: bool = True) -> None:
     compiled loop, which releases the GIL). If the parent has already gone (reparented: the race
     before prctl), this process ends at once.
     """
-    import threading
-    import time
-
     armed = False
     if parent_is_main_thread and sys.platform.startswith("linux"):
         try:
-            import ctypes
-
             libc = ctypes.CDLL(None, use_errno=True)
             armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
         except (OSError, AttributeError):

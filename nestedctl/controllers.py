@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, cast
 
-import control
 import numpy as np
 from numpy.typing import NDArray
 
@@ -27,6 +26,8 @@ from nestedctl._expm import expm
 from nestedctl.catalog import ARCHITECTURES, CONTROLLER_STATES, METHODS
 
 if TYPE_CHECKING:
+    import control
+
     from nestedctl.design import NestedDesign, TrackingDesign
 
 Array = NDArray[np.float64]
@@ -60,6 +61,8 @@ class ControllerBlock:
 
     def statespace(self) -> control.StateSpace:
         """The controller as a python-control ``StateSpace`` from (r, y, v) to u."""
+        import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together
+
         return control.ss(self.A, self.B, self.C[:1], self.D[:1], self.dt or None, inputs=["r", "y", "v"],
                           outputs=["u"], states=list(self.states), name=f"{self.system} controller")
 

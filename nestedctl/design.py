@@ -194,7 +194,7 @@ def place_siso(a: Array, b: Array, poles: CArray, name: str) -> Array:
         distinct = len({(round(z.real, 9), round(z.imag, 9)) for z in poles}) == poles.size
         if not distinct:
             raise
-        import control
+        import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together; a sweep needs no StateSpace
 
         k = np.asarray(control.place(a, b, poles), dtype=float).ravel()
         _check_poles_achieved(name, poles, np.linalg.eigvals(a - b @ k.reshape(1, -1)))
@@ -231,14 +231,14 @@ class TrackingDesign:
     @property
     def reference_model(self) -> control.StateSpace:
         """The reference model (eq. 7) as a python-control ``StateSpace`` from r to y."""
-        import control
+        import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together; a sweep needs no StateSpace
 
         return control.ss(self.Ar, self.br.reshape(-1, 1), self.cr.reshape(1, -1), 0.0)
 
     @property
     def plant(self) -> control.StateSpace:
         """The design's plant (A, b, c) as a python-control ``StateSpace`` from u to y."""
-        import control
+        import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together; a sweep needs no StateSpace
 
         return control.ss(self.A, self.b.reshape(-1, 1), self.c.reshape(1, -1), 0.0)
 
@@ -449,7 +449,7 @@ class NestedDesign(_NestedGains):
     def plant(self) -> control.StateSpace:
         """The design model, the cart of eq. (6) with ``alpha`` and ``beta``, as a python-control
         ``StateSpace`` from u to y (state [x1, x2]): the plant the nested loops are designed for."""
-        import control
+        import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together; a sweep needs no StateSpace
 
         A, b, c = plant_matrices(self.alpha, self.beta)
         return control.ss(A, b.reshape(-1, 1), c.reshape(1, -1), 0.0)

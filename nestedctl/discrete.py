@@ -212,7 +212,7 @@ class DiscreteTrackingDesign:
     @property
     def reference_model(self) -> control.StateSpace:
         """The discrete reference model as a python-control ``StateSpace`` (dt = T) from r to y."""
-        import control
+        import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together; a sweep needs no StateSpace
 
         n = self.A.shape[0]
         states = ["x1", "x2", "xa"] if n == 2 else ["x1", "x2", "x3", "xa"] if n == 3 else \
@@ -223,7 +223,7 @@ class DiscreteTrackingDesign:
     @property
     def plant(self) -> control.StateSpace:
         """The ZOH-discretized plant as a ``StateSpace`` (dt = T) from u to y."""
-        import control
+        import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together; a sweep needs no StateSpace
 
         return control.ss(self.A, self.b.reshape(-1, 1), self.c.reshape(1, -1), 0.0, dt=self.T)
 
@@ -393,7 +393,7 @@ def _e(i: int) -> Array:
 def _ss(A: Array, B: Array, C: Array, D: Array, T: float, system: str) -> control.StateSpace:
     if _RAW.get():  # controller_matrices(): the engine's path, without importing python-control
         return (A, B, C, D)
-    import control
+    import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together; a sweep needs no StateSpace
 
     outputs = [n for n, _ in OUTPUTS] + (["x3", "x3fb"] if C.shape[0] == 3 else [])
     return control.ss(A, B, C, D, dt=T, inputs=[n for n, _ in INPUTS], outputs=outputs,
@@ -486,7 +486,7 @@ def closed_loop(ctrl: control.StateSpace, alpha: float, beta: float) -> control.
     ``[x1, x2, controller states]``: ``x[k+1] = Phi x + Gam u[k]``, ``u[k] = Cc xc + Dc [r, y, v]``
     with ``y = x1``, ``v = x2`` -- the sampled-data loop at the sample instants, exactly.
     """
-    import control
+    import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together; a sweep needs no StateSpace
 
     T = float(ctrl.dt)
     Phi, Gam = zoh_plant(alpha, beta, T)

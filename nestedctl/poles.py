@@ -97,7 +97,7 @@ def _settling_time_1pct(poles: NDArray[np.complex128]) -> float:
 
 @cache
 def _generated(order: int) -> tuple[complex, ...]:
-    from scipy import signal  # only for the generated family (a slow import)
+    from scipy import signal  # noqa: PLC0415 - only for the generated family: scipy.signal is a slow import
 
     _, p, _ = signal.besselap(order, norm="delay")
     c = _settling_time_1pct(np.asarray(p, dtype=complex))

@@ -147,8 +147,6 @@ def discrete_design_dict(std: DiscreteTrackingDesign, nested: DiscreteNestedDesi
 def sampled_design_dict(std: TrackingDesign, nested: NestedDesign, T: float, method: str) -> dict[str, Any]:
     """The continuous design's gains and, per system, the z-poles of its controller discretized by
     ``method`` and closed around the ZOH plant, against ``exp(s T)`` of the continuous loop's poles."""
-    from nestedctl.report import design_dict
-
     T = check_sample_period(T)
     data = design_dict(std, nested)
     controllers = {s: sampled_controller(std if s == "standard" else nested, s, T, method) for s in SYSTEMS}
@@ -214,8 +212,6 @@ def discrete_design_table(data: dict[str, Any]) -> str:
         lines += _table(head, rows)
         loops = [st, inn, out, obs, red]
     else:
-        from nestedctl.report import design_table
-
         lines += [f"The continuous design's controllers discretized by {data['method']} (not a discrete design); "
                   "their gains:", ""]
         lines += design_table(data).splitlines()[2:]
