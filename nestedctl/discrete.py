@@ -479,7 +479,7 @@ def continuous_system_poles(system: str, standard_poles: ArrayLike, nested: Nest
     return sorted_poles(np.concatenate([nested.outer.poles, np.asarray(extra, dtype=complex)]))
 
 
-def closed_loop(ctrl: control.StateSpace, alpha: float, beta: float) -> control.StateSpace:
+def zoh_closed_loop(ctrl: control.StateSpace, alpha: float, beta: float) -> control.StateSpace:
     """A discrete controller (r, y, v) -> u closed around the ZOH-discretized design model (6).
 
     Returns the closed loop as a ``StateSpace`` (dt of the controller) from r to y, state

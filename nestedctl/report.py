@@ -15,10 +15,10 @@ from nestedctl.discrete import (
     DiscreteNestedDesign,
     DiscreteTrackingDesign,
     check_sample_period,
-    closed_loop,
     continuous_system_poles,
     sampled_controller,
     z_poles,
+    zoh_closed_loop,
 )
 
 if TYPE_CHECKING:
@@ -111,7 +111,7 @@ def _closed_loops(controllers: dict[str, control.StateSpace], requested: dict[st
                   beta: float) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for system, ctrl in controllers.items():
-        ach = sorted_poles(np.linalg.eigvals(np.asarray(closed_loop(ctrl, alpha, beta).A)))
+        ach = sorted_poles(np.linalg.eigvals(np.asarray(zoh_closed_loop(ctrl, alpha, beta).A)))
         req = sorted_poles(requested[system])
         out[system] = {"requested_poles": _poles(req), "achieved_poles": _poles(ach),
                        "requested_abs": [float(abs(z)) for z in req], "achieved_abs": [float(abs(z)) for z in ach]}

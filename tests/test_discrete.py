@@ -16,12 +16,12 @@ from nestedctl.discrete import (
     SYSTEMS,
     DiscreteNestedDesign,
     DiscreteTrackingDesign,
-    closed_loop,
     continuous_system_poles,
     discrete_nested_design,
     discrete_standard_design,
     sampled_controller,
     z_poles,
+    zoh_closed_loop,
     zoh_plant,
 )
 from nestedctl.errors import DesignError
@@ -79,7 +79,7 @@ def test_placed_eigenvalues_equal_exp_sT(case: tuple[float, ...], T: float) -> N
         ctrl = controller_of(system, std, nested)
         want = np.exp(continuous_system_poles(system, cont_std.poles, cont) * T)
         # the whole loop: ZOH plant + discrete controller, from the controller's StateSpace
-        assert_same_poles(np.linalg.eigvals(closed_loop(ctrl, case[0], case[1]).A), want, Z_TOL)
+        assert_same_poles(np.linalg.eigvals(zoh_closed_loop(ctrl, case[0], case[1]).A), want, Z_TOL)
         assert_same_poles(interconnected(ctrl, case[0], case[1]).poles(), want, 1e-9)
 
 
@@ -88,7 +88,7 @@ def test_closed_loop_matches_python_controls_interconnection() -> None:
     r = np.sin(2 * np.pi * 0.5 * 0.01 * np.arange(300))
     for system in SYSTEMS:
         ctrl = controller_of(system, std, nested)
-        mine = control.forced_response(closed_loop(ctrl, 1.3, 1.3), U=r).outputs
+        mine = control.forced_response(zoh_closed_loop(ctrl, 1.3, 1.3), U=r).outputs
         theirs = control.forced_response(interconnected(ctrl, 1.3, 1.3), U=r).outputs
         np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-12 * np.max(np.abs(theirs)))
 
@@ -102,7 +102,7 @@ def test_the_discrete_reference_model_is_the_closed_loops_r_to_x1_map(case: tupl
     for system in SYSTEMS:
         ref = std.reference_model if system == "standard" else nested.reference_model
         assert ref.dt == T and ref.state_labels[0] == "x1"
-        loop = closed_loop(controller_of(system, std, nested), case[0], case[1])
+        loop = zoh_closed_loop(controller_of(system, std, nested), case[0], case[1])
         yr = control.forced_response(ref, U=r).outputs
         y = control.forced_response(loop, U=r).outputs
         np.testing.assert_allclose(y, yr, rtol=0, atol=1e-11 * np.max(np.abs(yr)))
@@ -123,7 +123,7 @@ def test_as_T_tends_to_0_the_discrete_design_tends_to_the_continuous_one() -> No
     for T in Ts:
         std, nested = designs(CASES[0], T)
         for system in SYSTEMS:
-            s_ach = np.log(np.linalg.eigvals(closed_loop(controller_of(system, std, nested), 1.3, 1.3).A)
+            s_ach = np.log(np.linalg.eigvals(zoh_closed_loop(controller_of(system, std, nested), 1.3, 1.3).A)
                            .astype(complex)) / T
             want = continuous_system_poles(system, std_c.poles, cont)
             pole_errors[system].append(float(np.max(np.abs(sorted_poles(s_ach) - want)) / np.max(np.abs(want))))
@@ -158,7 +158,7 @@ def test_a_sampled_continuous_controller_tends_to_exp_sT_as_T_tends_to_0(method:
         for system in SYSTEMS:
             ctrl = sampled_controller(std_c if system == "standard" else cont, system, T, method)
             assert ctrl.dt == T and list(ctrl.input_labels) == ["r", "y", "v"]
-            z = np.linalg.eigvals(closed_loop(ctrl, 1.3, 1.3).A)
+            z = np.linalg.eigvals(zoh_closed_loop(ctrl, 1.3, 1.3).A)
             want = continuous_system_poles(system, std_c.poles, cont)
             err = np.max(np.abs(sorted_poles(np.log(z.astype(complex)) / T) - want)) / np.max(np.abs(want))
             worst = max(worst, float(err))
@@ -286,7 +286,7 @@ def test_design_with_method_discretizes_the_continuous_controller() -> None:
     std_c, cont = standard_design(), nested_design()
     for system in SYSTEMS:
         ctrl = sampled_controller(std_c if system == "standard" else cont, system, 0.01, "tustin")
-        want = sorted_poles(np.linalg.eigvals(closed_loop(ctrl, 1.3, 1.3).A))
+        want = sorted_poles(np.linalg.eigvals(zoh_closed_loop(ctrl, 1.3, 1.3).A))
         got = np.array([complex(*p) for p in data["closed_loops"][system]["achieved_poles"]])
         np.testing.assert_allclose(got, want, atol=1e-14)
     code, out, _ = run_cli("design", "--sample-period", "0.01", "--method", "zoh")
