@@ -1,5 +1,5 @@
 """Issue 21, "The test command fails on a fresh install": a failed kernel build ends in one line, the
-README's Quick start says what an install needs, its column names are the files', and the package
+README's Quick start says what an install needs, the column names docs/commands.md gives are the files', and the package
 data a wheel must carry is declared. (The float comparisons are in their own files; the runs on the
 lowest versions and from a wheel are .ci/run's.)"""
 
@@ -75,26 +75,26 @@ def test_the_quick_start_states_the_prerequisites_as_the_build_failure_does() ->
     assert re.search(r"\d+(\.\d+)?-\d+(\.\d+)? min", quick)  # how long the tests take, as a range
 
 
-def _readme_columns(after: str) -> list[str]:
-    """The backquoted column list the README gives right after ``after``."""
-    text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+def _documented_columns(after: str) -> list[str]:
+    """The backquoted column list docs/commands.md gives right after ``after``."""
+    text = " ".join((ROOT / "docs" / "commands.md").read_text(encoding="utf-8").split())
     found = re.search(re.escape(after) + r" \(`([^`]+)`", text)
     assert found, after
     return [c.strip() for c in found.group(1).split(",")]
 
 
-def test_the_readme_names_the_columns_simulate_and_evaluate_write(tmp_path: Path) -> None:
+def test_the_commands_page_names_the_columns_simulate_and_evaluate_write(tmp_path: Path) -> None:
     code, _, err = run_cli("simulate", str(CONFIGS / "table2.yaml"), "--system", "nested-reduced", "--freq", "0.5",
                            "--out", str(tmp_path / "sim"))
     assert code == 0, err
     log = tmp_path / "sim" / "nested-reduced_f0.5Hz.csv"
     header = log.read_text().splitlines()[0].split(",")
-    assert _readme_columns("For each run it writes a CSV") == header
+    assert _documented_columns("For each run it writes a CSV") == header
     code, _, err = run_cli("evaluate", str(log), "--config", str(CONFIGS / "table2.yaml"),
                            "--out", str(tmp_path / "ev"))
     assert code == 0, err
     written = (tmp_path / "ev" / log.name).read_text().splitlines()[0].split(",")
-    assert [*_readme_columns("and `<log>.csv`"), "u_V"] == written  # "and `u_V` when the log has u"
+    assert [*_documented_columns("and `<log>.csv`"), "u_V"] == written  # "and `u_V` when the log has u"
 
 
 def test_the_wheel_declares_the_data_files_the_package_reads() -> None:

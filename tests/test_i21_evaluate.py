@@ -32,7 +32,7 @@ RIG_COLUMNS = "t=time_ms,r=ref_counts,y=enc_counts,u=volts"
 #: F of one log read in two units: the conversions (t * 1e-3, counts * 2e-5) round at 1e-16.
 UNIT_F_TOL = 1e-9
 #: F of the shipped rig log (encoder counts of the simulated rig's standard system at 0.5 Hz, as
-#: printed in the README) and of a run that follows its reference model exactly.
+#: printed in docs/commands.md) and of a run that follows its reference model exactly.
 RIG_F, RIG_F_TOL = 96.0731, 5e-4
 
 

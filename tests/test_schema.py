@@ -31,10 +31,11 @@ def test_schema_command_prints_it() -> None:
     assert code == 0 and json.loads(out) == json.loads(json_schema_text())
 
 
-def test_readme_key_table_is_generated_from_the_models() -> None:
-    text = (ROOT / "README.md").read_text()
+def test_docs_key_table_is_generated_from_the_models() -> None:
+    text = (ROOT / "docs" / "spec.md").read_text()
     table = text.split("<!-- keys:start -->\n")[1].split("<!-- keys:end -->")[0]
-    assert table == markdown_table(), "regenerate the README table with: nestedctl schema --markdown"
+    assert table == markdown_table(), ("regenerate the key table in docs/spec.md (between its keys:start and "
+                                       "keys:end markers) with: nestedctl schema --markdown")
     code, out, _ = run_cli("schema", "--markdown")
     assert code == 0 and out == table
 

@@ -1,7 +1,8 @@
 """The hardware studies: configs/sampling.yaml and configs/belt-resonance.yaml through the CLI.
 
-Their headline statements (README "What the rig does") are checked on the CSVs the sweeps write, and
-the fresh runs equal the committed results to their printed digits.
+Their headline statements (docs/studies/sampling.md, docs/studies/belt-resonance.md and docs/rig.md's
+Table III) are checked on the CSVs the sweeps write, and the fresh runs equal the committed results to
+their printed digits.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The Table II reproduction: configs/table2.yaml through the CLI, checked against the paper.
 
 The paper's Fig. 3 friction curve is only a picture; configs/table2.yaml carries a curve
-fitted to Table II (see the config and README). These tests check the paper's headline
+fitted to Table II (see the config and docs/studies/friction-curve.md). These tests check the paper's headline
 claims and the agreement bounds on the CSVs the sweep writes (every F within 2 points, the
 nested F within 0.15 points up to 1.5 Hz, every P within 0.4 mm), that the fresh run equals
 the committed results/table2/runs.csv, and that halving the step changes nothing that matters.
@@ -145,7 +145,7 @@ def test_the_sharp_crossing_curve_misses_the_standard_system_above_1_hz(tmp_path
 
 
 def test_the_readme_fit_command_converges_back_to_the_config(tmp_path: Path) -> None:
-    # README "The friction curve": the fit command as written, started from the shipped values
+    # docs/studies/friction-curve.md: the fit command as written, started from the shipped values
     import json
 
     import yaml
