@@ -2,7 +2,7 @@
 # The paper's Table II with the previous, sharp-crossing friction curve, kept for comparison
 # (the default is configs/table2.yaml). With this curve the nested variants match within 0.09
 # points up to 1.5 Hz, but the standard system falls to 27.9 % at 1.5 Hz and 5.5 % at 2 Hz
-# (the paper: 37.1 and 34.8): the cart sticks at the sharp crossing. See the README.
+# (the paper: 37.1 and 34.8): the cart sticks at the sharp crossing. See docs/studies/friction-curve.md.
 #
 # The numbers below were fitted to Table II, leaving out the two cells where the paper's F is
 # below 50 % (the standard system at 1.5 and 2 Hz) and with the F scale uncapped:

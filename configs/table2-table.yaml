@@ -3,7 +3,7 @@
 # dv = 1.08 cm/s) sampled on a 23-point velocity grid and simulated as a `table` curve
 # (linear interpolation). Swept as it is, it reproduces Table II within the same bounds as
 # configs/table2.yaml (every F within 0.63 points, the nested F within 0.04 up to 1.5 Hz,
-# every P within 0.37 mm). It is also the start of the table fit in the README:
+# every P within 0.37 mm). It is also the start of the table fit in docs/studies/friction-curve.md:
 #
 #   nestedctl fit-friction configs/table2-table.yaml --against table2 --params F
 #
@@ -15,8 +15,8 @@
 name: table2-table
 description: >-
   Table II of Vaccaro (ACC 2012) with the friction curve of configs/table2.yaml given as a
-  table of 23 points (v in m/s, F in N), linearly interpolated; the start of the README's
-  table fit.
+  table of 23 points (v in m/s, F in N), linearly interpolated; the start of the table fit in
+  docs/studies/friction-curve.md.
 plant:
   alpha: 1.3
   beta: 1.3

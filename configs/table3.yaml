@@ -12,7 +12,7 @@
 #       plant.friction.dv,plant.friction.delta,plant.belt.f_res,plant.belt.zeta,plant.friction.Fc \
 #       --bounds plant.friction.delta=1:8,plant.belt.f_res=25:150,plant.belt.zeta=0.01:0.5,plant.friction.Fc=0:0.5
 #   (cost 74.0 -> 66.2 from the Table II curve's values), rounded to 3 significant figures.
-# The fit does not reach Table III everywhere: see the README ("Table III") for what it reaches.
+# The fit does not reach Table III everywhere: see docs/rig.md ("Table III") for what it reaches.
 name: table3
 description: >-
   Reproduction of Table III of Vaccaro (ACC 2012), the hardware: the belt-driven cart (a two-mass
