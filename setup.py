@@ -12,14 +12,18 @@ benchmark's batch alternating six times: 39.5 M run-steps/s against -O3's 37.9 M
 within the machine's noise).
 
 Before compiling, the friction models' forces are generated into nestedctl/_friction_models.h
-from nestedctl/friction.py (each model class's CODE and C_FORCE, and the module's CODE_* and P_*
-constants), read with ``ast``: nothing of nestedctl is imported, so the build needs no numpy.
+from nestedctl/friction.py (each model class's CODE and C_FORCE, and the module's CODE_*, P_* and
+SIGN_CODES constants), read with ``ast``: nothing of nestedctl is imported, so the build needs no
+numpy. The kernel's Python<->C contract (sizes, slots, codes, the batch structure) is generated
+into nestedctl/_engine_layout.h by the header() of nestedctl/_engine_layout.py, a module that
+imports nothing, run here by its path (the package itself is not imported).
 
 A build that fails (no C compiler, or one that cannot compile or link) ends in one line naming the
 compiler it tried and what to install (:class:`BuildKernel`), instead of setuptools' trace.
 """
 
 import ast
+import importlib.util
 import sys
 import textwrap
 from pathlib import Path
@@ -31,6 +35,8 @@ from setuptools.errors import CCompilerError, ExecError, PlatformError
 HERE = Path(__file__).resolve().parent
 FRICTION = HERE / "nestedctl" / "friction.py"
 HEADER = HERE / "nestedctl" / "_friction_models.h"
+LAYOUT = HERE / "nestedctl" / "_engine_layout.py"
+LAYOUT_HEADER = HERE / "nestedctl" / "_engine_layout.h"
 ARGS = ("const double *p, const double *tv, const double *tf, int64_t tn, const double *bt, const double *bm, "
         "double v, double applied, double z, double *dz")
 
@@ -55,9 +61,19 @@ def _constants(tree: ast.Module) -> dict[str, int]:
     return out
 
 
+def _sign_codes(tree: ast.Module) -> dict[str, int]:
+    """The module's SIGN_CODES (the Stribeck sign modes' codes, in p[P_SIGN]) as SIGN_<MODE>."""
+    for node in tree.body:
+        target = node.target if isinstance(node, ast.AnnAssign) else \
+            node.targets[0] if isinstance(node, ast.Assign) and len(node.targets) == 1 else None
+        if isinstance(target, ast.Name) and target.id == "SIGN_CODES" and node.value is not None:
+            return {f"SIGN_{k.upper()}": v for k, v in ast.literal_eval(node.value).items()}
+    raise SystemExit("friction.py: no SIGN_CODES")
+
+
 def friction_header() -> str:
     tree = ast.parse(FRICTION.read_text(encoding="utf-8"))
-    consts = _constants(tree)
+    consts = _constants(tree) | _sign_codes(tree)
     models: dict[int, tuple[str, str]] = {}
     for node in tree.body:
         if not isinstance(node, ast.ClassDef):
@@ -89,9 +105,18 @@ def friction_header() -> str:
     return "\n".join(lines)
 
 
-text = friction_header()
-if not HEADER.exists() or HEADER.read_text(encoding="utf-8") != text:
-    HEADER.write_text(text, encoding="utf-8")
+def layout_header() -> str:
+    """nestedctl/_engine_layout.py's header(), the module run by its path (it imports nothing)."""
+    spec = importlib.util.spec_from_file_location("_nestedctl_engine_layout", LAYOUT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return str(module.header())
+
+
+for path, text in ((HEADER, friction_header()), (LAYOUT_HEADER, layout_header())):
+    if not path.exists() or path.read_text(encoding="utf-8") != text:  # rewritten only when it changes
+        path.write_text(text, encoding="utf-8")
 
 if sys.platform == "win32":
     flags = ["/O2", "/fp:precise"]
@@ -133,5 +158,6 @@ class BuildKernel(build_ext):
 
 setup(cmdclass={"build_ext": BuildKernel},
       ext_modules=[Extension("nestedctl._engine", sources=["nestedctl/_engine.c"],
-                             depends=["nestedctl/_friction_models.h"], extra_compile_args=flags,
+                             depends=["nestedctl/_friction_models.h", "nestedctl/_engine_layout.h",
+                                      "nestedctl/_engine_layout.py"], extra_compile_args=flags,
                              py_limited_api=False)])

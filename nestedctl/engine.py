@@ -54,36 +54,25 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nestedctl.errors import NestedCtlError
+from nestedctl.friction import CODE_STRIBECK, N_PARAMS, P_SIGN
 
-NX = 10  # the longest closed-loop state: belt plant (4), controller slots (4), two friction states
-NY = 6  # augmented reference-model state length (4 + sine generator)
-NC = 4  # the most states of a sampled controller
-N_CH = 7  # recorded channels: r, y, yr, u, x3, x3fb, the measured position
-CH_R, CH_Y, CH_YR, CH_U, CH_X3, CH_X3FB, CH_YM = range(N_CH)
-# metric accumulators per run: [int e^2, int yr^2, max|e|, max|u|] for the last and the
-# previous period
-N_ACC = 8
-# state carried between calls besides x and the reference model: the rotated (sin, cos) of the
-# reference, the error and reference output at the last step, and the sampled controller's held
-# input, delayed input, last measured position, filtered velocity and last input w = [r, y_m, v_m]
-N_CARRY = 11
-C_SIN, C_COS, C_E, C_YR, C_UH, C_UN, C_YMP, C_VF, C_W = range(9)
-#: The integers of a run's layout (``layout[b]``), shared by the runs of a block.
-LAYOUT = ("iy", "sites", "iv0", "ir0", "iz0", "iv1", "ir1", "iz1", "ns", "nxc", "delay", "vel", "sat", "ref",
-          "mevery", "imy", "imv")
-N_LAYOUT = len(LAYOUT)
-#: The per-run hardware figures (``hw[b]``).
-HW = ("u_max", "dac", "q_pos", "vf_a", "noise_y", "noise_v", "T")
-N_HW = len(HW)
-VEL_CODES = {"ideal": 0, "difference": 1, "filtered": 2}
-STATUS_OK, STATUS_NONFINITE, STATUS_EXPLODED = 0, 1, 2
-STATUS_SKIPPED = 3  # not integrated (found unstable before the run)
-EXPLODE_LIMIT = 1e6  # |state| beyond this is divergence
-TANH_SATURATES = 20.0
-RESYNC = 1024  # recompute sin/cos exactly every this many steps (the rotation drifts ~1e-16 a step)
-BUMP_N = 4096  # intervals of the Stribeck-bump table
+# the kernel's Python<->C contract, written once there (setup.py generates _engine_layout.h from it); its
+# names are engine's too (``X as X``: re-exported), on a few lines (isort would give each its own line)
+# isort: off
+from nestedctl import _engine_layout
+from nestedctl._engine_layout import (ABI as ABI, BATCH as BATCH, BUMP_N as BUMP_N, C_COS as C_COS, C_E as C_E,
+    C_SIN as C_SIN, C_UH as C_UH, C_UN as C_UN, C_VF as C_VF, C_W as C_W, C_YMP as C_YMP, C_YR as C_YR, CH_R as CH_R,
+    CH_U as CH_U, CH_X3 as CH_X3, CH_X3FB as CH_X3FB, CH_Y as CH_Y, CH_YM as CH_YM, CH_YR as CH_YR,
+    CHECK_EVERY as CHECK_EVERY, EXPLODE_LIMIT as EXPLODE_LIMIT, HW as HW, LAYOUT as LAYOUT, N_ACC as N_ACC,
+    N_CARRY as N_CARRY, N_CH as N_CH, N_CIN as N_CIN, N_COUT as N_COUT, N_HW as N_HW, N_LAYOUT as N_LAYOUT,
+    N_SITES as N_SITES, NARROW as NARROW, NC as NC, NX as NX, NY as NY, REF_SINE as REF_SINE,
+    REF_TABLES as REF_TABLES, RESYNC as RESYNC, STATUS_EXPLODED as STATUS_EXPLODED,
+    STATUS_NONFINITE as STATUS_NONFINITE, STATUS_OK as STATUS_OK, STATUS_SKIPPED as STATUS_SKIPPED,
+    TANH_SATURATES as TANH_SATURATES, VEL_CODES as VEL_CODES)
+# isort: on
+
+
 BUMP_CUTOFF = 41.45  # exp(-41.45) = 1e-18: beyond q_max the bump is 0
-CHECK_EVERY = 16  # look for non-finite or exploding states every this many steps
 
 
 def initial_state(n_runs: int, n_rec: int) -> tuple[NDArray[Any], ...]:
@@ -134,27 +123,20 @@ class KernelMissingError(NestedCtlError, RuntimeError):
     """The compiled kernel is not installed (or is not the one this source expects)."""
 
 
-#: The kernel's interface version (``NC_ABI`` in _engine.c): a stale build is refused.
-ABI = 5
 _I64P = ctypes.POINTER(ctypes.c_int64)
 _F64P = ctypes.POINTER(ctypes.c_double)
 _U64P = ctypes.POINTER(ctypes.c_uint64)
 
 
-class _CBatch(ctypes.Structure):
-    """``nc_batch`` of _engine.c, field for field."""
+#: The ctypes type of each C type of :data:`BATCH`.
+_CTYPES: dict[str, Any] = {"int64_t": ctypes.c_int64, "const double *": _F64P, "double *": _F64P,
+                           "const int64_t *": _I64P, "int64_t *": _I64P, "uint64_t *": _U64P}
 
-    _fields_ = [("n_runs", ctypes.c_int64), ("M", _F64P), ("nvec", _F64P), ("bu", _F64P), ("urow", _F64P),
-                ("x3row", _F64P), ("fbrow", _F64P), ("layout", _I64P), ("coef", _F64P), ("hw", _F64P),
-                ("cA", _F64P), ("cB", _F64P), ("cC", _F64P), ("cD", _F64P),
-                ("fcode", _I64P), ("fpar", _F64P), ("tv", _F64P), ("tf", _F64P),
-                ("tmax", ctypes.c_int64), ("tn", _I64P), ("phi", _F64P), ("amp", _F64P), ("omega", _F64P),
-                ("h", _F64P), ("nsteps", _I64P), ("wprev", _F64P), ("wlast", _F64P), ("rec_every", ctypes.c_int64),
-                ("n_rec", ctypes.c_int64), ("bump", _F64P), ("bump_meta", _F64P), ("bump_idx", _I64P),
-                ("rtab", _F64P), ("rt_idx", _I64P), ("rt_len", ctypes.c_int64),
-                ("yrtab", _F64P), ("yt_idx", _I64P), ("yt_len", ctypes.c_int64),
-                ("xs", _F64P), ("ys", _F64P), ("carry", _F64P), ("xcs", _F64P), ("rng", _U64P), ("acc", _F64P),
-                ("rec", _F64P), ("status", _I64P), ("fail_step", _I64P)]
+
+class _CBatch(ctypes.Structure):
+    """``nc_batch`` of _engine.c, field for field: both are generated from :data:`BATCH`."""
+
+    _fields_ = [(name, _CTYPES[ctype]) for name, ctype, _ in BATCH]
 
 
 _lib: list[ctypes.CDLL] = []
@@ -181,6 +163,11 @@ def kernel() -> ctypes.CDLL:
             if abi != ABI:
                 raise KernelMissingError(f"the compiled simulation kernel is out of date (interface {abi}, this "
                                          f"source needs {ABI}); reinstall nestedctl to rebuild it: pip install -e .")
+            differs = _layout_differs(lib)
+            if differs:
+                raise KernelMissingError(f"the compiled simulation kernel is out of date (its layout differs from "
+                                         f"this source's: {differs}); reinstall nestedctl to rebuild it: "
+                                         "pip install -e .")
             lib.nc_integrate.argtypes = [ctypes.POINTER(_CBatch), _I64P, ctypes.c_int64, ctypes.c_int64,
                                          ctypes.c_int64, _I64P]
             lib.nc_integrate.restype = ctypes.c_int
@@ -193,6 +180,39 @@ def kernel() -> ctypes.CDLL:
             lib.nc_normals.restype = None
             _lib.append(lib)
     return _lib[0]
+
+
+def compiled_layout(lib: ctypes.CDLL | None = None) -> tuple[list[int], list[float], list[int]]:
+    """What the compiled kernel was built with: the values of :func:`nestedctl._engine_layout.integers`
+    and :func:`~nestedctl._engine_layout.reals`, in their order, and ``sizeof(nc_batch)`` followed by the
+    offset of each field of :data:`BATCH` (for :func:`kernel` and tests/test_engine_layout.py)."""
+    lib = kernel() if lib is None else lib
+    out: list[list[Any]] = []
+    for fn, ctype in ((lib.nc_layout, ctypes.c_int64), (lib.nc_layout_real, ctypes.c_double),
+                      (lib.nc_batch_layout, ctypes.c_int64)):
+        fn.restype = ctypes.c_int64
+        fn.argtypes = [ctypes.POINTER(ctype), ctypes.c_int64]
+        n = fn(None, 0)
+        buf = (ctype * n)()
+        fn(buf, n)
+        out.append(list(buf))
+    return out[0], out[1], out[2]
+
+
+def _layout_differs(lib: ctypes.CDLL) -> str:
+    """The first thing the kernel ``lib`` was built with that differs from this source's layout, or ''."""
+    ints, reals, batch = compiled_layout(lib)
+    names = [*_engine_layout.integers(), *_engine_layout.reals()]
+    ours = [*_engine_layout.integers().values(), *_engine_layout.reals().values()]
+    if len(ints) + len(reals) != len(ours):
+        return f"{len(ints) + len(reals)} constants, this source's {len(ours)}"
+    for name, got, want in zip(names, [*ints, *reals], ours, strict=True):
+        if got != want:
+            return f"{name} {got}, this source's {want}"
+    want_batch = [ctypes.sizeof(_CBatch), *(getattr(_CBatch, name).offset for name, _, _ in BATCH)]
+    if batch != want_batch:
+        return "the batch structure nc_batch"
+    return ""
 
 
 def lanes() -> int:
@@ -221,8 +241,8 @@ class Batch:
     indices, the steps per controller sample ``ns`` (0: continuous), the sampled controller's states,
     delay, velocity measurement, saturation, reference mode, metric spacing); ``coef[b]`` the friction
     sites' coefficients; ``hw[b]`` (:data:`HW`: u_max, DAC step, encoder step, velocity-filter factor,
-    noise levels, T); the sampled controller ``cA[b]`` (NC, NC), ``cB[b]`` (NC, 3),
-    ``cC[b]`` (3, NC), ``cD[b]`` (3, 3) with outputs (u, x3, x3fb) and inputs (r, y_m, v_m).
+    noise levels, T); the sampled controller ``cA[b]`` (NC, NC), ``cB[b]`` (NC, N_CIN),
+    ``cC[b]`` (N_COUT, NC), ``cD[b]`` (N_COUT, N_CIN) with outputs (u, x3, x3fb) and inputs (r, y_m, v_m).
     Friction ``fcode[b]``, ``fpar[b]``, table ``tv[b, :tn[b]]``, ``tf[b, :tn[b]]``. Reference: the
     exact reference-model step ``phi[b]`` (NY, NY) of the sine, its amplitude and angular frequency;
     or (layout ``ref`` 1) ``r`` at each step's start, middle and end (``3 k``, ``3 k + 1``, ``3 k + 2``; the
@@ -291,17 +311,27 @@ class Batch:
         n = len(self.nsteps)
         (self.xs, self.ys, self.carry, self.xcs, self.acc, self.rec, self.status,
          self.fail_step) = initial_state(n, self.n_rec)
-        # the ideal loop's defaults: the rigid cart's layout, no held input, no sampled controller
+        self._fill_defaults(n)
+        self._check_shapes(n)
+        self._check_tables()
+        layout = self.layout
+        assert layout is not None
+        self.blocks = by_work(make_blocks(self.fcode, self.fpar, self.nsteps, self.M, self.nvec, layout),
+                              self.nsteps)
+        self._c = self._struct(n)
+
+    def _fill_defaults(self, n: int) -> None:
+        """The arrays not given: the ideal loop's (the rigid cart's layout, no held input, no sampled controller)."""
         if self.layout is None:
             self.layout = np.tile(default_layout(), (n, 1))
         if self.bu is None:
             self.bu = np.zeros((n, NX))
         if self.coef is None:
-            self.coef = np.ones((n, 2))
+            self.coef = np.ones((n, N_SITES))
         if self.hw is None:
             self.hw = np.tile(default_hw(), (n, 1))
-        ctrl_shapes: tuple[tuple[str, tuple[int, ...]], ...] = (("cA", (n, NC, NC)), ("cB", (n, NC, 3)),
-                                                                ("cC", (n, 3, NC)), ("cD", (n, 3, 3)))
+        ctrl_shapes: tuple[tuple[str, tuple[int, ...]], ...] = (
+            ("cA", (n, NC, NC)), ("cB", (n, NC, N_CIN)), ("cC", (n, N_COUT, NC)), ("cD", (n, N_COUT, N_CIN)))
         for name, shape in ctrl_shapes:
             if getattr(self, name) is None:
                 setattr(self, name, np.zeros(shape))
@@ -310,12 +340,14 @@ class Batch:
         if self.yrtab is None:
             self.yrtab, self.yt_idx = np.zeros((1, 1)), np.zeros(n, dtype=np.int64)
         self.rng = np.zeros(n, dtype=np.uint64) if self.seed is None else np.array(self.seed, dtype=np.uint64)
+
+    def _check_shapes(self, n: int) -> None:
         shapes: dict[str, tuple[int, ...]] = {
                   "M": (n, NX, NX), "nvec": (n, NX), "bu": (n, NX), "urow": (n, NX), "x3row": (n, NX),
-                  "fbrow": (n, NX), "layout": (n, N_LAYOUT), "coef": (n, 2), "hw": (n, N_HW),
-                  "fcode": (n,), "fpar": (n, 10), "tn": (n,), "phi": (n, NY, NY), "amp": (n,), "omega": (n,),
-                  "h": (n,), "wprev": (n,), "wlast": (n,), "bump_idx": (n,), "rt_idx": (n,), "yt_idx": (n,),
-                  "rng": (n,)}
+                  "fbrow": (n, NX), "layout": (n, N_LAYOUT), "coef": (n, N_SITES), "hw": (n, N_HW),
+                  "fcode": (n,), "fpar": (n, N_PARAMS), "tn": (n,), "phi": (n, NY, NY), "amp": (n,),
+                  "omega": (n,), "h": (n,), "wprev": (n,), "wlast": (n,), "bump_idx": (n,), "rt_idx": (n,),
+                  "yt_idx": (n,), "rng": (n,)}
         for name, shape in shapes.items():
             got = getattr(self, name).shape
             if got != shape:
@@ -328,10 +360,13 @@ class Batch:
             raise ValueError("Batch.bump_idx: outside the bump tables")
         if self.rec_every < 1 or self.n_rec < 0:
             raise ValueError(f"Batch.rec_every {self.rec_every}, n_rec {self.n_rec}")
+
+    def _check_tables(self) -> None:
+        """The reference tables are long enough for the runs that read them, and the indices inside them."""
         layout, rtab, yrtab, rt_idx, yt_idx = self.layout, self.rtab, self.yrtab, self.rt_idx, self.yt_idx
         assert layout is not None and rtab is not None and yrtab is not None and rt_idx is not None
         assert yt_idx is not None
-        tables = layout[:, LAYOUT.index("ref")] == 1
+        tables = layout[:, LAYOUT.index("ref")] == REF_TABLES
         if tables.any():
             need_r = 3 * int(self.nsteps[tables].max())
             need_y = int(self.nsteps[tables].max()) + 1
@@ -340,19 +375,23 @@ class Batch:
             if (np.any(rt_idx[tables] >= len(rtab)) or np.any(yt_idx[tables] >= len(yrtab))
                     or np.any(rt_idx < 0) or np.any(yt_idx < 0)):
                 raise ValueError("Batch.rt_idx, yt_idx: outside the tables")
-        self.blocks = by_work(make_blocks(self.fcode, self.fpar, self.nsteps, self.M, self.nvec, layout),
-                              self.nsteps)
+
+    def _struct(self, n: int) -> _CBatch:
+        """The kernel's view of the batch: a pointer to each array, in :data:`BATCH`'s order."""
+        layout, rtab, yrtab, rt_idx, yt_idx = self.layout, self.rtab, self.yrtab, self.rt_idx, self.yt_idx
+        assert layout is not None and rtab is not None and yrtab is not None and rt_idx is not None
+        assert yt_idx is not None and self.coef is not None and self.hw is not None
         arrays = ("M", "nvec", "bu", "urow", "x3row", "fbrow")
-        self._c = _CBatch(n, *(_f64(getattr(self, k)) for k in arrays), _i64(layout), _f64(self.coef),
-                          _f64(self.hw), *(_f64(getattr(self, k)) for k in ("cA", "cB", "cC", "cD")),
-                          _i64(self.fcode), _f64(self.fpar), _f64(self.tv), _f64(self.tf), self.tv.shape[1],
-                          _i64(self.tn), *(_f64(getattr(self, k)) for k in ("phi", "amp", "omega", "h")),
-                          _i64(self.nsteps), _f64(self.wprev), _f64(self.wlast), self.rec_every, self.n_rec,
-                          _f64(self.bump), _f64(self.bump_meta), _i64(self.bump_idx),
-                          _f64(rtab), _i64(rt_idx), rtab.shape[1], _f64(yrtab), _i64(yt_idx), yrtab.shape[1],
-                          *(_f64(getattr(self, k)) for k in ("xs", "ys", "carry", "xcs")),
-                          self.rng.ctypes.data_as(_U64P), _f64(self.acc), _f64(self.rec),
-                          _i64(self.status), _i64(self.fail_step))
+        return _CBatch(n, *(_f64(getattr(self, k)) for k in arrays), _i64(layout), _f64(self.coef),
+                       _f64(self.hw), *(_f64(getattr(self, k)) for k in ("cA", "cB", "cC", "cD")),
+                       _i64(self.fcode), _f64(self.fpar), _f64(self.tv), _f64(self.tf), self.tv.shape[1],
+                       _i64(self.tn), *(_f64(getattr(self, k)) for k in ("phi", "amp", "omega", "h")),
+                       _i64(self.nsteps), _f64(self.wprev), _f64(self.wlast), self.rec_every, self.n_rec,
+                       _f64(self.bump), _f64(self.bump_meta), _i64(self.bump_idx),
+                       _f64(rtab), _i64(rt_idx), rtab.shape[1], _f64(yrtab), _i64(yt_idx), yrtab.shape[1],
+                       *(_f64(getattr(self, k)) for k in ("xs", "ys", "carry", "xcs")),
+                       self.rng.ctypes.data_as(_U64P), _f64(self.acc), _f64(self.rec),
+                       _i64(self.status), _i64(self.fail_step))
 
 
 def default_layout() -> NDArray[np.int64]:
@@ -373,10 +412,6 @@ def default_hw() -> NDArray[np.float64]:
     return hw
 
 
-#: Runs in a narrow block (``NC_NARROW`` in _engine.c): a group's last few runs go into these.
-NARROW = 4
-
-
 def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDArray[np.int64],
                 M: NDArray[np.float64], nvec: NDArray[np.float64],
                 layout: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
@@ -393,7 +428,7 @@ def make_blocks(fcode: NDArray[np.int64], fpar: NDArray[np.float64], nsteps: NDA
     if n == 0:
         return np.zeros((0, n_lanes), dtype=np.int64)
     pattern = np.packbits(np.concatenate([(M != 0.0).reshape(n, -1), nvec != 0.0], axis=1), axis=1)
-    keys = np.column_stack([fcode, np.where(fcode == 1, fpar[:, 9], 0.0), nsteps, pattern]
+    keys = np.column_stack([fcode, np.where(fcode == CODE_STRIBECK, fpar[:, P_SIGN], 0.0), nsteps, pattern]
                            + ([] if layout is None else [layout]))
     # the groups numbered in the order they first appear (a dict of the rows' bytes: np.unique(axis=0)
     # sorted the rows as records, 20 ms a chunk of 4,096 runs)
@@ -427,7 +462,8 @@ def by_work(blocks: NDArray[np.int64], nsteps: NDArray[np.int64]) -> NDArray[np.
     return np.ascontiguousarray(blocks[np.argsort(-work, kind="stable")])
 
 
-def _cores() -> int:
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity), at least 1."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
@@ -436,7 +472,7 @@ def _cores() -> int:
 
 #: Threads a batch is split across (one per core this process may use); set it to 1 where each
 #: process is one worker of a pool (nestedctl.parallel).
-threads = _cores()
+threads = cores()
 _pool: list[ThreadPoolExecutor] = []
 
 
@@ -462,7 +498,7 @@ def integrate(batch: Batch, k_start: int, k_stop: int) -> None:
     if not _pool:
         with _lock:
             if not _pool:
-                _pool.append(ThreadPoolExecutor(max_workers=max(1, _cores() - 1), thread_name_prefix="nestedctl"))
+                _pool.append(ThreadPoolExecutor(max_workers=max(1, cores() - 1), thread_name_prefix="nestedctl"))
     futures: list[Future[None]] = [_pool[0].submit(_call, batch, k_start, k_stop, nxt) for _ in range(n_threads - 1)]
     _call(batch, k_start, k_stop, nxt)
     for f in futures:
