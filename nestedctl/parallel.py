@@ -15,23 +15,27 @@ when the last of them has. A script calling with jobs > 1 from its top-level cod
 
 from __future__ import annotations
 
+import ast
 import collections
 import contextlib
 import math
+import multiprocessing
 import os
 import re
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Generator, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from multiprocessing import get_context
+from multiprocessing import get_context, resource_tracker
 from types import FrameType
 from typing import Any
 
 from nestedctl import _signals, engine
 from nestedctl.batch import CHUNK, Run, RunResult, simulate
+from nestedctl.engine import cores as cores  # the one core counter (re-exported: the CLI and tests use it here)
 from nestedctl.errors import NestedCtlError
 
 #: Seconds to wait for a Dask scheduler to answer.
@@ -52,14 +56,6 @@ class ExecutorError(NestedCtlError, RuntimeError):
 def _batches(runs: Sequence[Run], n: int) -> list[list[Run]]:
     size = max(1, min(CHUNK, math.ceil(len(runs) / n)))
     return [list(runs[i:i + size]) for i in range(0, len(runs), size)]
-
-
-def cores() -> int:
-    """The cores this process may run on (its CPU affinity), at least 1."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 def _init_worker(parent: int = 0, parent_is_main_thread: bool = True) -> None:
@@ -97,8 +93,6 @@ def _unguarded_call() -> str | None:
     ``__name__`` starts at or before the line running; None where that cannot be seen or is guarded
     (a guard of any shape counts: a refusal must never hit a script that works).
     """
-    import sys
-
     main = sys.modules.get("__main__")
     path = getattr(main, "__file__", None)
     if not path:
@@ -109,8 +103,6 @@ def _unguarded_call() -> str | None:
     if frame is None:
         return None
     try:
-        import ast
-
         with open(path, "rb") as f:
             tree = ast.parse(f.read())
     except (OSError, SyntaxError, ValueError):
@@ -128,8 +120,6 @@ def _check_not_bootstrapping() -> None:
     """In a worker that is starting (importing the main script again, see :func:`_unguarded_call`): end
     it quietly with :data:`UNGUARDED_EXIT`, which the main process recognises, instead of a traceback
     from multiprocessing in every worker and the rest of the script run there."""
-    import multiprocessing
-
     if getattr(multiprocessing.current_process(), "_inheriting", False):
         os._exit(UNGUARDED_EXIT)
 
@@ -144,8 +134,6 @@ def _start_resource_tracker() -> None:
     comes meanwhile waits here until the mask is restored."""
     if not hasattr(signal, "pthread_sigmask") or not hasattr(signal, "SIGHUP"):  # pragma: no cover
         return
-    from multiprocessing import resource_tracker
-
     held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP})
     try:
         resource_tracker.ensure_running()
@@ -198,20 +186,47 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
         check_address(scheduler)
         yield from _dask_blocks(blocks, scheduler, record_every, progress)
         return
-    n = min(jobs, cores())
-    done = 0
-    pool: ProcessPoolExecutor | None = None
-    workers: set[Any] = set()  # every worker process started (their exit codes say why a pool broke)
-    ahead: collections.deque[tuple[list[list[Run]], list[Future[list[RunResult]]]]] = collections.deque()
+    yield from _local_blocks(blocks, min(jobs, cores()), record_every, progress)
 
-    def local(block: Sequence[Run]) -> list[RunResult]:  # a block too small to split: here
-        start = done
-        return simulate(block, record_every=record_every,
-                        progress=None if progress is None else (lambda k: progress(start + k)))
 
-    def collect() -> list[RunResult]:
-        nonlocal done
-        batches, futures = ahead.popleft()
+class _LocalRun:
+    """The state of a stream of blocks run here and in ``n`` local processes: the pool (started with
+    the first block worth splitting), every worker it started, the blocks handed out and not yet
+    collected, and the runs finished so far."""
+
+    def __init__(self, n: int, record_every: int | None, progress: Callable[[int], None] | None) -> None:
+        self.n, self.record_every, self.progress = n, record_every, progress
+        self.done = 0
+        self.pool: ProcessPoolExecutor | None = None
+        self.workers: set[Any] = set()  # every worker process started (their exit codes say why a pool broke)
+        self.ahead: collections.deque[tuple[list[list[Run]], list[Future[list[RunResult]]]]] = collections.deque()
+
+    def here(self, block: Sequence[Run]) -> list[RunResult]:
+        """A block too small to split, simulated in this process."""
+        start, progress = self.done, self.progress
+        results = simulate(block, record_every=self.record_every,
+                           progress=None if progress is None else (lambda k: progress(start + k)))
+        self.done += len(block)
+        return results
+
+    def submit(self, batches: list[list[Run]]) -> None:
+        """Hand a block's batches to the pool (started now if it is the first)."""
+        if self.pool is None:
+            unguarded = _unguarded_call()
+            if unguarded is not None:
+                raise ExecutorError(_guard_advice(unguarded))
+            _start_resource_tracker()
+            self.pool = ProcessPoolExecutor(max_workers=min(self.n, len(batches)), mp_context=get_context("spawn"),
+                                            initializer=_init_worker,
+                                            initargs=(os.getpid(),
+                                                      threading.current_thread() is threading.main_thread()))
+        pool = self.pool
+        self.ahead.append((batches, [pool.submit(_simulate_batch, b, self.record_every) for b in batches]))
+        self.workers.update((getattr(pool, "_processes", None) or {}).values())
+
+    def collect(self) -> list[RunResult]:
+        """The results of the oldest block handed out, once all its batches are back."""
+        batches, futures = self.ahead.popleft()
         index = {f: i for i, f in enumerate(futures)}
         results: list[list[RunResult] | None] = [None] * len(batches)
         pending = set(futures)
@@ -219,49 +234,48 @@ def execute_blocks(blocks: Iterable[Sequence[Run]], jobs: int = 1, scheduler: st
             finished, pending = wait(pending, timeout=POLL, return_when=FIRST_COMPLETED)
             for fut in finished:
                 results[index[fut]] = fut.result()
-                done += len(batches[index[fut]])
-                if progress is not None:
-                    progress(done)
+                self.done += len(batches[index[fut]])
+                if self.progress is not None:
+                    self.progress(self.done)
         return [r for batch in results if batch is not None for r in batch]
 
+    def stop(self) -> None:
+        if self.pool is not None:
+            _stop(self.pool)
+
+    def broken(self) -> ExecutorError:
+        """What to say of a pool whose worker ended abruptly."""
+        if any(p.exitcode == UNGUARDED_EXIT for p in self.workers):
+            return ExecutorError(_guard_advice("the main script"))
+        return ExecutorError("--jobs: a worker process ended abruptly (killed, or out of memory?); "
+                             "nothing was computed")
+
+
+def _local_blocks(blocks: Iterable[Sequence[Run]], n: int, record_every: int | None,
+                  progress: Callable[[int], None] | None) -> Generator[list[RunResult], None, None]:
+    """:func:`execute_blocks` here and in ``n`` local processes."""
+    run = _LocalRun(n, record_every, progress)
     try:
         for block in blocks:
             batches = _batches(block, n) if n > 1 and len(block) > 1 else []
             if len(batches) < 2:
-                while ahead:
-                    yield collect()
-                results = local(block)
-                done += len(block)
-                yield results
+                while run.ahead:
+                    yield run.collect()
+                yield run.here(block)
                 continue
-            if pool is None:
-                unguarded = _unguarded_call()
-                if unguarded is not None:
-                    raise ExecutorError(_guard_advice(unguarded))
-                _start_resource_tracker()
-                pool = ProcessPoolExecutor(max_workers=min(n, len(batches)), mp_context=get_context("spawn"),
-                                           initializer=_init_worker,
-                                           initargs=(os.getpid(),
-                                                     threading.current_thread() is threading.main_thread()))
-            ahead.append((batches, [pool.submit(_simulate_batch, b, record_every) for b in batches]))
-            workers.update((getattr(pool, "_processes", None) or {}).values())
-            while len(ahead) > AHEAD:
-                yield collect()
-        while ahead:
-            yield collect()
+            run.submit(batches)
+            while len(run.ahead) > AHEAD:
+                yield run.collect()
+        while run.ahead:
+            yield run.collect()
     except BrokenProcessPool:
-        if pool is not None:
-            _stop(pool)
-        if any(p.exitcode == UNGUARDED_EXIT for p in workers):
-            raise ExecutorError(_guard_advice("the main script")) from None
-        raise ExecutorError("--jobs: a worker process ended abruptly (killed, or out of memory?); "
-                            "nothing was computed") from None
+        run.stop()
+        raise run.broken() from None
     except BaseException:  # Ctrl-C, SIGTERM, an error, or the caller closing the stream early
-        if pool is not None:
-            _stop(pool)
+        run.stop()
         raise
-    if pool is not None:
-        pool.shutdown()
+    if run.pool is not None:
+        run.pool.shutdown()
 
 
 def check_address(address: str) -> None:
@@ -302,7 +316,7 @@ def _connect_error(address: str, exc: BaseException, waited: float) -> str:
 
 def _dask_blocks(blocks: Iterable[Sequence[Run]], address: str, record_every: int | None,
                  progress: Callable[[int], None] | None) -> Generator[list[RunResult], None, None]:
-    try:
+    try:  # dask.distributed is optional (the 'dask' extra), and takes about a second to import: only here
         from dask.distributed import Client
         from dask.distributed import as_completed as dask_completed
     except ImportError:
