@@ -37,7 +37,6 @@
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
-#include <string.h>
 
 /* the sizes, slots, codes and constants both sides spell, and the batch structure nc_batch: generated
  * by setup.py from nestedctl/_engine_layout.py (the same names engine.py imports from it) */
@@ -90,21 +89,24 @@ int nc_lanes(void) { return NC_LANES; }
 int64_t nc_layout(int64_t *out, int64_t n)
 {
     static const int64_t v[NC_LAYOUT_N_INTEGERS] = {NC_LAYOUT_INTEGERS};
-    memcpy(out, v, (size_t)(n < NC_LAYOUT_N_INTEGERS ? n : NC_LAYOUT_N_INTEGERS) * sizeof *v);
+    for (int64_t i = 0; i < n && i < NC_LAYOUT_N_INTEGERS; i++)
+        out[i] = v[i];
     return NC_LAYOUT_N_INTEGERS;
 }
 
 int64_t nc_layout_real(double *out, int64_t n)
 {
     static const double v[NC_LAYOUT_N_REALS] = {NC_LAYOUT_REALS};
-    memcpy(out, v, (size_t)(n < NC_LAYOUT_N_REALS ? n : NC_LAYOUT_N_REALS) * sizeof *v);
+    for (int64_t i = 0; i < n && i < NC_LAYOUT_N_REALS; i++)
+        out[i] = v[i];
     return NC_LAYOUT_N_REALS;
 }
 
 int64_t nc_batch_layout(int64_t *out, int64_t n)
 {
-    static const int64_t v[NC_BATCH_N_FIELDS + 1] = {sizeof(nc_batch), NC_BATCH_OFFSETS};
-    memcpy(out, v, (size_t)(n < NC_BATCH_N_FIELDS + 1 ? n : NC_BATCH_N_FIELDS + 1) * sizeof *v);
+    static const int64_t v[NC_BATCH_N_FIELDS + 1] = {(int64_t)sizeof(nc_batch), NC_BATCH_OFFSETS};
+    for (int64_t i = 0; i < n && i < NC_BATCH_N_FIELDS + 1; i++)
+        out[i] = v[i];
     return NC_BATCH_N_FIELDS + 1;
 }
 

@@ -173,6 +173,6 @@ def header() -> str:
               "/* What the kernel's query functions answer with (tests/test_engine_layout.py, engine.kernel()). */",
               f"#define NC_LAYOUT_INTEGERS {', '.join(ints)}", f"#define NC_LAYOUT_N_INTEGERS {len(ints)}",
               f"#define NC_LAYOUT_REALS {', '.join(floats)}", f"#define NC_LAYOUT_N_REALS {len(floats)}",
-              "#define NC_BATCH_OFFSETS " + ", ".join(f"offsetof(nc_batch, {name})" for name, _, _ in BATCH),
+              "#define NC_BATCH_OFFSETS " + ", ".join(f"(int64_t)offsetof(nc_batch, {name})" for name, _, _ in BATCH),
               f"#define NC_BATCH_N_FIELDS {len(BATCH)}", "#endif", ""]
     return "\n".join(lines)

@@ -30,9 +30,12 @@ Time series are recorded only when asked, decimated by ``rec_every``.
 The kernel is compiled ahead of time, at ``pip install``, by the machine's C compiler (see
 ``setup.py``), and loaded with ctypes, which releases the GIL during a call: the blocks of a
 batch are taken one at a time, from a shared counter, by :data:`threads` Python threads (one per core).
-Runs are integrated in lockstep blocks of :data:`LANES` runs with the same step count,
+Runs are integrated in lockstep blocks of :func:`lanes` runs (``NC_LANES``) with the same step count,
 friction model and pattern of ``M`` (:func:`make_blocks`), so that the compiler vectorizes
 across the runs of a block; each run's arithmetic is the one of the run alone.
+The sizes, slots and codes both sides spell, and the batch structure, are written once, in
+:mod:`nestedctl._engine_layout` (this module's names for them are its), and generated from there into
+the kernel's header at build time; :func:`kernel` refuses a kernel built from another layout.
 
 A call integrates a slice of steps ``[k_start, k_stop)`` of every run and keeps each run's
 state in arrays (:func:`initial_state`), so that the caller can cut a long batch into calls
