@@ -505,9 +505,10 @@ def simulate(
     """
     from nestedctl.batch import simulate as run_batch
     from nestedctl.experiment import MAX_TIMESERIES_RUNS, results_frame, write_series
+    from nestedctl.fields import count_text
     from nestedctl.folders import staged_dir
     from nestedctl.outputs import write_csv
-    from nestedctl.spec import budget_errors, build_runs, count_text, load_spec, series_errors
+    from nestedctl.spec import budget_errors, build_runs, load_spec, series_errors
 
     spec = load_spec(config, force=True)  # the budget is checked below, on the selected runs
     systems, freqs = spec.systems, spec.freqs

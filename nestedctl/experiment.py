@@ -25,7 +25,7 @@ import pandas as pd
 
 from nestedctl import __version__, references, studies
 from nestedctl.batch import Run, RunResult
-from nestedctl.catalog import ARCHITECTURES, NESTED
+from nestedctl.catalog import ARCHITECTURES, NESTED, PAPER_FREQS
 from nestedctl.errors import ConfigError
 from nestedctl.figures import Chart, Charts, Plotter
 from nestedctl.folders import reserve, staged_dir
@@ -42,7 +42,7 @@ from nestedctl.outputs import (
     series_frame,
     write_csv,
 )
-from nestedctl.spec import PAPER_FREQS, Experiment, build_runs, iter_runs
+from nestedctl.spec import Experiment, build_runs, iter_runs
 from nestedctl.tables import load_paper_table
 
 #: The paper's threshold for "well described by its reference model" (Sec. III).

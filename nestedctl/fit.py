@@ -64,8 +64,9 @@ from scipy import optimize
 
 from nestedctl.batch import Run, simulate
 from nestedctl.errors import ConfigError, DesignError, SimulationError
+from nestedctl.fields import DISTRIBUTION_TYPES, count_text, show
 from nestedctl.friction import PARAMETERS, Stribeck, Table, make_model
-from nestedctl.schema import DISTRIBUTION_TYPES, Spec, show
+from nestedctl.schema import Spec
 from nestedctl.spec import VISCOUS_PARAMETER, Experiment, build_runs, design_point, parse_spec
 
 #: Parameters never fitted (switches and file names) ...
@@ -501,7 +502,7 @@ def fit_sweeps(n_params: int, max_evals: int) -> int:
 def fit_budget_errors(spec: Experiment, n_params: int, max_evals: int) -> list[str]:
     """The work budget of a fit (:data:`nestedctl.spec.RUN_STEP_BUDGET` run-steps in all, as for a sweep):
     refuse (unless ``--force``) a fit whose sweeps, :func:`fit_sweeps`, ask for more, with the estimate."""
-    from nestedctl.spec import ENGINE_RATE, RUN_STEP_BUDGET, count_text, duration_text
+    from nestedctl.spec import ENGINE_RATE, RUN_STEP_BUDGET, duration_text
 
     per_sweep = spec.run_steps()
     sweeps = fit_sweeps(n_params, max_evals)

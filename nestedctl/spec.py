@@ -6,13 +6,18 @@ optional, the defaults are the paper's values; ``nestedctl schema`` prints its J
 lists sweep (the runs are the product of all lists, the systems and the frequencies, each
 labelled by the values that vary), distributions are drawn ``samples`` times (the stream of
 each parameter depends on the seed and its path only), designs are computed once per point.
+
+Resolving is also where the files a spec names are read (:func:`read_files`: a friction table's
+``file``, a trajectory ``file``, a ``compare`` table; the validators read none) and where the rules
+that depend on the resolved values run, point by point (:mod:`nestedctl.rules`: run length, whole
+steps, belt resolution, settling times), with the design range and the work budget. Reading a spec
+file's YAML is :mod:`nestedctl.specfile`.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-import re
 import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -20,11 +25,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from nestedctl.batch import Run, default_duration, signal_duration
 from nestedctl.blocks import IDEAL, Belt, Hardware
-from nestedctl.catalog import DEFAULT_STEP, MIN_DURATION, PAPER_AMPLITUDE, PAPER_FREQS, POLE_SOURCES, SETTLE_FACTOR
+from nestedctl.catalog import DEFAULT_STEP, MIN_DURATION, PAPER_TABLES, SETTLE_FACTOR
 from nestedctl.design import (
     NestedDesign,
     TrackingDesign,
@@ -33,32 +37,35 @@ from nestedctl.design import (
     range_suspects,
     standard_designs,
 )
+from nestedctl.discrete import discrete_pair
 from nestedctl.errors import ConfigError, DesignError
+from nestedctl.fields import DISTRIBUTION_TYPES, LogNormal, Normal, Uniform, count_text, name_problem, show
 from nestedctl.files import read_text
 from nestedctl.friction import MODELS, FrictionModel, make_model
-from nestedctl.references import signal_of
-from nestedctl.schema import (
-    BYTES_PER_RUN,
-    DISTRIBUTION_TYPES,
-    MAX_RUNS,
-    LogNormal,
-    Normal,
-    Spec,
-    Uniform,
-    count_text,
+from nestedctl.friction import Table as FrictionTable
+from nestedctl.references import Samples, signal_of
+from nestedctl.rules import (
+    MAX_STEPS_PER_RUN,
+    MAX_TABLED_STEPS,
+    NON_PERIODIC,
     hardware_errors,
-    name_problem,
+    outside,
     resolved_tso,
     resolved_tsv,
-    show,
+    run_length,
     timing_errors,
     tso_error,
     tsv_error,
 )
+from nestedctl.schema import Spec
+from nestedctl.sections import FRICTION_WHERE
+from nestedctl.specfile import read_yaml
+from nestedctl.tables import load_paper_table
 
-__all__ = ["BYTES_PER_RUN", "MAX_RUNS", "PAPER_AMPLITUDE", "PAPER_FREQS", "POLE_SOURCES", "RUN_STEP_BUDGET",
-           "Experiment", "Spec", "budget_errors", "build_runs", "count_text", "design_point", "load_spec",
-           "parse_spec", "read_yaml", "series_errors", "show"]
+__all__ = ["DESIGN_BLOCK", "ENGINE_RATE", "KINDS", "RIG_PREFIXES", "RUN_STEP_BUDGET", "SETUP_PER_RUN",
+           "VISCOUS_PARAMETER", "Experiment", "Point", "budget_errors", "build_runs", "design_point", "duration_text",
+           "hardware", "iter_runs", "load_spec", "parse_spec", "read_files", "reference_span", "resolve",
+           "series_errors"]
 
 #: Kind of each sweepable scalar, for the check of drawn values: "pos" (> 0), "ratio" (0 < x < 1).
 KINDS: dict[str, str] = {
@@ -84,20 +91,12 @@ ENGINE_RATE = 11e6
 #: 0.03 ms. One-at-a-time designs cost 2.6-4.6 ms more. The budget counts SETUP_PER_RUN * ENGINE_RATE
 #: run-steps a run.
 SETUP_PER_RUN = 6e-4
-#: One run may take at most this many steps, --force or not (a step count must stay exact in
-#: double precision and an int64 kernel counter; 1e12 steps is a day of one core).
-MAX_STEPS_PER_RUN = 1e12
-
-#: A YAML document may expand (through aliases) to at most this many nodes ("billion laughs").
-MAX_YAML_NODES = 1_000_000
 #: Time series a command may hold in memory (bytes; 6 channels of 8 bytes per recorded sample).
 MAX_SERIES_BYTES = 5e8
 SERIES_BYTES_PER_SAMPLE = 6 * 8
 #: The friction parameter that gives each model's viscous term (None: the model has none of its own).
 VISCOUS_PARAMETER = {"viscous": "alpha", "coulomb-viscous": "sigma", "stribeck": "sigma", "lugre": "sigma2",
                      "table": None}
-#: The "frequency" of the runs of a non-periodic reference (a step, a move, a file): one run per system.
-NON_PERIODIC = 0.0
 _TIMES = ("design.ts", "design.tsv", "design.tsv_ratio", "design.tso", "design.tso_ratio")
 
 
@@ -261,27 +260,13 @@ def _check_drawn(path: str, dist: Uniform | Normal | LogNormal, drawn: tuple[flo
     kind = KINDS.get(path)
     if kind is None:
         return []
-    arr = np.asarray(drawn)
-    masks = {"pos": arr <= 0, "nonneg": arr < 0, "unit": (arr < 0) | (arr > 1), "ratio": (arr <= 0) | (arr >= 1)}
-    bad = np.nonzero(masks[kind])[0]
+    bad = np.nonzero(outside(np.asarray(drawn), kind))[0]
     if not bad.size:
         return []
     i = int(bad[0])
     allowed = {"pos": "> 0", "nonneg": ">= 0", "unit": "between 0 and 1"}.get(kind, "between 0 and 1")
     return [f"{path}: the {dist.distribution} distribution drew {drawn[i]:.4g} (sample {i}), but it must be "
             f"{allowed}; choose a narrower (or lognormal) distribution"]
-
-
-class _Loader(yaml.SafeLoader):
-    """PyYAML's safe loader, also reading ``1e-3`` and ``1.0e4`` as numbers (YAML 1.2 does; 1.1 reads
-    them as strings, a classic trap for step sizes and stiffnesses)."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
 
 
 def duration_text(seconds: float) -> str:
@@ -295,151 +280,6 @@ def duration_text(seconds: float) -> str:
     if seconds < 3.2e7 * 3:
         return f"{seconds / 86400:.0f} days"
     return f"{seconds / 3.156e7:.2g} years"
-
-
-DISTRIBUTIONS: dict[str, tuple[str, str]] = {
-    "uniform": ("low", "high"),
-    "normal": ("mean", "std"),
-    "lognormal": ("median", "sigma"),
-}
-
-
-
-
-def _expanded_nodes(root: yaml.Node) -> int | None:
-    """How many nodes the document has once every alias is expanded, without expanding it
-    (each node's count is memoized); ``None`` if an alias refers to a node that contains it."""
-    size: dict[int, int] = {}
-    visiting: set[int] = set()
-    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
-
-    def children(node: yaml.Node) -> list[yaml.Node]:
-        if isinstance(node, yaml.SequenceNode):
-            return list(node.value)
-        if isinstance(node, yaml.MappingNode):
-            return [n for pair in node.value for n in pair]
-        return []
-
-    while stack:
-        node, finished = stack.pop()
-        nid = id(node)
-        if finished:
-            size[nid] = min(1 + sum(size[id(c)] for c in children(node)), MAX_YAML_NODES + 1)
-            visiting.discard(nid)
-            continue
-        if nid in size:
-            continue
-        if nid in visiting:
-            return None
-        visiting.add(nid)
-        stack.append((node, True))
-        stack.extend((c, False) for c in children(node) if id(c) not in size)
-    return size[id(root)]
-
-
-
-#: YAML 1.1 number forms that YAML 1.2 (and most readers of a spec) take for something else:
-#: ``0777`` is octal 511 (1.2: 777), ``1:30`` sexagesimal 90, ``1_3`` 13, ``0b101`` binary 5.
-_YAML11_NUMBERS = (
-    ("octal", re.compile(r"^[-+]?0[0-7_]+$")),
-    ("binary", re.compile(r"^[-+]?0b[0-1_]+$")),
-    ("sexagesimal", re.compile(r"^[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?$")),
-    ("digit-separated", re.compile(r"^[^_]+_")),  # (the scalar is already known to be a number)
-)
-_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
-
-
-def _key_text(node: yaml.Node) -> str:
-    return str(node.value) if isinstance(node, yaml.ScalarNode) else f"<{type(node).__name__}>"
-
-
-def _ambiguities(loader: _Loader, root: yaml.Node, where: str) -> list[str]:
-    """Keys given twice in one mapping (YAML keeps the last silently) and plain scalars read as YAML 1.1
-    numbers that YAML 1.2 reads otherwise, one line each (in the file's order) with the key path and line."""
-    problems: list[tuple[int, str]] = []
-    seen: set[int] = set()
-    stack: list[tuple[yaml.Node, str]] = [(root, "")]
-    while stack:
-        node, path = stack.pop()
-        if id(node) in seen:  # an alias: checked where it was defined
-            continue
-        seen.add(id(node))
-        line = node.start_mark.line + 1
-        if isinstance(node, yaml.MappingNode):
-            first: dict[str, tuple[int, int]] = {}
-            for key, value in node.value:
-                name = _key_text(key)
-                sub = f"{path}.{name}" if path else name
-                at = (key.start_mark.line + 1, key.start_mark.column + 1)
-                if name in first and name != "<<":
-                    (l0, c0), (l1, c1) = first[name], at
-                    lines = f"lines {l0} and {l1}" if l0 != l1 else f"line {l0}, columns {c0} and {c1}"
-                    problems.append((l1, f"{where}: {sub}: given twice ({lines}); YAML would keep the last "
-                                         "silently; give it once"))
-                first.setdefault(name, at)
-                stack.append((value, sub))
-        elif isinstance(node, yaml.SequenceNode):
-            stack.extend((item, f"{path}[{i}]") for i, item in enumerate(node.value))
-        elif isinstance(node, yaml.ScalarNode) and node.style is None and node.tag in _NUMBER_TAGS:
-            text = str(node.value)
-            kind = next((k for k, pattern in _YAML11_NUMBERS if pattern.match(text)), None)
-            if kind is not None:
-                value = loader.construct_object(node)
-                shown = f"{value:g}" if isinstance(value, float) else str(value)
-                problems.append((line, f"{where}: {path or 'the document'}: {text!r} is a YAML 1.1 {kind} number "
-                                       f"({shown}); write {shown} or quote it (line {line})"))
-    return [text for _, text in sorted(problems, key=lambda p: p[0])]
-
-
-def load_yaml(text: str, where: str) -> Any:
-    """Parse YAML with :class:`_Loader`, refusing documents that expand (through aliases) beyond
-    :data:`MAX_YAML_NODES` nodes or refer to themselves, keys given twice and YAML 1.1 numbers
-    (octal ``0777``, sexagesimal ``1:30``, ``1_3``) that a YAML 1.2 reader takes for other values."""
-    loader: _Loader | None = None
-    try:
-        loader = _Loader(text)  # the reader refuses control characters (a NUL byte) here
-        node = loader.get_single_node()
-        if node is None:
-            return None
-        n = _expanded_nodes(node)
-        if n is None:
-            raise ConfigError(f"{where}: a YAML alias refers to a node that contains it (a recursive document)")
-        if n > MAX_YAML_NODES:
-            raise ConfigError(f"{where}: the document expands (through YAML aliases) to more than "
-                              f"{MAX_YAML_NODES:,} values, more than a spec may hold")
-        problems = _ambiguities(loader, node, where)
-        if problems:
-            raise ConfigError(problems)
-        return loader.construct_document(node)
-    except yaml.reader.ReaderError as exc:
-        raise ConfigError(f"{where}: not valid YAML (position {exc.position}): unacceptable character "
-                          f"#x{exc.character if isinstance(exc.character, int) else ord(exc.character):04x}: "
-                          f"{exc.reason}") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise ConfigError(f"{where}: not valid YAML{at}: {problem}") from None
-    except RecursionError:
-        raise ConfigError(f"{where}: the YAML is nested too deeply") from None
-    finally:
-        if loader is not None:
-            loader.dispose()
-
-
-
-
-def read_yaml(path: str | Path) -> dict[str, Any]:
-    """A spec file's mapping: a regular UTF-8 file of at most 10 MB whose YAML expands (through
-    aliases) to at most :data:`MAX_YAML_NODES` nodes; :class:`ConfigError` otherwise."""
-    p = Path(path)
-    where = str(p)
-    data = load_yaml(read_text(p, where), where)
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: the top level must be a mapping of sections, got {type(data).__name__}")
-    return data
 
 
 def load_spec(path: str | Path, overrides: dict[str, Any] | None = None, force: bool = False) -> Experiment:
@@ -472,12 +312,14 @@ def parse_spec(data: dict[str, Any] | Spec, name: str = "experiment", base: Path
     value is drawn or checked; ``force`` lifts the work budget :data:`RUN_STEP_BUDGET` only.
     """
     if isinstance(data, Spec):
+        if base is None and data.source is not None:  # read the files it names from its own folder
+            base = data.source.parent
         doc = data if not overrides else Spec.validate_document(
-            _apply_overrides(data.model_dump(exclude_unset=True), overrides), base)
+            _apply_overrides(data.model_dump(exclude_unset=True), overrides))
         raw = doc.model_dump(exclude_unset=True)
     else:
         raw = _apply_overrides(data, overrides)
-        doc = Spec.validate_document(raw, base)
+        doc = Spec.validate_document(raw)
     return resolve(doc, raw, name, path, force, base)
 
 
@@ -485,14 +327,56 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
             force: bool = False, base: Path | None = None) -> Experiment:
     """Lists and draws of a validated document, checked point by point where draws are involved.
 
-    Each check looks at the combinations of the values it depends on, not at every point.
+    The files the document names are read first (:func:`read_files`, relative to ``base``). Each
+    check looks at the combinations of the values it depends on, not at every point.
     """
-    errors: list[str] = []
+    table = read_files(doc, base)
     if doc.name is None:  # the spec file's stem names the study: it must be a folder name too
         problem = name_problem(name)
         if problem:
             raise ConfigError(f"name: {problem} (the spec file's name)")
     samples = doc.samples if doc.drawn() else None
+    values, random, errors = _values(doc, raw, samples, table)
+    if errors:
+        raise ConfigError(errors)
+    exp = Experiment(doc.name or name, doc.description, path, values, doc.plant.friction.kind if doc.plant.friction
+                     else "viscous", doc.design.poles,
+                     tuple(doc.reference.freqs) if doc.reference.signal == "sine" else (NON_PERIODIC,),
+                     tuple(doc.systems), doc.simulation.record_every,
+                     Path(doc.outputs.dir), doc.outputs.compare, doc.outputs.timeseries, raw, samples, doc.seed,
+                     tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {},
+                     doc.sensors.noise_seed, doc.simulation.on_unstable,
+                     doc.design.sample_period if doc.design.domain == "discrete" else None,
+                     reference_span(doc, base if base is not None else path.parent if path is not None else None))
+    errors = _point_checks(exp, force)
+    if errors:
+        raise ConfigError(errors)
+    return exp
+
+
+def _point_checks(exp: Experiment, force: bool) -> list[str]:
+    """The checks of a resolved spec, each only when those before it found nothing (but the first two)."""
+    errors = [*_alpha_checks(exp), *_design_checks(exp)]
+    if not errors:
+        errors.extend(_length_checks(exp))
+    if not errors:
+        errors.extend(_reference_checks(exp))
+    if not errors and not force:
+        errors.extend(budget_errors(exp))
+    if not errors and exp.random:
+        errors.extend(_cross_checks(exp))
+    return errors
+
+
+#: A friction table's points (v, F).
+Points = tuple[tuple[float, ...], tuple[float, ...]]
+
+
+def _values(doc: Spec, raw: dict[str, Any], samples: int | None, table: Points | None
+            ) -> tuple[dict[str, tuple[Any, ...]], list[str], list[str]]:
+    """(values, the drawn paths, problems of the draws): each sweepable path's listed or drawn values,
+    the friction parameters in the order the spec gives them (labels and tables follow it)."""
+    errors: list[str] = []
     values: dict[str, tuple[Any, ...]] = {}
     random: list[str] = []
     for key, v in doc.sweepables().items():
@@ -504,47 +388,70 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
         else:
             values[key] = tuple(v) if isinstance(v, list) else (v,)
     fr = doc.plant.friction
-    model = "viscous"
-    if fr is not None:
-        model = fr.kind
-        plain = {k: getattr(fr, k) for k in ("v", "F", "sign") if k in fr.model_fields_set}
-        if "sign" in plain:
-            sign = plain["sign"]
-            values["plant.friction.sign"] = tuple(sign) if isinstance(sign, list) else (sign,)
-        if model == "table":
-            values["plant.friction.v"] = (tuple(plain.get("v") or ()),)
-            values["plant.friction.F"] = (tuple(plain.get("F") or ()),)
-        # keep the order in which the parameters were given (labels and tables follow it)
-        given = [k for k in (raw.get("plant") or {}).get("friction") or {} if f"plant.friction.{k}" in values]
-        order = [f"plant.friction.{k}" for k in given]
-        fkeys = [k for k in values if k.startswith("plant.friction.")]
-        rest = {k: values.pop(k) for k in fkeys}
-        for k in order:
-            values[k] = rest.pop(k)
-        values.update(rest)
+    if fr is None:
+        return values, random, errors
+    plain = {k: getattr(fr, k) for k in ("v", "F", "sign") if k in fr.model_fields_set}
+    if table is not None:  # read from the table's file (nestedctl.spec.read_files)
+        plain["v"], plain["F"] = table
+    if "sign" in plain:
+        sign = plain["sign"]
+        values["plant.friction.sign"] = tuple(sign) if isinstance(sign, list) else (sign,)
+    if fr.kind == "table":
+        values["plant.friction.v"] = (tuple(plain.get("v") or ()),)
+        values["plant.friction.F"] = (tuple(plain.get("F") or ()),)
+    given = [k for k in (raw.get("plant") or {}).get("friction") or {} if f"plant.friction.{k}" in values]
+    fkeys = [k for k in values if k.startswith("plant.friction.")]
+    rest = {k: values.pop(k) for k in fkeys}
+    for k in given:
+        values[f"plant.friction.{k}"] = rest.pop(f"plant.friction.{k}")
+    values.update(rest)
+    return values, random, errors
+
+
+# ----------------------------------------------------------------------------- the files a spec names
+
+def _beside(file: str, base: Path | None) -> Path:
+    """A file a spec names: a relative path is read from ``base`` (the spec's folder)."""
+    path = Path(file)
+    return base / path if not path.is_absolute() and base is not None else path
+
+
+def _friction_table(file: str, base: Path | None) -> Points:
+    """The points (v, F) of a friction table's ``file``, checked as inline points are (nestedctl.sections)."""
+    path = _beside(file, base)
+    read_text(path, f"{FRICTION_WHERE}.file: {str(path)!r}")  # a regular UTF-8 file of at most 10 MB
+    pts, forces = FrictionTable.read_csv(path, FRICTION_WHERE)
+    bad = [f"{FRICTION_WHERE}.{key}: must be a list of finite numbers" for key, vals in (("v", pts), ("F", forces))
+           if not all(math.isfinite(x) for x in vals)]
+    if bad:
+        raise ConfigError(bad)
+    make_model("table", {"v": pts, "F": forces}, FRICTION_WHERE)
+    return pts, forces
+
+
+def read_files(doc: Spec, base: Path | None) -> Points | None:
+    """Read and check the files a validated spec names, in the spec's order: a friction table's ``file``
+    (its points are returned), a trajectory ``file`` and a ``compare`` table; :class:`ConfigError` with
+    every problem. A relative path is read from ``base``."""
+    errors: list[str] = []
+
+    def attempt(read: Callable[[], Any]) -> Any:
+        try:
+            return read()
+        except ConfigError as exc:
+            errors.extend(e for e in exc.errors if e not in errors)
+            return None
+
+    file, ref, compare = getattr(doc.plant.friction, "file", None), doc.reference, doc.outputs.compare
+    table = None if file is None else attempt(lambda: _friction_table(file, base))
+    if ref.signal == "file" and ref.file is not None:
+        trajectory = ref.file
+        attempt(lambda: Samples.from_csv(_beside(trajectory, base)))
+    if compare is not None and compare not in PAPER_TABLES:
+        attempt(lambda: load_paper_table(compare, base))
     if errors:
         raise ConfigError(errors)
-    exp = Experiment(doc.name or name, doc.description, path, values, model, doc.design.poles,
-                     tuple(doc.reference.freqs) if doc.reference.signal == "sine" else (NON_PERIODIC,),
-                     tuple(doc.systems), doc.simulation.record_every,
-                     Path(doc.outputs.dir), doc.outputs.compare, doc.outputs.timeseries, raw, samples, doc.seed,
-                     tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {},
-                     doc.sensors.noise_seed, doc.simulation.on_unstable,
-                     doc.design.sample_period if doc.design.domain == "discrete" else None,
-                     reference_span(doc, base if base is not None else path.parent if path is not None else None))
-    errors.extend(_alpha_checks(exp))
-    errors.extend(_design_checks(exp))
-    if not errors:
-        errors.extend(_length_checks(exp))
-    if not errors:
-        errors.extend(_reference_checks(exp))
-    if not errors and not force:
-        errors.extend(budget_errors(exp))
-    if not errors and random:
-        errors.extend(_cross_checks(exp))
-    if errors:
-        raise ConfigError(errors)
-    return exp
+    return table
 
 
 def _resolved_times(point: dict[str, Any]) -> tuple[float, float, float]:
@@ -602,19 +509,9 @@ def _alpha_checks(spec: Experiment) -> list[str]:
 
 
 def _run_length(point: dict[str, Any], freq: float, end: float = 0.0) -> tuple[float, float]:
-    """(duration s, steps) of one run, in floats (a tiny step or frequency must not overflow). ``end``: the
-    last corner of a non-periodic reference (:attr:`Experiment.reference_span`), which its default length
-    follows (``signal_duration``); a ``reference.window`` that ends earlier ends the run there."""
-    step = point["simulation.step"]
-    dur = point["simulation.duration"]
-    if dur is None and freq == NON_PERIODIC:
-        dur = max(MIN_DURATION, SETTLE_FACTOR * point["design.ts"] + end)
-    elif dur is None:
-        dur = max(MIN_DURATION, SETTLE_FACTOR * point["design.ts"] + 2.0 / freq)
-    window = point.get("reference.window")
-    if freq == NON_PERIODIC and window is not None:
-        dur = min(dur, window[1])
-    return dur, dur / step
+    """(duration s, steps) of one run of a parameter point (:func:`nestedctl.rules.run_length`)."""
+    return run_length(point["simulation.step"], point["simulation.duration"], point["design.ts"], freq, end,
+                      point.get("reference.window"))
 
 
 def reference_span(spec: Spec, base: Path | None) -> tuple[float, float]:
@@ -628,12 +525,6 @@ def reference_span(spec: Spec, base: Path | None) -> tuple[float, float]:
     signal = signal_of(values | {"reference.amplitude": 1.0}, None, base)
     corners = getattr(signal, "breakpoints", ())
     return float(signal.start), float(np.max(corners)) if len(corners) else float(signal.start)
-
-
-#: A run whose reference is tabulated -- a step, a move or a file, or a discrete design's sine -- holds r at
-#: the RK4 stages and yr at every step (32 bytes a step, and about 100 while they are computed): at most
-#: this many steps (about 2 GB at the peak; 5.6 h of simulated time at the default step).
-MAX_TABLED_STEPS = 2e7
 
 
 def _first(spec: Experiment, key: str) -> Any:
@@ -914,9 +805,7 @@ def _designs(spec: Experiment, block: list[tuple[Any, ...]], known: dict[tuple[A
             if spec.design_period is None:
                 out[key] = s if isinstance(s, DesignError) else n if isinstance(n, DesignError) else (s, n)
                 continue
-            from nestedctl.discrete import discrete_pair  # designed in discrete time (nestedctl.discrete)
-
-            try:
+            try:  # designed in discrete time (nestedctl.discrete)
                 out[key] = discrete_pair(s, n, key[0], key[1], spec.design_period, poles)
             except DesignError as exc:
                 out[key] = exc

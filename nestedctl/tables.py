@@ -16,8 +16,8 @@ import pandas as pd
 
 from nestedctl.catalog import PAPER_TABLES
 from nestedctl.errors import ConfigError
+from nestedctl.fields import show
 from nestedctl.files import read_text
-from nestedctl.schema import show
 
 
 def _cell_number(cell: object) -> float:

@@ -14,8 +14,10 @@ import pytest
 from pydantic import BaseModel
 
 from nestedctl.errors import ConfigError
+from nestedctl.rules import MAX_STEPS_PER_RUN, MAX_TABLED_STEPS
 from nestedctl.schema import SCHEMA_FILE, Spec, _model_in
-from nestedctl.spec import MAX_STEPS_PER_RUN, MAX_TABLED_STEPS, load_spec, parse_spec, read_yaml
+from nestedctl.spec import load_spec, parse_spec
+from nestedctl.specfile import read_yaml
 from tests.conftest import run_cli
 
 ROOT = Path(__file__).resolve().parent.parent

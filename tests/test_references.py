@@ -23,7 +23,6 @@ from nestedctl.references import (
     signal_of,
     stage_samples,
 )
-from nestedctl.schema import Spec
 from nestedctl.spec import build_runs, load_spec, parse_spec
 from tests.conftest import run_cli
 
@@ -253,7 +252,7 @@ def test_bad_reference_keys_get_one_line(tmp_path: Path, ref: str) -> None:
     assert code == 1 and len(lines) == 1 and lines[0].startswith("error: reference.")
     assert BAD_REFERENCES[ref].replace("'ramp'", "ramp") in lines[0]
     with pytest.raises(ConfigError):
-        Spec.validate_document(__import__("yaml").safe_load(path.read_text()), base=tmp_path)
+        parse_spec(__import__("yaml").safe_load(path.read_text()), base=tmp_path)  # the resolver reads the files
 
 
 @pytest.mark.parametrize("name", ["sine", "trajectory"], ids=str)

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from nestedctl.catalog import PAPER_FREQS
 from nestedctl.errors import ConfigError
-from nestedctl.spec import PAPER_FREQS, build_runs, load_spec, parse_spec
+from nestedctl.spec import build_runs, load_spec, parse_spec
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
