@@ -1,23 +1,73 @@
-"""Writing results: one writer per artifact kind (CSV tables, time series, figures).
+"""Writing results: one writer per artifact kind (tables as CSV, markdown, figures as PNG, JSON records),
+the manifest and run record of a study, and the plots of the other commands.
 
 Where the files go, and that they appear whole or not at all, is :mod:`nestedctl.folders`'; figures are
-drawn by :mod:`nestedctl.figures` (matplotlib's Figure on the Agg canvas, no pyplot).
+drawn by :mod:`nestedctl.figures` (matplotlib's Figure on the Agg canvas, no pyplot); what they show is
+:mod:`nestedctl.charts`'.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
+import datetime as _dt
+import hashlib
+import json
+import platform
+import subprocess
+import time
+from collections.abc import Callable, Sequence
+from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, Plotter, draw, layered, save_figure, subplots, system_style
+from nestedctl import __version__
+from nestedctl.analyses.base import Artifact
+from nestedctl.analyses.timeseries import series_artifacts, series_frame
+from nestedctl.batch import RunResult
+from nestedctl.charts import (
+    F_FLOOR,
+    PARAM_UNITS,
+    _pyplot,
+    _three_panels,
+    chart_per_system,
+    chart_versus_frequency,
+    chart_versus_parameter,
+    panels_versus_frequency,
+    param_label,
+    param_value,
+    plot_robustness,
+    plot_timeseries,
+)
+from nestedctl.figures import Chart, Charts, Plotter, draw, save_figure
+from nestedctl.spec import Experiment
+from nestedctl.study import Study
 
-if TYPE_CHECKING:
-    from nestedctl.batch import RunResult, Series
+__all__ = [
+    "FLOAT_FORMAT",
+    "F_FLOOR",
+    "PARAM_UNITS",
+    "WRITERS",
+    "chart_per_system",
+    "chart_versus_frequency",
+    "chart_versus_parameter",
+    "manifest",
+    "panels_versus_frequency",
+    "param_label",
+    "param_value",
+    "plot_fit",
+    "plot_friction",
+    "plot_robustness",
+    "plot_three_panels",
+    "plot_timeseries",
+    "run_record",
+    "series_frame",
+    "write_artifacts",
+    "write_csv",
+    "write_series",
+    "write_study",
+]
 
 FLOAT_FORMAT = "%.10g"  # CSV number format (deterministic, full enough for the figures)
 
@@ -60,67 +110,6 @@ def _csv_columns(df: pd.DataFrame) -> list[list[str]] | None:
     return out
 
 
-def series_frame(series: Series) -> pd.DataFrame:
-    """The series as a table; ``ymeas_m`` (the measured position) only where it is not ``y`` itself."""
-    df = pd.DataFrame({"t_s": series.t, "r_m": series.r, "y_m": series.y, "yr_m": series.yr,
-                       "e_m": series.e, "u_V": series.u, "x3": series.x3, "x3_fb": series.x3fb})
-    if series.y_meas is not None and not np.array_equal(series.y_meas, series.y):
-        df["ymeas_m"] = series.y_meas
-    return df
-
-
-class _Agg:
-    """The two calls of pyplot the plots use (:func:`subplots`, and ``close``, which only clears)."""
-
-    subplots = staticmethod(subplots)
-
-    @staticmethod
-    def close(fig: Any) -> None:
-        fig.clear()
-
-
-def _pyplot() -> Any:
-    return _Agg
-
-
-def _three_panels(axes: Any, t: Any, y: Any, yr: Any, e: Any) -> None:
-    """The panels' titles, units and the middle panel's two lines: the position (solid, wide) under the
-    reference model (dashed, on top: visible where the two coincide), the legend beside the axes."""
-    axes[0].set_title("Plant Input (V)")
-    axes[0].set_ylabel("u (V)")
-    axes[1].plot(t, y, "-", color="C0", lw=2.2, label="position $y$")
-    axes[1].plot(t, yr, "--", color="C1", lw=1.2, label="reference model $y_r$")
-    axes[1].set_title("Reference Model Output (dashed) vs. Actual Position (solid) (m)")
-    axes[1].set_ylabel("y, $y_r$ (m)")
-    axes[1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8)
-    axes[2].plot(t, e, color="C3", lw=1)
-    axes[2].set_title("Error Between Reference Model Output and Actual Position (m)")
-    axes[2].set_ylabel("$y_r$ − y (m)")
-
-
-def plot_timeseries(result: RunResult, path: Path, title: str) -> None:
-    """The layout of the paper's Figs. 4, 5 and 8: plant input; yr (dashed) vs y (solid); error."""
-    plt = _pyplot()
-    s = result.series
-    assert s is not None
-    fig, axes = plt.subplots(3, 1, figsize=(8.8, 7.5), sharex=True)
-    axes[0].plot(s.t, s.u, color="C0", lw=1)
-    _three_panels(axes, s.t, s.y, s.yr, s.e)
-    axes[2].set_xlabel("Time (s)")
-    run = result.run
-    if run.signal is None:
-        w0 = s.t[-1] - 1.0 / run.freq
-    else:
-        w0 = run.window[0] if run.window is not None else run.signal.default_window(run.duration)[0]
-    for ax in axes:
-        ax.axvspan(w0, s.t[-1], color="0.92", zorder=0)
-        ax.grid(True, lw=0.3)
-    fig.suptitle(f"{title}\nF = {result.F:.2f} %, P = {result.P_mm:.3g} mm (shaded: the metric window)",
-                 fontsize=10)
-    save_figure(fig, path)
-    plt.close(fig)
-
-
 def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np.ndarray,
                       window: tuple[float, float], path: Path, title: str) -> None:
     """The layout of the paper's Figs. 10 and 11 for a logged run: plant input (when logged); yr
@@ -141,208 +130,6 @@ def plot_three_panels(t: np.ndarray, u: np.ndarray | None, y: np.ndarray, yr: np
     plt.close(fig)
 
 
-#: The unit of each key a spec may sweep (axis labels and legends; "" for a pure number).
-PARAM_UNITS: dict[str, str] = {
-    "design.ts": "s", "design.tsv": "s", "design.tso": "s", "design.tsv_ratio": "", "design.tso_ratio": "",
-    "design.sample_period": "s", "model.alpha": "1/s", "model.beta": "m/s² per V", "plant.alpha": "1/s",
-    "plant.beta": "m/s² per V", "plant.belt.f_res": "Hz", "plant.belt.zeta": "", "plant.belt.mass_ratio": "",
-    "plant.friction.alpha": "N s/m", "plant.friction.Fc": "N", "plant.friction.Fs": "N",
-    "plant.friction.vs": "m/s", "plant.friction.delta": "", "plant.friction.sigma": "N s/m",
-    "plant.friction.v_eps": "m/s", "plant.friction.dv": "m/s", "plant.friction.sigma0": "N/m",
-    "plant.friction.sigma1": "N s/m", "plant.friction.sigma2": "N s/m", "controller.sample_period": "s",
-    "controller.delay": "samples", "actuator.u_max": "V", "actuator.dac_bits": "bits",
-    "sensors.position_resolution": "m", "sensors.velocity_tau": "s", "sensors.noise_position": "m",
-    "sensors.noise_velocity": "m/s", "reference.amplitude": "m", "reference.start": "s",
-    "reference.distance": "m", "reference.speed": "m/s", "reference.acceleration": "m/s²",
-    "simulation.step": "s", "simulation.duration": "s",
-}
-#: Values of F below this (%) are drawn on the lower edge of a chart of F, not stretched to (F can be far
-#: below 0, -1400 % say, where the error outgrows the reference); the numbers are in runs.csv.
-F_FLOOR = -20.0
-
-
-def param_label(key: str) -> str:
-    """``key`` with its unit, for an axis: ``design.tsv (s)``; ``(dimensionless)`` for a pure number."""
-    unit = PARAM_UNITS.get(key, "")
-    return f"{key} ({unit or 'dimensionless'})" if key in PARAM_UNITS else key
-
-
-def param_value(key: str, v: Any) -> str:
-    """``key = value unit`` for a legend or a title: ``design.tsv = 0.1 s``."""
-    text = f"{v:g}" if isinstance(v, (int, float, np.number)) and not isinstance(v, bool) else str(v)
-    unit = PARAM_UNITS.get(key, "")
-    return f"{key} = {text}{' ' + unit if unit else ''}"
-
-
-def _floor(chart: Chart, x: Any, y: Any, colour: str) -> None:
-    """Points of F below :data:`F_FLOOR` as triangles on the lower edge (the axis ends there)."""
-    low = [(a, b) for a, b in zip(x, y, strict=True) if b < F_FLOOR]
-    if low:
-        chart.plot([a for a, _ in low], [F_FLOOR] * len(low), "", ls="", marker="v", color=colour, ms=7,
-                   clip_on=False)
-
-
-def _floor_note(chart: Chart, values: Any) -> None:
-    v = np.asarray(values, dtype=float)
-    if np.any(v < F_FLOOR):
-        top = float(np.nanmax(v))
-        chart.ylim = (F_FLOOR, top + 0.05 * (top - F_FLOOR))
-        chart.plot([], [], "", ls="", marker="v", color="k", ms=7,
-                   label=f"F below {F_FLOOR:g} % (at {np.nanmin(v):.0f} % lowest; runs.csv)")
-
-
-def chart_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: str, threshold: float | None = None,
-                           paper: pd.DataFrame | None = None, group: Sequence[str] = ("system",),
-                           paper_label: str = "Table II") -> Chart:
-    """``value`` against frequency, one line per group (in the order they appear, each sorted by frequency);
-    optionally the paper's points and a threshold. A system's line has the system's look
-    (:data:`nestedctl.figures.SYSTEM_STYLES`), other groups :func:`layered` ones; the legend is outside the
-    axes; F below :data:`F_FLOOR` is marked on the lower edge."""
-    chart = Chart("Reference frequency (Hz)", ylabel, title, size=(8.6, 4.5))
-    values = np.asarray(df[value], dtype=float)
-    grouped = df.groupby(list(group), sort=False)
-    for i, (key, sub) in enumerate(grouped):
-        key = key if isinstance(key, tuple) else (key,)
-        name = ", ".join(str(k) for k in key)
-        sub = sub.sort_values("freq_hz")
-        freq, ys = sub["freq_hz"].to_numpy(dtype=float), sub[value].to_numpy(dtype=float)
-        style = system_style(str(key[0]), i, grouped.ngroups) if len(group) == 1 else layered(i, grouped.ngroups)
-        chart.plot(freq, ys, "", label=name, **style)
-        if value == "F":
-            _floor(chart, freq, ys, style["color"])
-        if paper is not None and len(group) == 1:
-            sysname = key[0]
-            col = f"{value.split('_')[0]}_{str(sysname).replace('-', '_')}"
-            if value == "P_mm":
-                col = f"P_{str(sysname).replace('-', '_')}_mm"
-            if col in paper:
-                chart.plot(paper["freq_hz"], paper[col], "x", color=style["color"], ms=7, mew=1.5)
-    if threshold is not None:
-        chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
-    if paper is not None:
-        chart.plot([], [], "kx", label=f"paper ({paper_label})")
-    if value == "F":
-        _floor_note(chart, values)
-    return chart
-
-
-def chart_per_system(df: pd.DataFrame, value: str, ylabel: str, title: str, threshold: float | None = None) -> Chart:
-    """``value`` of each run as a bar, a system's colour each, its value written above it: the figure for
-    runs that are one per system, such as a step, a move or a trajectory reference (no frequency)."""
-    vals = np.asarray(df[value], dtype=float)
-    systems = [str(s) for s in df["system"]]
-    refs = [str(r) for r in df["reference"]] if "reference" in df else [""] * len(systems)
-    several = len(set(refs)) > 1
-    unit = "%" if value == "F" else "mm"
-    chart = Chart("System" + ("" if several else f" (reference: {refs[0]})" if refs and refs[0] else ""),
-                  ylabel, title, size=(7.5, 4.5), legend=threshold is not None)
-    x = list(range(len(vals)))
-    for i, (sysname, v) in enumerate(zip(systems, vals, strict=True)):
-        colour = system_style(sysname, i, len(vals))["color"] if sysname in SYSTEM_STYLES else f"C{i % 10}"
-        shown = v if math.isfinite(v) else 0.0
-        chart.bar([i], [shown], color=colour, width=0.6)
-        text = f"{v:.3f} {unit}" if math.isfinite(v) else "no value (unstable)"
-        chart.text(i, max(shown, 0.0), text, ha="center", va="bottom", fontsize=8)
-    if threshold is not None:
-        chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
-    labels = [f"{s}\n{r}" if several else s for s, r in zip(systems, refs, strict=True)]
-    chart.xticks = ([float(i) for i in x], labels)
-    finite = vals[np.isfinite(vals)]
-    top = float(np.max(finite)) if finite.size else 1.0
-    low = float(np.min(finite)) if finite.size else 0.0
-    chart.ylim = (min(0.0, max(low, F_FLOOR) * 1.1) if value == "F" else 0.0, max(top, 1e-12) * 1.12)
-    if value == "F" and np.any(finite < F_FLOOR):
-        chart.ylim = (F_FLOOR, max(top, 1e-12) * 1.12)
-    return chart
-
-
-def chart_versus_parameter(df: pd.DataFrame, param: str, value: str, ylabel: str, title: str,
-                           threshold: float | None = None, group: Sequence[str] = ("system",)) -> Chart:
-    """``value`` against a swept parameter (its unit on the axis), one line per group (a system's look for
-    a system), each sorted by the parameter; the legend outside the axes."""
-    chart = Chart(param_label(param), ylabel, title, size=(8.6, 4.5))
-    values = np.asarray(df[value], dtype=float)
-    grouped = df.groupby(list(group), sort=False)
-    for i, (key, sub) in enumerate(grouped):
-        key = key if isinstance(key, tuple) else (key,)
-        sub = sub.sort_values(param)
-        xs, ys = sub[param].to_numpy(dtype=float), sub[value].to_numpy(dtype=float)
-        style = system_style(str(key[0]), i, grouped.ngroups) if len(group) == 1 else layered(i, grouped.ngroups)
-        name = ", ".join(str(k) if j == 0 else param_value(group[j], k) for j, k in enumerate(key))
-        chart.plot(xs, ys, "", label=name, **style)
-        if value == "F":
-            _floor(chart, xs, ys, style["color"])
-    if threshold is not None:
-        chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
-    if value == "F":
-        _floor_note(chart, values)
-    return chart
-
-
-def panels_versus_frequency(df: pd.DataFrame, value: str, ylabel: str, title: str, lines: Sequence[str],
-                            threshold: float | None = None, held: str = "") -> Charts:
-    """``value`` against frequency, a panel per system and in each a line per combination of the ``lines``
-    parameters (:func:`layered` looks, the legend beside the last panel); ``held`` is appended to the
-    title (the parameters held at one value)."""
-    systems = list(dict.fromkeys(df["system"]))
-    panels = []
-    for j, system in enumerate(systems):
-        sub = df[df["system"] == system]
-        chart = Chart("Reference frequency (Hz)", ylabel, system, legend=j == len(systems) - 1)
-        grouped = sub.groupby(list(lines), sort=False)
-        for i, (key, line) in enumerate(grouped):
-            key = key if isinstance(key, tuple) else (key,)
-            line = line.sort_values("freq_hz")
-            freq, ys = line["freq_hz"].to_numpy(dtype=float), line[value].to_numpy(dtype=float)
-            style = layered(i, grouped.ngroups)
-            label = ", ".join(param_value(p, k) for p, k in zip(lines, key, strict=True))
-            if not np.isfinite(ys).any():  # nothing to draw: say so, not an empty legend entry
-                label += " (no values: see runs.csv)"
-            chart.plot(freq, ys, "", label=label, **style)
-            if value == "F":
-                _floor(chart, freq, ys, style["color"])
-        if threshold is not None:
-            chart.axhline(threshold, color="k", ls=":", lw=1, label=f"{threshold:g} % threshold")
-        if value == "F":
-            _floor_note(chart, np.asarray(df[value], dtype=float))
-        panels.append(chart)
-    return Charts(title + held, panels, size=(3.6 * len(panels) + 2.6, 4.6))
-
-
-def plot_parameter(df: pd.DataFrame, param: str, value: str, path: Path, ylabel: str, title: str,
-                   plotter: Plotter | None = None) -> None:
-    """``value`` against a swept parameter, one line per system (:func:`chart_versus_parameter`)."""
-    (plotter or Plotter()).draw(chart_versus_parameter(df, param, value, ylabel, title), path)
-
-
-def _box_labels(labels: list[str]) -> dict[str, list[str]]:
-    """``boxplot``'s keyword for the boxes' tick labels: ``tick_labels`` from matplotlib 3.9 (which
-    deprecates ``labels``), ``labels`` before."""
-    import matplotlib
-
-    return {"tick_labels" if matplotlib.__version_info__ >= (3, 9) else "labels": labels}
-
-
-def plot_robustness(runs: pd.DataFrame, path: Path, title: str) -> None:
-    """Distribution of F per system at each frequency: boxes 25-75 %, whiskers 5-95 %."""
-    plt = _pyplot()
-    systems = list(dict.fromkeys(runs["system"]))
-    keyed = "reference" in runs.columns  # runs without a frequency: a box per reference
-    key = "reference" if keyed else "freq_hz"
-    freqs = list(dict.fromkeys(runs["reference"])) if keyed else sorted(set(runs["freq_hz"]))
-    fig, axes = plt.subplots(1, len(systems), figsize=(3.2 * len(systems) + 1, 4.5), sharey=True, squeeze=False)
-    for ax, system in zip(axes[0], systems, strict=True):
-        sub = runs[runs["system"] == system]
-        data = [sub.loc[sub[key] == f, "F"].to_numpy() for f in freqs]
-        ax.boxplot(data, whis=(5, 95), showfliers=False, **_box_labels([str(f) if keyed else f"{f:g}" for f in freqs]))
-        ax.axhline(95.0, color="k", ls=":", lw=1)
-        ax.set_title(system, fontsize=10)
-        ax.set_xlabel("reference" if keyed else "frequency (Hz)")
-        ax.grid(True, lw=0.3)
-    axes[0][0].set_ylabel("Figure of merit F (%)")
-    fig.suptitle(title + " (boxes 25-75 %, whiskers 5-95 %, dotted: 95 %)", fontsize=10)
-    save_figure(fig, path)
-    plt.close(fig)
 
 
 def plot_friction(curves: Sequence[tuple[str, np.ndarray, np.ndarray]], path: Path, title: str) -> None:
@@ -393,3 +180,118 @@ def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
     fig.suptitle(title, fontsize=10)
     save_figure(fig, path, rect=(0, 0.05, 1, 1))
     plt.close(fig)
+
+
+def _path(stem: Path, suffix: str) -> Path:
+    """``stem`` with ``suffix`` appended (a run's stem may hold dots), its folder made."""
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    return stem.parent / (stem.name + suffix)
+
+
+def write_table(frame: pd.DataFrame, stem: Path, plotter: Plotter) -> None:
+    """A table, in every table format (CSV: :func:`write_csv`)."""
+    write_csv(frame, _path(stem, ".csv"))
+
+
+def write_text(markdown: str, stem: Path, plotter: Plotter) -> None:
+    _path(stem, ".md").write_text(markdown)
+
+
+def write_figure(chart: Any, stem: Path, plotter: Plotter) -> None:
+    """A chart as data drawn by ``plotter``; a figure matplotlib draws directly by its own function."""
+    path = _path(stem, ".png")
+    if isinstance(chart, (Chart, Charts)):
+        plotter.draw(chart, path)
+    else:
+        chart(path)
+
+
+def write_record(record: dict[str, Any], stem: Path, plotter: Plotter) -> None:
+    _path(stem, ".json").write_text(json.dumps(record, indent=2) + "\n")
+
+
+#: The writer of each kind of :class:`nestedctl.analyses.base.Artifact`.
+WRITERS: dict[str, Callable[[Any, Path, Plotter], None]] = {
+    "table": write_table, "text": write_text, "figure": write_figure, "record": write_record}
+
+
+def write_artifacts(artifacts: Sequence[Artifact], folder: Path, plotter: Plotter | None = None) -> None:
+    """Each artifact into ``folder`` by the writer of its kind (:data:`WRITERS`)."""
+    plotter = plotter or Plotter()
+    for artifact in artifacts:
+        WRITERS[artifact.kind](artifact.content, folder / artifact.name, plotter)
+
+
+def write_study(study: Study, folder: Path, plotter: Plotter | None = None, finished: float | None = None) -> None:
+    """A study's artifacts, then its manifest.json and run.json (:func:`manifest`, :func:`run_record`)."""
+    write_artifacts(study.artifacts, folder, plotter)
+    finished = time.time() if finished is None else finished
+    write_artifacts([Artifact("record", "manifest", manifest(study.spec, study.n_runs, study.manifest)),
+                     Artifact("record", "run", run_record(study.spec, study.started, finished))], folder)
+
+
+def write_series(results: Sequence[RunResult], folder: Path, title_prefix: str) -> list[str]:
+    """Each run's time series CSV and three-panel plot; returns the file stems."""
+    found = series_artifacts(list(results), title_prefix)
+    write_artifacts(found.artifacts, folder)
+    return list(dict.fromkeys(a.name for a in found.artifacts))
+
+
+
+def spec_hash(resolved: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(resolved, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _version(package: str) -> str | None:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _git(*args: str) -> str | None:
+    try:
+        out = subprocess.run(["git", *args], cwd=Path(__file__).parent, capture_output=True, text=True,
+                             timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout if out.returncode == 0 else None
+
+
+def _git_state() -> dict[str, Any]:
+    """The commit of the source tree nestedctl runs from, and whether it has uncommitted changes."""
+    commit = (_git("rev-parse", "HEAD") or "").strip() or None
+    status = _git("status", "--porcelain") if commit else None
+    return {"commit": commit, "dirty": None if status is None else bool(status.strip())}
+
+
+def manifest(spec: Experiment, n_runs: int, extra: dict[str, Any]) -> dict[str, Any]:
+    """What the results are: determined by the spec and the code's results only (byte-stable under a rerun).
+
+    When, where and with what they were computed goes to :func:`run_record` (``run.json``).
+    """
+    resolved = spec.resolved()
+    return {
+        "name": spec.name,
+        "spec": resolved,
+        "spec_sha256": spec_hash(resolved),
+        "runs": n_runs,
+        "status": "complete",
+        **extra,
+    }
+
+
+def run_record(spec: Experiment, started: float, finished: float) -> dict[str, Any]:
+    """How one run of a spec went: the spec file, times, git commit (and dirty flag), package versions."""
+    iso = _dt.UTC
+    return {
+        "spec_file": str(spec.path) if spec.path else None,
+        "started": _dt.datetime.fromtimestamp(started, iso).isoformat(timespec="seconds"),
+        "finished": _dt.datetime.fromtimestamp(finished, iso).isoformat(timespec="seconds"),
+        "wall_time_s": round(finished - started, 3),
+        "git": _git_state(),
+        "versions": {"nestedctl": __version__, **{p: _version(p) for p in ("numpy", "scipy", "control",
+                                                                             "pandas", "matplotlib")},
+                     "python": platform.python_version()},
+    }
+

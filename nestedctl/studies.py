@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +23,10 @@ import pandas as pd
 
 from nestedctl import blocks
 from nestedctl.batch import Run, RunResult
+from nestedctl.charts import param_label, param_value
 from nestedctl.figures import SYSTEM_STYLES, save_figure, subplots
 from nestedctl.friction import viscous_slope
-from nestedctl.outputs import param_label, param_value
+from nestedctl.spec import Experiment
 
 PERIOD = "controller.sample_period"
 #: Losses of F (points) whose sample period the sampling table reports.
@@ -186,21 +187,29 @@ def plot_sampling(df: pd.DataFrame, params: Sequence[str], path: Path, title: st
     save_figure(fig, path)
 
 
-def sampling_plots(df: pd.DataFrame, params: Sequence[str], folder: Path, name: str) -> list[str]:
-    """``sampling.png`` (the first method, styled by the delay or the next swept parameter) and, when the
-    method is swept, ``sampling_methods.png`` (styled by method at the first value of the others)."""
+def sampling_figures(df: pd.DataFrame, params: Sequence[str], name: str) -> list[tuple[str, Callable[[Path], None]]]:
+    """``sampling`` (the first method, styled by the delay or the next swept parameter) and, when the
+    method is swept, ``sampling_methods`` (styled by method at the first value of the others): each a
+    function drawing its figure into a path (:func:`plot_sampling`)."""
     others = [p for p in params if p != PERIOD]
     first = {p: df[p].iloc[0] for p in others}
-    written = []
     styled = next((p for p in others if p != "controller.method"), None)
-    plot_sampling(df, params, folder / "sampling.png", f"{name}: F against the sample period", styled,
-                  {k: v for k, v in first.items() if k != styled})
-    written.append("sampling.png")
+    fixed = {k: v for k, v in first.items() if k != styled}
+    figures: list[tuple[str, Callable[[Path], None]]] = [
+        ("sampling", lambda path: plot_sampling(df, params, path, f"{name}: F against the sample period", styled,
+                                                fixed))]
     if "controller.method" in others:
-        plot_sampling(df, params, folder / "sampling_methods.png", f"{name}: the discretization methods",
-                      "controller.method", {k: v for k, v in first.items() if k != "controller.method"})
-        written.append("sampling_methods.png")
-    return written
+        held = {k: v for k, v in first.items() if k != "controller.method"}
+        figures.append(("sampling_methods", lambda path: plot_sampling(
+            df, params, path, f"{name}: the discretization methods", "controller.method", held)))
+    return figures
+
+
+def on_the_rig(spec: Experiment) -> bool:
+    """Whether a spec gives the rig's keys (a belt, a sample period, or a discrete design): its sampled runs
+    then get their continuous twins, its belts their loops' modes."""
+    return any(k.startswith(("plant.belt.", "controller.sample_period")) and v != (None,)
+               for k, v in spec.values.items()) or spec.design_period is not None
 
 
 def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str],

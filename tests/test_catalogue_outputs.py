@@ -330,7 +330,7 @@ def _disk_full(*args: object, **kwargs: object) -> None:
 
 
 @pytest.mark.parametrize(("command", "patch", "target"), [
-    ("sweep", "nestedctl.experiment.write_csv", "res"),
+    ("sweep", "nestedctl.outputs.write_csv", "res"),
     ("simulate", "nestedctl.outputs.write_csv", "res-sim"),
     ("friction", "nestedctl.outputs.plot_friction", "res.png"),
     ("sweep", "nestedctl.folders._listing", "res"),  # while writing the list of nestedctl's files
@@ -352,7 +352,7 @@ def test_a_full_disk_is_one_line_and_leaves_the_earlier_results(work: Path, tmp_
 def test_a_full_disk_on_a_new_folder_writes_nothing(work: Path, tmp_path: Path,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     before = snapshot(tmp_path)
-    monkeypatch.setattr("nestedctl.experiment.write_csv", _disk_full)
+    monkeypatch.setattr("nestedctl.outputs.write_csv", _disk_full)
     code, _, err = run_cli("sweep", "small.yaml")
     assert code == 1
     assert err.splitlines() == ["error: outputs.dir: cannot write the results into 'results/small': No space left "
@@ -368,7 +368,7 @@ def test_a_failure_while_writing_leaves_nothing_behind(work: Path, tmp_path: Pat
     def broken(*args: object, **kwargs: object) -> None:
         raise error("while writing")
 
-    monkeypatch.setattr("nestedctl.experiment.table_markdown", broken)
+    monkeypatch.setattr("nestedctl.analyses.paper.table_markdown", broken)
     if error is KeyboardInterrupt:
         code, _, err = run_cli("sweep", "small.yaml", "--out", "res")
         assert code == 130
@@ -427,15 +427,15 @@ def test_a_rerun_is_byte_identical_but_for_run_json(work: Path) -> None:
 
 
 def test_the_dirty_flag(monkeypatch: pytest.MonkeyPatch) -> None:
-    import nestedctl.experiment as experiment
+    import nestedctl.outputs as outputs
 
     answers = {("rev-parse", "HEAD"): "abc123\n", ("status", "--porcelain"): " M nestedctl/cli.py\n"}
-    monkeypatch.setattr(experiment, "_git", lambda *args: answers[args])
-    assert experiment._git_state() == {"commit": "abc123", "dirty": True}
+    monkeypatch.setattr(outputs, "_git", lambda *args: answers[args])
+    assert outputs._git_state() == {"commit": "abc123", "dirty": True}
     answers[("status", "--porcelain")] = ""
-    assert experiment._git_state() == {"commit": "abc123", "dirty": False}
-    monkeypatch.setattr(experiment, "_git", lambda *args: None)  # not a git checkout (an installed package)
-    assert experiment._git_state() == {"commit": None, "dirty": None}
+    assert outputs._git_state() == {"commit": "abc123", "dirty": False}
+    monkeypatch.setattr(outputs, "_git", lambda *args: None)  # not a git checkout (an installed package)
+    assert outputs._git_state() == {"commit": None, "dirty": None}
 
 
 def test_the_committed_table2_results_are_ours() -> None:

@@ -100,12 +100,12 @@ def test_a_failed_sweep_leaves_earlier_results_untouched(small: Path, tmp_path: 
     assert run_cli("sweep", str(small), "--out", str(out), "-q")[0] == 0
     before = (out / "runs.csv").read_bytes()
 
-    import nestedctl.experiment as experiment
+    import nestedctl.analyses.paper as paper
 
     def broken(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(experiment, "_sweep_charts", broken)  # an interrupt while the figures are made
+    monkeypatch.setattr(paper, "sweep_charts", broken)  # an interrupt while the figures are made
     code, _, err = run_cli("sweep", str(small), "--out", str(out))
     assert code == 130
     assert err.strip() == (f"error: interrupted (SIGINT); nothing was written to {out} "

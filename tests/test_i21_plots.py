@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 
 import nestedctl
-from nestedctl import experiment
+from nestedctl import experiment, study
+from nestedctl.charts import plottable
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, plant_matrices, standard_design
 from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, draw, layered
@@ -175,7 +176,7 @@ def test_the_early_and_the_streamed_step_sweep_write_the_same_files(tmp_path: Pa
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     spec = load_spec(_step_spec(tmp_path))
     experiment.run_sweep(spec, tmp_path / "early")
-    monkeypatch.setattr(experiment, "STREAM_BLOCK", spec.n_runs - 1)
+    monkeypatch.setattr(study, "STREAM_BLOCK", spec.n_runs - 1)
     experiment.run_sweep(spec, tmp_path / "streamed")
     for name in ("merit.png", "peak_error.png", "runs.csv", "table.csv", "table.md"):
         assert (tmp_path / "early" / name).read_bytes() == (tmp_path / "streamed" / name).read_bytes(), name
@@ -290,7 +291,7 @@ def test_a_held_parameter_is_held_where_there_are_values() -> None:
     """12 lines (6 p x 2 q) are more than MAX_LINES: q is held, at 20 where F has values, not at the first."""
     df = pd.DataFrame({"system": ["a"] * 12, "p": [1, 2, 3, 4, 5, 6] * 2, "q": [10] * 6 + [20] * 6,
                        "F": [np.nan] * 6 + [90.0] * 6})
-    shown, group, held = experiment._plottable(df, ["system", "p", "q"])
+    shown, group, held = plottable(df, ["system", "p", "q"])
     assert group == ["system", "p"] and held == "\n(q = 20; all in runs.csv)" and set(shown["q"]) == {20}
 
 

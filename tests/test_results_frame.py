@@ -53,7 +53,7 @@ def test_no_results_no_rows() -> None:
 def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.MonkeyPatch) -> None:
     """The sweep builds and simulates an ideal-loop spec a block at a time (memory flat but for the
     table); blocks of 5 runs give the very table of all runs at once."""
-    from nestedctl import experiment
+    from nestedctl import experiment, study
     from nestedctl.batch import simulate
     from nestedctl.spec import build_runs, parse_spec
 
@@ -62,8 +62,8 @@ def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.Monke
                        "model": {"beta": 1.3}, "systems": ["standard", "nested-reduced"],
                        "reference": {"freqs": [0.5, 1.0]}})
     seen: list[int] = []
-    monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
-    df, n, _ = experiment._streamed_frame(spec, seen.append)
+    monkeypatch.setattr(study, "STREAM_BLOCK", 5)
+    df, n = study.stream(spec, [], seen.append)
     whole = experiment.results_frame(simulate(build_runs(spec)))
     assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
     pd.testing.assert_frame_equal(df, whole)
@@ -73,7 +73,7 @@ def test_a_streamed_sweep_in_local_processes_tables_the_runs_as_one_batch_and_dr
         monkeypatch: pytest.MonkeyPatch) -> None:
     """With --jobs the blocks go to one pool of processes, one block ahead of the one awaited: the same
     table as all runs at once here, and never more than AHEAD + 1 blocks of runs drawn unanswered."""
-    from nestedctl import experiment, parallel
+    from nestedctl import experiment, parallel, study
     from nestedctl.batch import simulate
     from nestedctl.spec import build_runs, parse_spec
 
@@ -82,9 +82,9 @@ def test_a_streamed_sweep_in_local_processes_tables_the_runs_as_one_batch_and_dr
                        "model": {"beta": 1.3}, "systems": ["standard", "nested-reduced"],
                        "reference": {"freqs": [0.5, 1.0]}, "simulation": {"duration": 8.0}})
     monkeypatch.setattr(parallel, "cores", lambda: 2)
-    monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
+    monkeypatch.setattr(study, "STREAM_BLOCK", 5)
     seen: list[int] = []
-    df, n, _ = experiment._streamed_frame(spec, seen.append, jobs=2)
+    df, n = study.stream(spec, [], seen.append, jobs=2)
     whole = experiment.results_frame(simulate(build_runs(spec)))
     assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
     pd.testing.assert_frame_equal(df, whole)

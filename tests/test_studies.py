@@ -145,7 +145,10 @@ def test_a_streamed_rig_sweep_gives_the_same_tables_in_blocks_and_in_processes(
     """The rig's keys streamed block by block (each block's continuous twins simulated with it, its belt
     modes made with it), here in blocks of 5 and in two local processes: the very tables of the whole
     sweep at once, and a progress in runs."""
-    from nestedctl import experiment, parallel, studies
+    from nestedctl import experiment, parallel, studies, study
+    from nestedctl.analyses.base import Options, Sweep
+    from nestedctl.analyses.belt_modes import BeltModes
+    from nestedctl.analyses.sampling import Sampling
     from nestedctl.batch import simulate
     from nestedctl.spec import build_runs, parse_spec
 
@@ -158,11 +161,14 @@ def test_a_streamed_rig_sweep_gives_the_same_tables_in_blocks_and_in_processes(
     whole = studies.with_continuous(experiment.results_frame(simulate(runs)),
                                     simulate(studies.continuous_twins(runs)[0]), studies.continuous_twins(runs)[1])
     modes = studies.belt_modes(runs, whole, spec.varied)
-    monkeypatch.setattr(experiment, "STREAM_BLOCK", 5)
+    monkeypatch.setattr(study, "STREAM_BLOCK", 5)
     monkeypatch.setattr(parallel, "cores", lambda: 2)
     for jobs in (1, 2):
         seen: list[int] = []  # the progress counts the runs, not their twins
-        df, n, got_modes = experiment._streamed_frame(spec, seen.append, jobs, None, spec.varied)
+        belt = BeltModes(spec, Options())
+        df, n = study.stream(spec, [Sampling(spec, Options()), belt], seen.append, jobs, None)
+        found = belt.finish(Sweep(spec, df, n, Options())).artifacts
+        got_modes = next((a.content for a in found if (a.kind, a.name) == ("table", "belt_modes")), None)
         assert n == len(runs) == 16
         assert seen == sorted(seen) and seen[-1] == 16 and max(seen) == 16
         pd.testing.assert_frame_equal(df, whole)
