@@ -15,7 +15,7 @@ design:
   ts: 1.0
   tsv: 0.25
 actuator:
-  u_max: [4.0, 2.0, 1.2, 1.0, 0.8, 0.6, 0.5]
+  u_max: [4.0, 2.0, 1.2, 1.0, 0.8, 0.6]
 reference:
   amplitude: 0.05
   freqs: [0.5, 1.5]

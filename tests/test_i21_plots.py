@@ -15,8 +15,8 @@ import pytest
 
 import nestedctl
 from nestedctl import experiment, study
-from nestedctl.charts import plottable
 from nestedctl.catalog import ARCHITECTURES
+from nestedctl.charts import plottable
 from nestedctl.design import nested_design, plant_matrices, standard_design
 from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, draw, layered
 from nestedctl.outputs import F_FLOOR, chart_per_system, chart_versus_frequency, chart_versus_parameter, param_label
