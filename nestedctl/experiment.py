@@ -14,58 +14,25 @@ from pathlib import Path
 import pandas as pd
 
 from nestedctl import study as _study
-from nestedctl.analyses.bandwidth import bandwidth_frame, usable_bandwidth
 from nestedctl.analyses.base import Options
-from nestedctl.analyses.base import md as _md
 from nestedctl.analyses.paper import (
     Claim,
     claims_skipped,
     comparison,
     comparison_markdown,
-    paper_claims,
     paper_layout,
     table_markdown,
 )
-from nestedctl.analyses.robustness import QUANTILES, robustness_frame
-from nestedctl.analyses.runs import DECIMALS, point_keys, reference_text, results_columns, results_frame
+from nestedctl.analyses.runs import DECIMALS, reference_text, results_frame
 from nestedctl.analyses.timeseries import MAX_TIMESERIES_RUNS, run_name
-from nestedctl.charts import MAX_LINES, THRESHOLD
 from nestedctl.figures import Plotter
 from nestedctl.folders import reserve, staged_dir
-from nestedctl.outputs import manifest, run_record, spec_hash, write_csv, write_series, write_study
+from nestedctl.outputs import write_series, write_study
 from nestedctl.spec import Experiment
 
-__all__ = [
-    "DECIMALS",
-    "MAX_LINES",
-    "MAX_TIMESERIES_RUNS",
-    "QUANTILES",
-    "THRESHOLD",
-    "Claim",
-    "Plotter",
-    "SweepOutcome",
-    "_md",
-    "bandwidth_frame",
-    "claims_skipped",
-    "comparison",
-    "comparison_markdown",
-    "manifest",
-    "paper_claims",
-    "paper_layout",
-    "point_keys",
-    "reference_text",
-    "results_columns",
-    "results_frame",
-    "robustness_frame",
-    "run_name",
-    "run_record",
-    "run_sweep",
-    "spec_hash",
-    "table_markdown",
-    "usable_bandwidth",
-    "write_csv",
-    "write_series",
-]
+__all__ = ["DECIMALS", "MAX_TIMESERIES_RUNS", "Claim", "Plotter", "SweepOutcome", "claims_skipped", "comparison",
+           "comparison_markdown", "paper_layout", "reference_text", "results_frame", "run_name", "run_sweep",
+           "table_markdown", "write_series"]
 
 
 @dataclass(frozen=True)
