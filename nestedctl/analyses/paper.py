@@ -126,14 +126,14 @@ def paper_claims(table: pd.DataFrame) -> list[Claim]:
     claims.append(Claim("P(reduced) < P(observer) at every frequency", not pbad,
                         "fails at " + ", ".join(pbad) if pbad else "at every frequency"))
     first = t.iloc[0]
-    text = (f"at {first['freq_hz']:g} Hz the reduced-order observer cuts the peak error of x3-measured by at "
-            "least 35%")
+    claim = (f"at {first['freq_hz']:g} Hz the reduced-order observer cuts the peak error of x3-measured by at "
+             "least 35%")
     measured = float(first["P_nested_measured_mm"])
     if measured > 0:
         cut = 1.0 - float(first["P_nested_reduced_mm"]) / measured
-        claims.append(Claim(text, bool(cut >= 0.35), f"cut by {100 * cut:.1f}%"))
+        claims.append(Claim(claim, bool(cut >= 0.35), f"cut by {100 * cut:.1f}%"))
     else:
-        claims.append(Claim(text, None, f"cannot be evaluated: x3-measured's peak error is {measured:g} mm, "
+        claims.append(Claim(claim, None, f"cannot be evaluated: x3-measured's peak error is {measured:g} mm, "
                                         "nothing to cut (a plant without friction?)"))
     return claims
 
