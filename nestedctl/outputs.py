@@ -146,7 +146,7 @@ def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
     """A fit's cells against frequency, one colour per system: the table (crosses), the start
     (dotted) and the fit (solid). F as its shortfall 100 - F on a log axis (so 99.9 and 57 %
     are both readable), P in mm."""
-    from matplotlib.lines import Line2D  # noqa: PLC0415 - matplotlib costs about 0.3 s of every command that draws nothing (design, validate, export)
+    from matplotlib.lines import Line2D
 
     plt = _pyplot()
     quantities = [q for q in ("F", "P_mm") if q in set(cells["quantity"])]
