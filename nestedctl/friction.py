@@ -68,8 +68,12 @@ N_PARAMS = 10
 # ``bump()``, ``sat()`` and ``table_force()`` and the constants above are in scope). setup.py reads them
 # (with ast, nothing imported) into nestedctl/_friction_models.h at build time, so a new model is added
 # here only: a class with ``kernel()`` giving (CODE, parameters), a new code above, and C_FORCE.
+# What the simulation needs to know of a model beyond that is an attribute of its class too
+# (:class:`FrictionBase`): nothing outside this module matches models by name or code.
 
 Array = NDArray[np.float64]
+#: The sign treatments whose crossing through zero has a width, and the parameter that holds it.
+CROSSING_PARAMETER: dict[str, str] = {"tanh": "v_eps", "sat": "dv"}
 
 
 def _check_nonneg(errors: list[str], where: str, name: str, value: float, positive: bool = False) -> None:
@@ -83,14 +87,79 @@ def _check_nonneg(errors: list[str], where: str, name: str, value: float, positi
         errors.append(f"{where}.{name}: {value!r} must be >= 0 (friction coefficients are not negative)")
 
 
+class FrictionBase:
+    """What the simulation asks of a friction model, with the defaults of a static curve.
+
+    has_state : the model has a dynamic state (LuGre's bristles), integrated by the kernel.
+    uses_bump : its force takes the Stribeck bump ``exp(-|v/vs|^delta)`` from the kernel's table
+        (:attr:`bump_exponent` is its ``delta``).
+    viscous_param : the parameter that holds its viscous coefficient (``None`` there: the plant's
+        alpha); ``None`` for a model with no viscous term of its own (a table gives the whole curve).
+    crossing_width : the width (m/s) of its sign's crossing through zero (``None``: none).
+    points : a tabulated curve's ``(v, F)`` (``None``: not a table), handed to the kernel as such.
+    kernel(plant_alpha) : its kernel code and parameter row (:data:`N_PARAMS` slots ``P_*``).
+    viscous_slope(plant_alpha), stiffness(plant_alpha) : the slopes of the linear checks.
+    """
+
+    name: ClassVar[str]
+    CODE: ClassVar[int]
+    has_state: ClassVar[bool] = False
+    uses_bump: ClassVar[bool] = False
+    viscous_param: ClassVar[str | None] = None
+
+    @property
+    def bump_exponent(self) -> float | None:
+        """The shape exponent of the Stribeck bump the kernel tabulates for this model (None: no bump)."""
+        return float(getattr(self, "delta")) if self.uses_bump else None  # noqa: B009  (a subclass field)
+
+    @property
+    def crossing_width(self) -> float | None:
+        return None
+
+    @property
+    def points(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+        return None
+
+    def viscous(self, plant_alpha: float) -> float:
+        """The viscous coefficient: the model's own (:attr:`viscous_param`), or the plant's alpha when not given."""
+        own = None if self.viscous_param is None else getattr(self, self.viscous_param)
+        return plant_alpha if own is None else float(own)
+
+    def viscous_slope(self, plant_alpha: float) -> float:
+        """The slope dF/dv at large |v| (the viscous part), for the closed loop's linearization."""
+        return self.viscous(plant_alpha)
+
+    def force(self, v: ArrayLike, plant_alpha: float) -> Array:
+        raise NotImplementedError
+
+    def kernel(self, plant_alpha: float) -> tuple[int, Array]:
+        """The kernel's model code and parameter row (``P_*`` slots of :data:`N_PARAMS`)."""
+        raise NotImplementedError
+
+    def stiffness(self, plant_alpha: float, v_max: float = 1.0) -> float:
+        """Largest magnitude (1/s) of the friction dynamics' eigenvalues, for the step check (see
+        :func:`stiffness`): here the largest slope ``|dF/dv|`` over ``|v| <= v_max`` on a grid."""
+        return self._grid_slope(plant_alpha, [v_max])
+
+    def _grid_slope(self, plant_alpha: float, widths: list[float]) -> float:
+        """The largest finite-difference slope of the curve on grids of 4001 points over ``|v| <= w``."""
+        slope = 0.0
+        for w in widths:
+            v = np.linspace(-w, w, 4001)
+            f = self.force(v, plant_alpha)
+            slope = max(slope, float(np.max(np.abs(np.diff(f) / np.diff(v)))))
+        return slope
+
+
 @dataclass(frozen=True)
-class Viscous:
+class Viscous(FrictionBase):
     """Viscous friction ``F(v) = alpha v`` -- the linear plant of eq. (6).
 
     alpha : viscous coefficient (N s/m per unit mass); ``None`` takes the plant's alpha.
     """
 
     name: ClassVar[str] = "viscous"
+    viscous_param: ClassVar[str | None] = "alpha"
     alpha: float | None = None
 
     def validate(self, where: str) -> list[str]:
@@ -99,17 +168,13 @@ class Viscous:
             _check_nonneg(errs, where, "alpha", self.alpha)
         return errs
 
-    def viscous(self, plant_alpha: float) -> float:
-        """The viscous coefficient: ``alpha``, or the plant's when not given."""
-        return plant_alpha if self.alpha is None else self.alpha
-
     CODE: ClassVar[int] = CODE_VISCOUS
     C_FORCE: ClassVar[str] = "return p[P_SIGMA] * v;"
 
     def kernel(self, plant_alpha: float) -> tuple[int, Array]:
         p = np.zeros(N_PARAMS)
         p[P_SIGMA] = self.viscous(plant_alpha)
-        return CODE_VISCOUS, p
+        return self.CODE, p
 
     def force(self, v: ArrayLike, plant_alpha: float) -> Array:
         return np.asarray(v, dtype=float) * self.viscous(plant_alpha)
@@ -126,7 +191,7 @@ FIG3 = {"Fc": 0.0, "Fs": 0.573, "vs": 0.147, "sigma": 1.31, "delta": 3.14}
 
 
 @dataclass(frozen=True)
-class Stribeck:
+class Stribeck(FrictionBase):
     """Stribeck friction ``F(v) = sgn(v) (Fc + (Fs - Fc) exp(-|v/vs|^delta)) + sigma v``.
 
     Fc : Coulomb level (N); Fs : static (breakaway) level (N), ``Fs >= Fc``;
@@ -139,6 +204,8 @@ class Stribeck:
     """
 
     name: ClassVar[str] = "stribeck"
+    uses_bump: ClassVar[bool] = True
+    viscous_param: ClassVar[str | None] = "sigma"
     Fc: float = FIG3["Fc"]
     Fs: float = FIG3["Fs"]
     vs: float = FIG3["vs"]
@@ -162,9 +229,12 @@ class Stribeck:
             errs.append(f"{where}.sign: {self.sign!r} must be one of {', '.join(SIGN_CODES)}")
         return errs
 
-    def viscous(self, plant_alpha: float) -> float:
-        """The viscous coefficient: ``sigma``, or the plant's alpha when not given."""
-        return plant_alpha if self.sigma is None else self.sigma
+    @property
+    def crossing_width(self) -> float | None:
+        """The width (m/s) of the sign's crossing: ``v_eps`` of tanh, ``dv`` of sat (Karnopp's stick band
+        and the exact sign have none)."""
+        param = CROSSING_PARAMETER.get(self.sign)
+        return None if param is None else float(getattr(self, param))
 
     CODE: ClassVar[int] = CODE_STRIBECK
     C_FORCE: ClassVar[str] = """
@@ -191,7 +261,24 @@ class Stribeck:
         p[P_FC], p[P_FS], p[P_VS], p[P_DELTA] = self.Fc, self.Fs, self.vs, self.delta
         p[P_VEPS] = self.dv if self.sign in ("karnopp", "sat") else self.v_eps
         p[P_SIGN] = SIGN_CODES[self.sign]
-        return CODE_STRIBECK, p
+        return self.CODE, p
+
+    def stiffness(self, plant_alpha: float, v_max: float = 1.0) -> float:
+        """The sign's slope ``Fs / width`` (a curve with the exact or Karnopp sign: the viscous slope, the
+        jump itself being no dynamics), the bump's steepest slope and the viscous slope: an upper
+        bound for ``delta >= 1``, a fine-grid estimate otherwise."""
+        width = self.crossing_width
+        if width is None:
+            return self.viscous(plant_alpha)
+        if self.delta >= 1.0:
+            # an upper bound, no grid: the sign's slope Fs / v_eps (sat: Fs / dv), the bump's
+            # steepest slope (Fs - Fc) max|d/dq exp(-q^delta)| / vs, and the viscous slope
+            d = self.delta
+            u = (d - 1.0) / d
+            bump = d * u ** ((d - 1.0) / d) * math.exp(-u)
+            return float(max(self.Fs, self.Fc) / width + abs(self.Fs - self.Fc) * bump / self.vs
+                         + self.viscous(plant_alpha))
+        return self._grid_slope(plant_alpha, [v_max, min(v_max, 20.0 * width), min(v_max, 4.0 * self.vs)])
 
     def _sgn(self, v: Array) -> Array:
         if self.sign == "tanh":
@@ -225,7 +312,7 @@ class CoulombViscous(Stribeck):
 
 
 @dataclass(frozen=True)
-class Table:
+class Table(FrictionBase):
     """A friction curve given as points (velocity m/s, force N), linearly interpolated.
 
     Outside the points, the end segments are extended linearly. ``v`` must be strictly
@@ -259,7 +346,21 @@ class Table:
     C_FORCE: ClassVar[str] = "return table_force(tv, tf, tn, v);"
 
     def kernel(self, plant_alpha: float) -> tuple[int, Array]:
-        return CODE_TABLE, np.zeros(N_PARAMS)
+        return self.CODE, np.zeros(N_PARAMS)
+
+    @property
+    def points(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The curve's points ``(v, F)``, which the kernel interpolates itself."""
+        return self.v, self.F
+
+    def viscous_slope(self, plant_alpha: float) -> float:
+        """The mean slope of the two end segments (the curve's viscous part)."""
+        v, f = self.v, self.F
+        return 0.5 * ((f[1] - f[0]) / (v[1] - v[0]) + (f[-1] - f[-2]) / (v[-1] - v[-2]))
+
+    def stiffness(self, plant_alpha: float, v_max: float = 1.0) -> float:
+        """The steepest segment's slope (exact)."""
+        return float(np.max(np.abs(np.diff(self.F) / np.diff(self.v))))
 
     def force(self, v: ArrayLike, plant_alpha: float) -> Array:
         vv, ff = np.asarray(self.v), np.asarray(self.F)
@@ -298,7 +399,7 @@ def _is_number(s: str) -> bool:
 
 
 @dataclass(frozen=True)
-class LuGre:
+class LuGre(FrictionBase):
     """Dynamic LuGre friction (Canudas de Wit et al. 1995), the paper's ref. [6].
 
     sigma0 : bristle stiffness (N/m); sigma1 : bristle damping (N s/m);
@@ -309,6 +410,9 @@ class LuGre:
     """
 
     name: ClassVar[str] = "lugre"
+    has_state: ClassVar[bool] = True
+    uses_bump: ClassVar[bool] = True
+    viscous_param: ClassVar[str | None] = "sigma2"
     sigma0: float = 1e4
     sigma1: float = 100.0
     sigma2: float | None = None
@@ -331,10 +435,6 @@ class LuGre:
             errs.append(f"{where}.Fs: {self.Fs:g} must be >= Fc ({self.Fc:g})")
         return errs
 
-    def viscous(self, plant_alpha: float) -> float:
-        """The viscous coefficient: ``sigma2``, or the plant's alpha when not given."""
-        return plant_alpha if self.sigma2 is None else self.sigma2
-
     CODE: ClassVar[int] = CODE_LUGRE
     C_FORCE: ClassVar[str] = """
     double g = p[P_FC] + (p[P_FS] - p[P_FC]) * bump(v / p[P_VS], p[P_DELTA], bt, bm);
@@ -347,7 +447,14 @@ class LuGre:
         p[P_SIGMA] = self.viscous(plant_alpha)
         p[P_FC], p[P_FS], p[P_VS], p[P_DELTA] = self.Fc, self.Fs, self.vs, self.delta
         p[P_S0], p[P_S1] = self.sigma0, self.sigma1
-        return CODE_LUGRE, p
+        return self.CODE, p
+
+    def stiffness(self, plant_alpha: float, v_max: float = 1.0) -> float:
+        """The larger of the bristle dynamics' eigenvalue magnitude at v = 0 and the relaxation rate
+        ``sigma0 v_max / min g``."""
+        lam = np.linalg.eigvals(np.array([[0.0, 1.0], [-self.sigma0, -(self.sigma1 + self.viscous(plant_alpha))]]))
+        g_min = self.Fc + (self.Fs - self.Fc) * math.exp(-((v_max / self.vs) ** self.delta))
+        return float(max(np.max(np.abs(lam)), self.sigma0 * v_max / g_min))
 
     def force(self, v: ArrayLike, plant_alpha: float) -> Array:
         v = np.asarray(v, dtype=float)
@@ -366,48 +473,19 @@ PARAMETERS: dict[str, tuple[str, ...]] = {
 
 def viscous_slope(model: FrictionModel, plant_alpha: float) -> float:
     """The slope dF/dv at large |v| (the viscous part), for the closed loop's linearization."""
-    if not isinstance(model, Table):
-        return model.viscous(plant_alpha)
-    v, f = model.v, model.F
-    return 0.5 * ((f[1] - f[0]) / (v[1] - v[0]) + (f[-1] - f[-2]) / (v[-1] - v[-2]))
+    return model.viscous_slope(plant_alpha)
 
 
 @lru_cache(maxsize=1024)
 def stiffness(model: FrictionModel, plant_alpha: float, v_max: float = 1.0) -> float:
-    """Largest magnitude (1/s) of the friction dynamics' eigenvalues, for the step check.
+    """Largest magnitude (1/s) of the friction dynamics' eigenvalues, for the step check (cached).
 
     Static curves: the largest slope ``|dF/dv|`` over ``|v| <= v_max`` (exact for a table; for
-    the smooth curves, finite differences on grids resolving ``v_eps`` and ``vs``).
+    the smooth curves, a bound or finite differences on grids resolving ``v_eps`` and ``vs``).
     LuGre: the larger of the bristle dynamics' eigenvalue magnitude at v = 0 and the
-    relaxation rate ``sigma0 v_max / min g``.
+    relaxation rate ``sigma0 v_max / min g``. Each model's :meth:`FrictionBase.stiffness`.
     """
-    if isinstance(model, LuGre):
-        lam = np.linalg.eigvals(np.array([[0.0, 1.0], [-model.sigma0, -(model.sigma1 + model.viscous(plant_alpha))]]))
-        g_min = model.Fc + (model.Fs - model.Fc) * math.exp(-((v_max / model.vs) ** model.delta))
-        return float(max(np.max(np.abs(lam)), model.sigma0 * v_max / g_min))
-    if isinstance(model, Stribeck) and model.sign not in ("tanh", "sat"):
-        return model.viscous(plant_alpha)
-    if isinstance(model, Table):
-        return float(np.max(np.abs(np.diff(model.F) / np.diff(model.v))))
-    if isinstance(model, Stribeck) and model.delta >= 1.0:
-        # an upper bound, no grid: the sign's slope Fs / v_eps (sat: Fs / dv), the bump's
-        # steepest slope (Fs - Fc) max|d/dq exp(-q^delta)| / vs, and the viscous slope
-        d = model.delta
-        u = (d - 1.0) / d
-        bump = d * u ** ((d - 1.0) / d) * math.exp(-u)
-        width = model.dv if model.sign == "sat" else model.v_eps
-        return float(max(model.Fs, model.Fc) / width + abs(model.Fs - model.Fc) * bump / model.vs
-                     + model.viscous(plant_alpha))
-    widths = [v_max]
-    if isinstance(model, Stribeck):
-        width = model.dv if model.sign == "sat" else model.v_eps
-        widths += [min(v_max, 20.0 * width), min(v_max, 4.0 * model.vs)]
-    slope = 0.0
-    for w in widths:
-        v = np.linspace(-w, w, 4001)
-        f = model.force(v, plant_alpha)
-        slope = max(slope, float(np.max(np.abs(np.diff(f) / np.diff(v)))))
-    return slope
+    return model.stiffness(plant_alpha, v_max)
 
 
 def make_model(name: str, params: dict[str, Any], where: str) -> FrictionModel:
