@@ -20,19 +20,19 @@ import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from nestedctl import _signals, blocks, engine
+from nestedctl import _signals, blocks, engine, references
 from nestedctl._expm import expm
 from nestedctl.blocks import IDEAL, Hardware
 from nestedctl.catalog import MIN_DURATION, SETTLE_FACTOR, STEPS_PER_RESONANCE
 from nestedctl.controllers import ControllerBlock
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
-from nestedctl.friction import FrictionModel, Table, stiffness, viscous_slope
+from nestedctl.friction import N_PARAMS, FrictionModel, stiffness
 from nestedctl.loops import NX_RIGID, ClosedLoop, closed_loop, plant_rows
 from nestedctl.metrics import STEADY_TOL
 
@@ -179,25 +179,67 @@ def _linear_checks(m: Array, viscous: Array, steepest: Array, h: Array | None = 
     return worst, fastest
 
 
+class _Problems(NamedTuple):
+    """What :func:`_run_problems` finds (None: nothing)."""
+
+    run: str | None  # a bad step or frequency, a step that does not divide the duration, a run too short
+    sampling: str | None  # a controller sample period that is not a whole number of steps
+    belt: str | None  # a belt resonance the step cannot resolve
+
+
+def _run_problems(run: Run, sample_period: float | None = None) -> _Problems:
+    """The batch's own copies of the pre-run rules that nestedctl.schema and nestedctl.spec hold too (the
+    run length, whole steps, the belt's resolution; one day nestedctl.rules): the run's first problem, and
+    with its controller's ``sample_period`` (s) and its belt those of the rig. :func:`_failing` is the
+    run part's twin on arrays."""
+    return _Problems(_length_problem(run), None if sample_period is None else _sampling_problem(run, sample_period),
+                     _belt_problem(run))
+
+
+def _length_problem(run: Run) -> str | None:
+    if not (math.isfinite(run.step) and run.step > 0):
+        return f"step {run.step!r} must be a positive number of seconds"
+    if run.signal is None and not (math.isfinite(run.freq) and run.freq > 0):
+        return f"frequency {run.freq!r} must be > 0 Hz"
+    n = run.duration / run.step
+    if abs(n - round(n)) > 1e-6:
+        return f"step {run.step:g} s does not divide the duration {run.duration:g} s"
+    need = run.settling + (1.0 / run.freq if run.signal is None else 0.0)
+    if run.duration < need - 1e-9:
+        return f"duration {run.duration:g} s is shorter than the settling time plus one period ({need:g} s)"
+    return None
+
+
+def _sampling_problem(run: Run, T: float) -> str | None:
+    ns = round(T / run.step)
+    if ns < 1 or abs(T / run.step - ns) > 1e-6:
+        return f"the controller's sample period {T:g} s is not a whole number of steps ({run.step:g} s)"
+    return None
+
+
+def _belt_problem(run: Run) -> str | None:
+    belt = run.hardware.belt
+    if belt is None:
+        return None
+    need = 1.0 / (STEPS_PER_RESONANCE * belt.f_res)
+    if run.step > need * (1 + 1e-9):
+        return (f"step {run.step:g} s cannot resolve the belt resonance at {belt.f_res:g} Hz "
+                f"({STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
+    return None
+
+
 def _check_run(i: int, run: Run, linear: tuple[complex, float],
                unstable: Callable[[str], None] | None = None) -> None:
-    """Raise :class:`SimulationError` naming run ``i`` for a bad step, frequency or duration, a step too
-    large for the model, or an unstable loop (``unstable(note)``, when given, is told of that instead)."""
+    """Raise :class:`SimulationError` naming run ``i`` for a bad step, frequency or duration
+    (:func:`_run_problems`), a step too large for the model, or an unstable loop (``unstable(note)``, when
+    given, is told of that instead)."""
 
     def where() -> str:  # only for a message (describe() is most of the cost of a check that passes)
         return f"run {i} ({run.describe()})"
 
-    if not (math.isfinite(run.step) and run.step > 0):
-        raise SimulationError(f"{where()}: step {run.step!r} must be a positive number of seconds")
-    if run.signal is None and not (math.isfinite(run.freq) and run.freq > 0):
-        raise SimulationError(f"{where()}: frequency {run.freq!r} must be > 0 Hz")
-    n = run.duration / run.step
-    if abs(n - round(n)) > 1e-6:
-        raise SimulationError(f"{where()}: step {run.step:g} s does not divide the duration {run.duration:g} s")
-    need = run.settling + (1.0 / run.freq if run.signal is None else 0.0)
-    if run.duration < need - 1e-9:
-        raise SimulationError(f"{where()}: duration {run.duration:g} s is shorter than the settling time "
-                              f"plus one period ({need:g} s)")
+    problem = _run_problems(run).run
+    if problem is not None:
+        raise SimulationError(f"{where()}: {problem}")
     worst, lam = linear
     if worst.real > UNSTABLE_TOL:
         note = (f"the closed loop is unstable with this plant (linearized pole {worst.real:.4g}{worst.imag:+.4g}j); "
@@ -212,7 +254,8 @@ def _check_run(i: int, run: Run, linear: tuple[complex, float],
             f"{lam:.4g} 1/s; RK4 needs step <= {MAX_H_LAMBDA / lam:.3g} s)")
 
 
-def _failing(h: Array, freq: Array, duration: Array, settling: Array, worst: Array, lam: Array) -> NDArray[np.bool_]:
+def _failing(h: Array, freq: Array, duration: Array, settling: Array, worst: NDArray[Any], lam: Array
+             ) -> NDArray[np.bool_]:
     """The runs that fail any check of :func:`_check_run` (the same tests on arrays)."""
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         bad = ~(np.isfinite(h) & (h > 0))
@@ -343,9 +386,9 @@ class _Hardware:
         else:
             T = float(hw.sample_period)  # type: ignore[arg-type]
             ns = round(T / run.step)
-            if ns < 1 or abs(T / run.step - ns) > 1e-6:
-                problem = (f"the controller's sample period {T:g} s is not a whole number of steps "
-                           f"({run.step:g} s)")
+            sampling = _run_problems(run, T).sampling
+            if sampling is not None:
+                problem = sampling
                 ns = max(ns, 1)
             lay[L("ns")], lay[L("nxc")], lay[L("delay")] = ns, len(ctrl.states), hw.delay
             lay[L("vel")] = engine.VEL_CODES[hw.velocity]
@@ -396,12 +439,7 @@ class _Hardware:
         """((rightmost continuous pole, fastest dynamics), problem) of pending loop ``j``."""
         run, plant, ctrl, _viscous, steepest = self._pending[j]
         hw = run.hardware
-        problem = None
-        if hw.belt is not None:
-            need = 1.0 / (STEPS_PER_RESONANCE * hw.belt.f_res)
-            if run.step > need * (1 + 1e-9):
-                problem = (f"step {run.step:g} s cannot resolve the belt resonance at {hw.belt.f_res:g} Hz "
-                           f"({STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
+        problem = _run_problems(run).belt
         if ctrl.dt:
             big = float(np.max(np.abs(eig[(j, "z")])))
             if problem is None:
@@ -540,16 +578,62 @@ def simulate(runs: Sequence[Run], record_every: int | None = None,
 
 def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
                     progress: Callable[[float], None] | None = None) -> list[RunResult]:
-    B = len(runs)
-    NX, NY = engine.NX, engine.NY
-    # the runs' scalars as arrays; designs are shared between runs (nestedctl.spec caches them),
-    # so the closed loops are built per (design, system) for all of its plant betas at once
-    beta = np.array([r.plant_beta for r in runs], dtype=float)
-    freq = np.array([r.freq for r in runs], dtype=float)
-    amp = np.array([r.amplitude for r in runs], dtype=float)
-    h = np.array([r.step for r in runs], dtype=float)
-    duration = np.array([r.duration for r in runs], dtype=float)
-    settling = np.array([r.settling for r in runs], dtype=float)
+    """One chunk of runs: its loops, friction and checks, references, integration and scores."""
+    arrays = _run_arrays(runs)
+    loops = _build_loops(runs, arrays.beta)
+    friction = _pack_friction(runs)
+    rig = _rig_loops(runs, offset, loops, friction)
+    skipped = _pre_run_checks(runs, offset, arrays, loops, friction, rig)
+    refs = _prepare_references(runs, loops, arrays)
+    if refs.tabled:  # r and yr from the tables: the layout says so
+        rig = rig if rig is not None else _Hardware(len(runs))
+        rig.layout[sorted(refs.tabled), engine.LAYOUT.index("ref")] = 1
+        for i in refs.discrete:  # F and P at the sample instants, where the discrete reference model is defined
+            rig.layout[i, engine.LAYOUT.index("mevery")] = round(_period(runs[i].design) / runs[i].step)
+    batch = _engine_batch(loops, friction, arrays, refs, rig, record_every)
+    for i in skipped:
+        batch.status[i] = engine.STATUS_SKIPPED
+    _integrate(batch, refs.nsteps, progress)
+    _check_divergence(runs, offset, batch, skipped)
+    return _score(runs, batch, refs, skipped, record_every)
+
+
+@dataclass(frozen=True)
+class _Arrays:
+    """The runs' scalars as arrays."""
+
+    beta: Array
+    freq: Array
+    amp: Array
+    h: Array
+    duration: Array
+    settling: Array
+
+
+def _run_arrays(runs: Sequence[Run]) -> _Arrays:
+    return _Arrays(np.array([r.plant_beta for r in runs], dtype=float), np.array([r.freq for r in runs], dtype=float),
+                   np.array([r.amplitude for r in runs], dtype=float), np.array([r.step for r in runs], dtype=float),
+                   np.array([r.duration for r in runs], dtype=float), np.array([r.settling for r in runs], dtype=float))
+
+
+@dataclass(frozen=True)
+class _Loops:
+    """The engine's linear parts of the chunk's runs (the ideal ones filled in here, the others by
+    :class:`_Hardware`) and the continuous closed loops by (design, system)."""
+
+    M: Array
+    nvec: Array
+    urow: Array
+    x3row: Array
+    fbrow: Array
+    ideal: NDArray[np.bool_]
+    closed: dict[tuple[int, str], ClosedLoop]
+
+
+def _build_loops(runs: Sequence[Run], beta: Array) -> _Loops:
+    """The closed loops, once per (design, system) for all of its plant betas at once (designs are shared
+    between runs: nestedctl.spec caches them); the ideal runs' rows of the engine's arrays."""
+    B, NX = len(runs), engine.NX
     M = np.zeros((B, NX, NX))
     nvec = np.zeros((B, NX))
     urow = np.zeros((B, NX))
@@ -559,89 +643,181 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     groups: dict[tuple[int, str], list[int]] = {}
     for i, run in enumerate(runs):
         groups.setdefault((id(run.design), run.system), []).append(i)
-    loops: dict[tuple[int, str], ClosedLoop] = {}
+    closed: dict[tuple[int, str], ClosedLoop] = {}
     n7 = NX_RIGID
     for key, members in groups.items():
         run = runs[members[0]]
         if blocks.is_discrete(run.design):  # its controller and reference model come from nestedctl.discrete
             continue
-        loop = loops[key] = closed_loop(run.system, run.design, run.plant_beta)
+        loop = closed[key] = closed_loop(run.system, run.design, run.plant_beta)
         idx = np.array([i for i in members if ideal[i]], dtype=np.int64)
         if len(idx):  # the ideal loop: the rigid cart under the continuous controller
             M[idx, :n7, :n7] = plant_rows(loop, beta[idx])
             nvec[idx, :n7], urow[idx, :n7], x3row[idx, :n7], fbrow[idx, :n7] = (loop.n, loop.urow, loop.x3row,
                                                                                 loop.fbrow)
-    # friction: the kernel's parameters and the slopes of the linear checks, once per model
-    fcode = np.zeros(B, dtype=np.int64)
-    fpar = np.zeros((B, 10))
+    return _Loops(M, nvec, urow, x3row, fbrow, ideal, closed)
+
+
+@dataclass(frozen=True)
+class _Friction:
+    """The kernel's friction arrays of the chunk's runs and the slopes of their linear checks."""
+
+    code: NDArray[np.int64]
+    par: Array
+    viscous: Array
+    steepest: Array
+    tv: Array
+    tf: Array
+    tn: NDArray[np.int64]
+    bump: Array  # the Stribeck bump's exponent (NaN: the model uses no bump)
+
+
+def _pack_friction(runs: Sequence[Run]) -> _Friction:
+    """Each run's friction as the kernel takes it (code, parameter row, tabulated curve, bump exponent) and
+    the slopes of the linear checks, once per (model, plant alpha): what the model says of itself."""
+    B = len(runs)
+    code = np.zeros(B, dtype=np.int64)
+    par = np.zeros((B, N_PARAMS))
     viscous = np.zeros(B)
     steepest = np.zeros(B)
-    tmax = max([len(r.friction.v) for r in runs if isinstance(r.friction, Table)] + [2])
+    bump = np.full(B, np.nan)
+    tmax = max([len(pts[0]) for r in runs if (pts := r.friction.points) is not None] + [2])
     tv = np.zeros((B, tmax))
     tf = np.zeros((B, tmax))
     tn = np.zeros(B, dtype=np.int64)
-    models: dict[tuple[int, float], tuple[int, Array, float, float]] = {}
+    models: dict[tuple[int, float], tuple[int, Array, float, float, float]] = {}
     for i, run in enumerate(runs):
         fr, alpha = run.friction, run.plant_alpha
         mkey = (id(fr), alpha)
         got = models.get(mkey)
         if got is None:
-            code, par = fr.kernel(alpha)
-            got = models[mkey] = (code, par, viscous_slope(fr, alpha), stiffness(fr, alpha))
-        fcode[i], fpar[i], viscous[i], steepest[i] = got
-        if isinstance(fr, Table):
-            k = len(fr.v)
-            tv[i, :k], tf[i, :k], tn[i] = fr.v, fr.F, k
-    hwp = _Hardware(B) if not ideal.all() else None
-    if hwp is not None:
-        for i in np.flatnonzero(~ideal).tolist():
-            hwp.build(i, offset, runs[i], M, nvec, urow, x3row, fbrow, float(viscous[i]), float(steepest[i]))
-        hwp.finish()
-    # the linear checks of the ideal loops, once per distinct (loop, slopes)
+            c, p = fr.kernel(alpha)
+            exponent = fr.bump_exponent
+            got = models[mkey] = (c, p, fr.viscous_slope(alpha), stiffness(fr, alpha),
+                                  np.nan if exponent is None else exponent)
+        code[i], par[i], viscous[i], steepest[i], bump[i] = got
+        pts = fr.points
+        if pts is not None:
+            k = len(pts[0])
+            tv[i, :k], tf[i, :k], tn[i] = pts[0], pts[1], k
+    return _Friction(code, par, viscous, steepest, tv, tf, tn, bump)
+
+
+def _rig_loops(runs: Sequence[Run], offset: int, loops: _Loops, friction: _Friction) -> _Hardware | None:
+    """The engine's arrays of the runs that are not the ideal loop, with their linear checks (None: none)."""
+    if loops.ideal.all():
+        return None
+    rig = _Hardware(len(runs))
+    for i in np.flatnonzero(~loops.ideal).tolist():
+        rig.build(i, offset, runs[i], loops.M, loops.nvec, loops.urow, loops.x3row, loops.fbrow,
+                  float(friction.viscous[i]), float(friction.steepest[i]))
+    rig.finish()
+    return rig
+
+
+def _ideal_linear_checks(runs: Sequence[Run], loops: _Loops, friction: _Friction, arrays: _Arrays
+                         ) -> tuple[NDArray[np.complex128], Array]:
+    """The rightmost pole and the fastest dynamics of the ideal loops, once per distinct (loop, slopes, step)."""
+    B = len(runs)
     worst = np.zeros(B, dtype=complex)
     lam = np.zeros(B)
-    ideal_idx = np.flatnonzero(ideal)
+    ideal_idx = np.flatnonzero(loops.ideal)
     ideal_list = ideal_idx.tolist()
-    if len(ideal_idx):
-        unique: dict[tuple[int, str, float, float, float, float], int] = {}
-        inverse = np.array([unique.setdefault(key, len(unique)) for key in
-                            zip([id(runs[i].design) for i in ideal_list], [runs[i].system for i in ideal_list],
-                                beta[ideal_idx].tolist(), viscous[ideal_idx].tolist(),
-                                steepest[ideal_idx].tolist(), h[ideal_idx].tolist(), strict=True)], dtype=np.int64)
-        first = np.zeros(len(unique), dtype=np.int64)
-        first[inverse[::-1]] = ideal_idx[::-1]
-        worst_u, lam_u = _linear_checks(M[first, :6, :6], viscous[first], steepest[first], h[first])
-        worst[ideal_idx], lam[ideal_idx] = worst_u[inverse], lam_u[inverse]
-    skipped: dict[int, str] = {}  # runs found unstable whose spec asks to record them rather than stop
+    if not len(ideal_idx):
+        return worst, lam
+    viscous, steepest, h = friction.viscous, friction.steepest, arrays.h
+    unique: dict[tuple[int, str, float, float, float, float], int] = {}
+    inverse = np.array([unique.setdefault(key, len(unique)) for key in
+                        zip([id(runs[i].design) for i in ideal_list], [runs[i].system for i in ideal_list],
+                            arrays.beta[ideal_idx].tolist(), viscous[ideal_idx].tolist(),
+                            steepest[ideal_idx].tolist(), h[ideal_idx].tolist(), strict=True)], dtype=np.int64)
+    first = np.zeros(len(unique), dtype=np.int64)
+    first[inverse[::-1]] = ideal_idx[::-1]
+    worst_u, lam_u = _linear_checks(loops.M[first, :6, :6], viscous[first], steepest[first], h[first])
+    worst[ideal_idx], lam[ideal_idx] = worst_u[inverse], lam_u[inverse]
+    return worst, lam
 
-    def unstable(i: int, note: str) -> None:
-        if runs[i].on_unstable != "skip":
-            raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {note}")
-        skipped[i] = note
 
+def _skip_or_raise(runs: Sequence[Run], offset: int, skipped: dict[int, str], i: int, note: str) -> None:
+    """Run ``i`` has no figures, for ``note``: recorded in ``skipped`` if its spec asks so, else the batch stops."""
+    if runs[i].on_unstable != "skip":
+        raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {note}")
+    skipped[i] = note
+
+
+def _pre_run_checks(runs: Sequence[Run], offset: int, arrays: _Arrays, loops: _Loops, friction: _Friction,
+                    rig: _Hardware | None) -> dict[int, str]:
+    """Every check before the integration (:func:`_check_run`, the rig's problems), naming the first run that
+    fails; returns the runs found unstable whose spec asks to record them rather than stop (why, by run)."""
+    worst, lam = _ideal_linear_checks(runs, loops, friction, arrays)
+    skipped: dict[int, str] = {}
+    unstable = functools.partial(_skip_or_raise, runs, offset, skipped)
     signals = [i for i, r in enumerate(runs) if r.signal is not None]
-    freq_check = freq.copy()
+    freq_check = arrays.freq.copy()
     freq_check[signals] = math.inf  # no period to fit in the run
     with np.errstate(divide="ignore"):
-        bad_runs = _failing(h, np.where(np.isinf(freq_check), 1e300, freq_check), duration, settling, worst, lam)
-    for bad in np.flatnonzero(bad_runs & ideal).tolist():
+        bad_runs = _failing(arrays.h, np.where(np.isinf(freq_check), 1e300, freq_check), arrays.duration,
+                            arrays.settling, worst, lam)
+    viscous, steepest = friction.viscous, friction.steepest
+    for bad in np.flatnonzero(bad_runs & loops.ideal).tolist():
         # the fastest dynamics exactly (not only bounded), for the message
-        _, fastest = _linear_checks(M[bad:bad + 1, :6, :6], viscous[bad:bad + 1], steepest[bad:bad + 1])
+        _, fastest = _linear_checks(loops.M[bad:bad + 1, :6, :6], viscous[bad:bad + 1], steepest[bad:bad + 1])
         _check_run(offset + bad, runs[bad], (0j, float(fastest[0])))  # raises, naming the run
         _check_run(offset + bad, runs[bad], (complex(worst[bad]), float(fastest[0])), functools.partial(unstable, bad))
-    if hwp is not None:
-        for i in np.flatnonzero(~ideal).tolist():
-            _check_run(offset + i, runs[i], (0j, hwp.linear[i][1]))
-            if i in hwp.problems and i not in hwp.unstable:
-                raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {hwp.problems[i]}")
-            _check_run(offset + i, runs[i], hwp.linear[i], functools.partial(unstable, i))
-            if i in hwp.problems and i not in skipped:
-                unstable(i, hwp.problems[i])
-    omega = 2.0 * math.pi * freq
-    phi = np.zeros((B, NY, NY))
-    steps: dict[tuple[int, bool, float, float, float], list[int]] = {}
+    if rig is not None:
+        for i in np.flatnonzero(~loops.ideal).tolist():
+            _check_run(offset + i, runs[i], (0j, rig.linear[i][1]))
+            if i in rig.problems and i not in rig.unstable:
+                raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {rig.problems[i]}")
+            _check_run(offset + i, runs[i], rig.linear[i], functools.partial(unstable, i))
+            if i in rig.problems and i not in skipped:
+                unstable(i, rig.problems[i])
+    return skipped
+
+
+@dataclass
+class _References:
+    """How the engine generates each run's r and yr: the exact one-step transitions ``phi`` of the sine
+    and its reference model, or rows of the tables ``rtab`` (r at the stage times) and ``yrtab`` (yr at
+    the steps) for the runs in ``tabled``; the step counts and the metric windows."""
+
+    phi: Array
+    nsteps: NDArray[np.int64]
+    wprev: Array
+    wlast: Array
+    signals: list[int]
+    discrete: list[int]
+    tabled: set[int]
+    rtab: Array | None = None
+    yrtab: Array | None = None
+    rt_idx: NDArray[np.int64] | None = None
+    yt_idx: NDArray[np.int64] | None = None
+
+
+def _prepare_references(runs: Sequence[Run], loops: _Loops, arrays: _Arrays) -> _References:
+    """The three reference pipelines: the sine's exact steps, a signal's tables (nestedctl.references), and
+    the discrete reference model's tables."""
+    signals = [i for i, r in enumerate(runs) if r.signal is not None]
     discrete = [i for i, r in enumerate(runs) if blocks.is_discrete(r.design)]
     tabled = set(signals) | set(discrete)  # r and yr from tables, not from the sine's exact step
+    phi = _sine_steps(runs, loops, arrays, tabled)
+    nsteps = np.round(arrays.duration / arrays.h).astype(np.int64)
+    with np.errstate(divide="ignore"):
+        t_end = nsteps * arrays.h
+        wlast = t_end - 1.0 / arrays.freq
+        wprev = t_end - 2.0 / arrays.freq
+    refs = _References(phi, nsteps, wprev, wlast, signals, discrete, tabled)
+    if signals or discrete:
+        _reference_tables(runs, loops, refs)
+    return refs
+
+
+def _sine_steps(runs: Sequence[Run], loops: _Loops, arrays: _Arrays, tabled: set[int]) -> Array:
+    """The exact one-step transition of [reference model; sin; cos] of each sine run, once per distinct
+    (design, kind of system, frequency, amplitude, step), all exponentials in one call."""
+    omega = 2.0 * math.pi * arrays.freq
+    phi = np.zeros((len(runs), engine.NY, engine.NY))
+    steps: dict[tuple[int, bool, float, float, float], list[int]] = {}
     for i, run in enumerate(runs):
         if i not in tabled:
             steps.setdefault((id(run.design), run.system == "standard", run.freq, run.amplitude, run.step),
@@ -650,93 +826,100 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     for members in steps.values():
         i = members[0]
         run = runs[i]
-        gens.append(_reference_generator(loops[(id(run.design), run.system)], float(omega[i]), run.amplitude,
+        gens.append(_reference_generator(loops.closed[(id(run.design), run.system)], float(omega[i]), run.amplitude,
                                          run.step))
     for members, step in zip(steps.values(), _reference_steps(np.stack(gens)) if gens else [], strict=True):
         phi[members] = step
-    nsteps = np.round(duration / h).astype(np.int64)
-    with np.errstate(divide="ignore"):
-        t_end = nsteps * h
-        wlast = t_end - 1.0 / freq
-        wprev = t_end - 2.0 / freq
-    rtab = yrtab = None
-    rt_idx = np.zeros(B, dtype=np.int64)
-    yt_idx = np.zeros(B, dtype=np.int64)
+    return phi
+
+
+def _reference_tables(runs: Sequence[Run], loops: _Loops, refs: _References) -> None:
+    """The rows of ``refs``' tables, once per distinct input: a signal's r at the stage times and the exact
+    yr of its reference model at the steps (its window may end the run); a discrete design's sine at the
+    stage times and its reference model's yr at the samples, held."""
+    B = len(runs)
+    refs.rt_idx = np.zeros(B, dtype=np.int64)
+    refs.yt_idx = np.zeros(B, dtype=np.int64)
     r_rows: dict[tuple[int, float, int], int] = {}
-    y_rows: dict[tuple[int, int, str, float, int], int] = {}
+    y_rows: dict[tuple[Any, ...], int] = {}
     r_list: list[Array] = []
     y_list: list[Array] = []
-    if signals:  # r at the stage times and the exact yr at the steps, from nestedctl.references
-        from nestedctl import references
 
-        for i in signals:
-            run = runs[i]
-            w0, w1 = run.window if run.window is not None else run.signal.default_window(run.duration)
-            if w1 < run.duration - 1e-12:  # the window ends the run
-                nsteps[i] = round(w1 / run.step)
-            wlast[i] = wprev[i] = w0
-            n = int(nsteps[i])
-            rk = (id(run.signal), run.step, n)
-            if rk not in r_rows:
-                r_rows[rk] = len(r_list)
-                r_list.append(_stage_inputs(run.signal, run.step, n))
-            rt_idx[i] = r_rows[rk]
-            yk = (id(run.signal), id(run.design), run.system, run.step, n)
-            if yk not in y_rows:
-                loop = loops[(id(run.design), run.system)]
-                y_rows[yk] = len(y_list)
-                y_list.append(references.exact_output(loop.Ar, loop.br, loop.cr, run.signal,
-                                                      np.arange(n + 1, dtype=float) * run.step))
-            yt_idx[i] = y_rows[yk]
-    if discrete:  # the sine at the stage times; yr of the discrete reference model at the samples
-        from nestedctl import references
+    def row(rows: dict[Any, int], table: list[Array], key: Any, make: Callable[[], Array]) -> int:
+        if key not in rows:
+            rows[key] = len(table)
+            table.append(make())
+        return rows[key]
 
-        for i in discrete:
-            run = runs[i]
-            n = int(nsteps[i])
-            sine = references.Sine(run.amplitude, run.freq)
-            rk = (hash((run.amplitude, run.freq)), run.step, n)
-            if rk not in r_rows:
-                r_rows[rk] = len(r_list)
-                r_list.append(_stage_inputs(sine, run.step, n))
-            rt_idx[i] = r_rows[rk]
-            ns = round(_period(run.design) / run.step)
-            yk = (hash((run.amplitude, run.freq)), id(run.design), run.system, run.step, n)
-            if yk not in y_rows:
-                y_rows[yk] = len(y_list)
-                y_list.append(_discrete_reference(run, n, ns))
-            yt_idx[i] = y_rows[yk]
-    if signals or discrete:
-        rtab = np.zeros((len(r_list), max(len(r) for r in r_list)))
-        for j, r in enumerate(r_list):
-            rtab[j, :len(r)] = r
-        yrtab = np.zeros((len(y_list), max(len(y) for y in y_list)))
-        for j, y in enumerate(y_list):
-            yrtab[j, :len(y)] = y
-        if hwp is None:
-            hwp = _Hardware(B)
-        hwp.layout[sorted(tabled), engine.LAYOUT.index("ref")] = 1
-        for i in discrete:  # F and P at the sample instants, where the discrete reference model is defined
-            hwp.layout[i, engine.LAYOUT.index("mevery")] = round(_period(runs[i].design) / runs[i].step)
-    # one Stribeck-bump table per exponent (friction models with a bump: Stribeck, LuGre)
-    bumped = (fcode == 1) | (fcode == 3)
-    deltas = [float(d) for d in np.unique(fpar[bumped, 4])] or [2.0]
+    for i in refs.signals:
+        run = runs[i]
+        w0, w1 = run.window if run.window is not None else run.signal.default_window(run.duration)
+        if w1 < run.duration - 1e-12:  # the window ends the run
+            refs.nsteps[i] = round(w1 / run.step)
+        refs.wlast[i] = refs.wprev[i] = w0
+        n = int(refs.nsteps[i])
+        loop = loops.closed.get((id(run.design), run.system))
+        refs.rt_idx[i] = row(r_rows, r_list, (id(run.signal), run.step, n),
+                             functools.partial(_stage_inputs, run.signal, run.step, n))
+        refs.yt_idx[i] = row(y_rows, y_list, (id(run.signal), id(run.design), run.system, run.step, n),
+                             functools.partial(_signal_output, loop, run, n))
+    for i in refs.discrete:
+        run = runs[i]
+        n = int(refs.nsteps[i])
+        sine = references.Sine(run.amplitude, run.freq)
+        ns = round(_period(run.design) / run.step)
+        refs.rt_idx[i] = row(r_rows, r_list, (hash((run.amplitude, run.freq)), run.step, n),
+                             functools.partial(_stage_inputs, sine, run.step, n))
+        refs.yt_idx[i] = row(y_rows, y_list, (hash((run.amplitude, run.freq)), id(run.design), run.system, run.step, n),
+                             functools.partial(_discrete_reference, run, n, ns))
+    refs.rtab, refs.yrtab = _padded(r_list), _padded(y_list)
+
+
+def _signal_output(loop: ClosedLoop | None, run: Run, n: int) -> Array:
+    """The exact yr of a signal's run at its ``n + 1`` step instants."""
+    if loop is None:
+        raise KeyError((id(run.design), run.system))
+    return references.exact_output(loop.Ar, loop.br, loop.cr, run.signal, np.arange(n + 1, dtype=float) * run.step)
+
+
+def _padded(rows: list[Array]) -> Array:
+    """The rows as one zero-padded table."""
+    out = np.zeros((len(rows), max(len(r) for r in rows)))
+    for j, r in enumerate(rows):
+        out[j, :len(r)] = r
+    return out
+
+
+def _bump_tables(friction: _Friction) -> tuple[Array, Array, NDArray[np.int64]]:
+    """One Stribeck-bump table per exponent of the models that use the bump, and each run's table."""
+    bumped = ~np.isnan(friction.bump)
+    deltas = [float(d) for d in np.unique(friction.bump[bumped])] or [2.0]
     tables = [engine.bump_table(d) for d in deltas]
     bump = np.stack([t for t, _ in tables])
     bump_meta = np.stack([m for _, m in tables])
-    bump_idx = np.where(bumped, np.searchsorted(np.array(deltas), fpar[:, 4]), 0).astype(np.int64)
+    bump_idx = np.where(bumped, np.searchsorted(np.array(deltas), np.where(bumped, friction.bump, 0.0)), 0)
+    return bump, bump_meta, bump_idx.astype(np.int64)
+
+
+def _engine_batch(loops: _Loops, friction: _Friction, arrays: _Arrays, refs: _References, rig: _Hardware | None,
+                  record_every: int | None) -> engine.Batch:
+    """The engine's batch of the chunk's arrays."""
+    bump, bump_meta, bump_idx = _bump_tables(friction)
     rec_every = record_every or 1
-    n_rec = int(np.max(nsteps)) // rec_every + 1 if record_every else 0
-    extra = hwp.arrays() if hwp is not None else {}
-    if rtab is not None:
-        extra.update(rtab=rtab, rt_idx=rt_idx, yrtab=yrtab, yt_idx=yt_idx)
-    batch = engine.Batch(M, nvec, urow, x3row, fbrow, fcode, fpar, tv, tf, tn, phi, amp, omega, h, nsteps, wprev,
-                         wlast, rec_every, n_rec, bump, bump_meta, bump_idx, **extra)
-    status, fail, rec, acc = batch.status, batch.fail_step, batch.rec, batch.acc
-    for i in skipped:
-        status[i] = engine.STATUS_SKIPPED
-    # the batch in slices of about SLICE_RUN_STEPS run-steps (a fraction of a second): Python
-    # sees Ctrl-C and SIGTERM between them; the state carried over makes the slicing invisible
+    n_rec = int(np.max(refs.nsteps)) // rec_every + 1 if record_every else 0
+    extra = rig.arrays() if rig is not None else {}
+    if refs.rtab is not None:
+        extra.update(rtab=refs.rtab, rt_idx=refs.rt_idx, yrtab=refs.yrtab, yt_idx=refs.yt_idx)
+    return engine.Batch(loops.M, loops.nvec, loops.urow, loops.x3row, loops.fbrow, friction.code, friction.par,
+                        friction.tv, friction.tf, friction.tn, refs.phi, arrays.amp, 2.0 * math.pi * arrays.freq,
+                        arrays.h, refs.nsteps, refs.wprev, refs.wlast, rec_every, n_rec, bump, bump_meta, bump_idx,
+                        **extra)
+
+
+def _integrate(batch: engine.Batch, nsteps: NDArray[np.int64], progress: Callable[[float], None] | None) -> None:
+    """The batch in slices of about SLICE_RUN_STEPS run-steps (a fraction of a second): Python sees Ctrl-C
+    and SIGTERM between them; the state carried over makes the slicing invisible."""
+    status = batch.status
     total = int(nsteps.sum())
     k0, last = 0, int(np.max(nsteps))
     while k0 < last:
@@ -751,34 +934,42 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         k0 = k1
         if progress is not None and k0 < last:
             progress(int(np.minimum(nsteps, k0).sum()) / total)
+
+
+def _check_divergence(runs: Sequence[Run], offset: int, batch: engine.Batch, skipped: dict[int, str]) -> None:
+    """A run that diverged stops the batch, naming it (or, with on_unstable skip, joins ``skipped``);
+    the skipped runs' accumulators become NaN."""
+    status, fail = batch.status, batch.fail_step
     for bad in np.flatnonzero((status != engine.STATUS_OK) & (status != engine.STATUS_SKIPPED)).tolist():
         run = runs[bad]
         what = "a non-finite state" if status[bad] == engine.STATUS_NONFINITE else \
             f"a state beyond {engine.EXPLODE_LIMIT:g}"
         note = (f"the simulation diverged at t = {fail[bad] * run.step:.4g} s ({what}); the closed loop is "
                 "unstable for this plant, or the step is too large")
-        if run.on_unstable != "skip":
-            raise SimulationError(f"run {offset + bad} ({run.describe()}): {note}")
-        skipped[bad] = note
+        _skip_or_raise(runs, offset, skipped, bad, note)
     for i in skipped:
-        acc[i] = np.nan
-    # the metrics of every run at once (merit_from_integrals on arrays: the same operations)
+        batch.acc[i] = np.nan
+
+
+def _score(runs: Sequence[Run], batch: engine.Batch, refs: _References, skipped: dict[int, str],
+           record_every: int | None) -> list[RunResult]:
+    """The metrics of every run at once (merit_from_integrals on arrays: the same operations), and the
+    recorded series."""
+    acc, rec = batch.acc, batch.rec
     with np.errstate(invalid="ignore", divide="ignore"):
         F = np.where(acc[:, 1] <= 0.0, np.nan, 100.0 * (1.0 - acc[:, 0] / acc[:, 1])).tolist()
         F_prev = np.where(acc[:, 5] <= 0.0, np.nan, 100.0 * (1.0 - acc[:, 4] / acc[:, 5])).tolist()
     P, P_prev, u_peak = (1000.0 * acc[:, 2]).tolist(), (1000.0 * acc[:, 6]).tolist(), acc[:, 3].tolist()
-    for i in signals:  # no previous period: the window is the whole measure
+    for i in refs.signals:  # no previous period: the window is the whole measure
         F_prev[i], P_prev[i] = F[i], P[i]
     if not record_every:
         return [RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], status=skipped.get(i, "ok"))
                 for i, run in enumerate(runs)]
     results = []
+    channels = (engine.CH_R, engine.CH_Y, engine.CH_YR, engine.CH_U, engine.CH_X3, engine.CH_X3FB, engine.CH_YM)
     for i, run in enumerate(runs):
-        k = int(nsteps[i]) // rec_every + 1
-        t: Array = np.arange(k, dtype=float) * (run.step * rec_every)
-        series = Series(t, *(np.array(rec[i, c, :k], dtype=float) for c in (engine.CH_R, engine.CH_Y, engine.CH_YR,
-                                                                            engine.CH_U, engine.CH_X3,
-                                                                            engine.CH_X3FB, engine.CH_YM)))
+        k = int(refs.nsteps[i]) // record_every + 1
+        t: Array = np.arange(k, dtype=float) * (run.step * record_every)
+        series = Series(t, *(np.array(rec[i, c, :k], dtype=float) for c in channels))
         results.append(RunResult(run, F[i], P[i], F_prev[i], P_prev[i], u_peak[i], series, skipped.get(i, "ok")))
     return results
-

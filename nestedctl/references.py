@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nestedctl.errors import ConfigError
+from nestedctl.files import read_text
 
 Array = NDArray[np.float64]
 
@@ -253,10 +254,10 @@ class Samples(_Piecewise):
     def from_csv(cls, path: Path, where: str = "reference.file") -> Samples:
         """Read a trajectory CSV with a header naming its columns ``t`` (or ``t_s``) and ``r`` (or
         ``r_m``). Raises :class:`ConfigError` ``<where>: ...`` naming the line of a bad value."""
-        from nestedctl.files import read_text
-
         text = read_text(path, f"{where}: {str(path)!r}")
+        # pandas here, not at the top: its import takes about 0.3 s, and every run imports this module
         import pandas as pd
+
 
         try:
             df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False)
@@ -402,24 +403,37 @@ def exact_output(Ar: ArrayLike, br: ArrayLike, cr: ArrayLike, signal: Signal, t:
     if not np.all(np.isfinite(times)) or times[0] < 0 or np.any(np.diff(times) < 0):
         raise ValueError("exact_output: t must be finite, >= 0 and nondecreasing")
     if isinstance(signal, Sine):
-        w = 2.0 * math.pi * signal.freq
-        gen = np.zeros((n + 2, n + 2))
-        gen[:n, :n] = A
-        gen[:n, n] = signal.amplitude * b  # r = A s
-        gen[n, n + 1] = w  # s' = w c
-        gen[n + 1, n] = -w  # c' = -w s
-        grid = np.concatenate([[0.0], times])
-        z = np.zeros(n + 2)
-        z[n + 1] = 1.0
-        y = np.empty(len(times))
-        for k0 in range(0, len(times), BLOCK):  # blocks of intervals: bounded memory for long logs
-            dt = np.diff(grid[k0:k0 + BLOCK + 1])
-            states = _scan(_transitions(gen, dt), np.zeros((len(dt), n + 2)), z)
-            y[k0:k0 + len(dt)] = states[1:, :n] @ c
-            z = states[-1]
-        return y
+        return _sine_output(A, b, c, signal, times)
     if not isinstance(signal, _Piecewise):
         raise TypeError(f"exact_output: unsupported signal {signal!r}")
+    return _piecewise_output(A, b, c, signal, times)
+
+
+def _sine_output(A: Array, b: Array, c: Array, signal: Sine, times: Array) -> Array:
+    """:func:`exact_output` of a sine: the model with the sine's oscillator states (``s, c``)."""
+    n = A.shape[0]
+    w = 2.0 * math.pi * signal.freq
+    gen = np.zeros((n + 2, n + 2))
+    gen[:n, :n] = A
+    gen[:n, n] = signal.amplitude * b  # r = A s
+    gen[n, n + 1] = w  # s' = w c
+    gen[n + 1, n] = -w  # c' = -w s
+    grid = np.concatenate([[0.0], times])
+    z = np.zeros(n + 2)
+    z[n + 1] = 1.0
+    y = np.empty(len(times))
+    for k0 in range(0, len(times), BLOCK):  # blocks of intervals: bounded memory for long logs
+        dt = np.diff(grid[k0:k0 + BLOCK + 1])
+        states = _scan(_transitions(gen, dt), np.zeros((len(dt), n + 2)), z)
+        y[k0:k0 + len(dt)] = states[1:, :n] @ c
+        z = states[-1]
+    return y
+
+
+def _piecewise_output(A: Array, b: Array, c: Array, signal: _Piecewise, times: Array) -> Array:
+    """:func:`exact_output` of a piecewise polynomial: the model with the chain of integrators ``r, r', r''``
+    of each piece, the signal's breakpoints added to the grid."""
+    n = A.shape[0]
     bp = signal.breakpoints
     bp = bp[(bp > 0) & (bp < times[-1])]
     grid, where = np.unique(np.concatenate([[0.0], times, bp]), return_inverse=True)
