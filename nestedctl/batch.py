@@ -20,7 +20,7 @@ import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -179,24 +179,35 @@ def _linear_checks(m: Array, viscous: Array, steepest: Array, h: Array | None = 
     return worst, fastest
 
 
-class _Problems(NamedTuple):
-    """What :func:`_run_problems` finds (None: nothing)."""
-
-    run: str | None  # a bad step or frequency, a step that does not divide the duration, a run too short
-    sampling: str | None  # a controller sample period that is not a whole number of steps
-    belt: str | None  # a belt resonance the step cannot resolve
+#: The rules of :func:`_run_problems`.
+RUN_RULES = ("run", "sampling", "belt")
 
 
-def _run_problems(run: Run, sample_period: float | None = None) -> _Problems:
+def _run_problems(run: Run, rule: str = "run", sample_period: float | None = None) -> str | None:
     """The batch's own copies of the pre-run rules that nestedctl.schema and nestedctl.spec hold too (the
-    run length, whole steps, the belt's resolution; one day nestedctl.rules): the run's first problem, and
-    with its controller's ``sample_period`` (s) and its belt those of the rig. :func:`_failing` is the
-    run part's twin on arrays."""
-    return _Problems(_length_problem(run), None if sample_period is None else _sampling_problem(run, sample_period),
-                     _belt_problem(run))
+    run length, whole steps, the belt's resolution; one day nestedctl.rules): the run's problem under
+    ``rule`` (:data:`RUN_RULES`), or None.
 
-
-def _length_problem(run: Run) -> str | None:
+    ``run``: a bad step or frequency, a step that does not divide the duration, a run shorter than the
+    settling time plus a period (the first of them); ``sampling``: a controller ``sample_period`` (s) that
+    is not a whole number of steps; ``belt``: a belt resonance the step cannot resolve.
+    :func:`_failing` is the ``run`` rule's twin on arrays.
+    """
+    if rule == "sampling":
+        T = float(sample_period)  # type: ignore[arg-type]
+        ns = round(T / run.step)
+        if ns < 1 or abs(T / run.step - ns) > 1e-6:
+            return f"the controller's sample period {T:g} s is not a whole number of steps ({run.step:g} s)"
+        return None
+    if rule == "belt":
+        belt = run.hardware.belt
+        if belt is None:
+            return None
+        need = 1.0 / (STEPS_PER_RESONANCE * belt.f_res)
+        if run.step > need * (1 + 1e-9):
+            return (f"step {run.step:g} s cannot resolve the belt resonance at {belt.f_res:g} Hz "
+                    f"({STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
+        return None
     if not (math.isfinite(run.step) and run.step > 0):
         return f"step {run.step!r} must be a positive number of seconds"
     if run.signal is None and not (math.isfinite(run.freq) and run.freq > 0):
@@ -210,24 +221,6 @@ def _length_problem(run: Run) -> str | None:
     return None
 
 
-def _sampling_problem(run: Run, T: float) -> str | None:
-    ns = round(T / run.step)
-    if ns < 1 or abs(T / run.step - ns) > 1e-6:
-        return f"the controller's sample period {T:g} s is not a whole number of steps ({run.step:g} s)"
-    return None
-
-
-def _belt_problem(run: Run) -> str | None:
-    belt = run.hardware.belt
-    if belt is None:
-        return None
-    need = 1.0 / (STEPS_PER_RESONANCE * belt.f_res)
-    if run.step > need * (1 + 1e-9):
-        return (f"step {run.step:g} s cannot resolve the belt resonance at {belt.f_res:g} Hz "
-                f"({STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
-    return None
-
-
 def _check_run(i: int, run: Run, linear: tuple[complex, float],
                unstable: Callable[[str], None] | None = None) -> None:
     """Raise :class:`SimulationError` naming run ``i`` for a bad step, frequency or duration
@@ -237,7 +230,7 @@ def _check_run(i: int, run: Run, linear: tuple[complex, float],
     def where() -> str:  # only for a message (describe() is most of the cost of a check that passes)
         return f"run {i} ({run.describe()})"
 
-    problem = _run_problems(run).run
+    problem = _run_problems(run)
     if problem is not None:
         raise SimulationError(f"{where()}: {problem}")
     worst, lam = linear
@@ -386,7 +379,7 @@ class _Hardware:
         else:
             T = float(hw.sample_period)  # type: ignore[arg-type]
             ns = round(T / run.step)
-            sampling = _run_problems(run, T).sampling
+            sampling = _run_problems(run, "sampling", T)
             if sampling is not None:
                 problem = sampling
                 ns = max(ns, 1)
@@ -439,7 +432,7 @@ class _Hardware:
         """((rightmost continuous pole, fastest dynamics), problem) of pending loop ``j``."""
         run, plant, ctrl, _viscous, steepest = self._pending[j]
         hw = run.hardware
-        problem = _run_problems(run).belt
+        problem = _run_problems(run, "belt")
         if ctrl.dt:
             big = float(np.max(np.abs(eig[(j, "z")])))
             if problem is None:

@@ -268,6 +268,28 @@ def test_belt_the_step_cannot_resolve_in_the_library() -> None:
         simulate([_run("standard", hardware=Hardware(belt=Belt(300.0)))])
 
 
+def test_a_rig_with_two_problems_is_refused_for_its_sample_period_first() -> None:
+    run = _run("standard", hardware=Hardware(belt=Belt(300.0), sample_period=0.0015))
+    with pytest.raises(SimulationError, match=r"^run 0 \(standard, f = 0\.5 Hz\): the controller's sample period "
+                                              r"0\.0015 s is not a whole number of steps \(0\.001 s\)$"):
+        simulate([run])
+
+
+def test_the_batch_rules_in_one_place() -> None:
+    """batch._run_problems: the run-length, whole-step and belt rules the batch applies (nestedctl.rules one day)."""
+    from nestedctl.batch import _run_problems
+
+    run = _run("standard", hardware=Hardware(belt=Belt(300.0), sample_period=0.0015))
+    assert _run_problems(run) is None
+    assert _run_problems(run, "sampling", 0.0015) == ("the controller's sample period 0.0015 s is not a whole number "
+                                                      "of steps (0.001 s)")
+    assert _run_problems(run, "belt") == ("step 0.001 s cannot resolve the belt resonance at 300 Hz "
+                                          "(10 steps a period: step <= 0.000333 s)")
+    assert _run_problems(run, "sampling", 0.002) is None
+    short = dataclasses.replace(run, duration=2.0)
+    assert _run_problems(short) == "duration 2 s is shorter than the settling time plus one period (5 s)"
+
+
 @pytest.mark.parametrize(("doc", "line"), [
     ({"controller": {"sample_period": 0.0015}},
      "controller.sample_period: 0.0015 s is not a whole number of simulation steps (0.001 s)"),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import re
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -209,3 +210,51 @@ def test_every_model_carries_its_compiled_force() -> None:
         code, _ = model.kernel(1.3)
         assert code == cls.CODE, name
         assert f"case {code}: return friction_" in header and cls.C_FORCE.strip().splitlines()[-1].strip() in header
+
+
+def _each_model() -> list[object]:
+    from nestedctl import friction
+
+    return [cls() if name != "table" else cls(v=(-1.0, 0.0, 1.0), F=(-2.0, 0.0, 1.0))  # type: ignore[call-arg]
+            for name, cls in friction.MODELS.items()]
+
+
+@pytest.mark.parametrize("model", _each_model(), ids=lambda m: type(m).__name__)
+def test_capabilities_agree_with_the_compiled_force_and_the_parameter_row(model: object) -> None:
+    """What a model says of itself (the batch reads only that) agrees with its kernel force and row."""
+    from nestedctl import friction
+
+    assert isinstance(model, friction.FrictionBase)
+    _, p = model.kernel(1.3)
+    body = type(model).C_FORCE
+    assert model.uses_bump == ("bump(" in body)
+    assert model.has_state == ("*dz" in body)
+    if model.uses_bump:
+        assert model.bump_exponent == p[friction.P_DELTA]
+    else:
+        assert model.bump_exponent is None
+    assert (model.points is not None) == ("table_force" in body)
+    names = [f.name for f in fields(model)]  # type: ignore[arg-type]
+    if model.viscous_param is None:
+        assert model.points is not None  # the table gives the whole curve
+    else:
+        assert model.viscous_param in names
+        assert model.viscous(1.3) == p[friction.P_SIGMA] == model.viscous_slope(1.3)
+
+
+def test_viscous_parameter_or_the_plant_alpha() -> None:
+    assert Viscous().viscous(1.3) == 1.3 and Viscous(alpha=2.0).viscous(1.3) == 2.0
+    assert Stribeck(sigma=None).viscous(1.3) == 1.3 and Stribeck(sigma=0.7).viscous(1.3) == 0.7
+    assert LuGre(sigma2=None).viscous(1.3) == 1.3 and LuGre(sigma2=0.4).viscous(1.3) == 0.4
+    assert Table(v=(-1.0, 0.0, 1.0), F=(-2.0, 0.0, 1.0)).viscous_slope(1.3) == 1.5  # the end segments' mean
+
+
+@pytest.mark.parametrize("sign, width", [("tanh", 2e-3), ("sat", 8e-3), ("karnopp", None), ("exact", None)])
+def test_crossing_width_of_each_sign(sign: str, width: float | None) -> None:
+    m = Stribeck(sign=sign, v_eps=2e-3, dv=8e-3)  # type: ignore[arg-type]
+    assert m.crossing_width == width
+    assert CoulombViscous(sign=sign, v_eps=2e-3, dv=8e-3).crossing_width == width  # type: ignore[arg-type]
+    if width is None:  # a jump is no dynamics: the step check sees the viscous slope
+        assert stiffness(m, 1.3) == m.viscous(1.3)
+    else:
+        assert stiffness(m, 1.3) >= m.Fs / width
