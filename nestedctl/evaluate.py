@@ -21,23 +21,30 @@ wrong scores but one line naming the unit that fits it (the tolerances below).
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from nestedctl import _signals
 from nestedctl.catalog import ARCHITECTURES
-from nestedctl.design import NestedDesign, TrackingDesign
+from nestedctl.design import NestedDesign, TrackingDesign, nested_design, standard_design
 from nestedctl.errors import ConfigError, NestedCtlError
+from nestedctl.experiment import comparison, comparison_markdown, paper_layout, table_markdown
 from nestedctl.files import Kind, read_text
 from nestedctl.metrics import STEADY_TOL, merit_from_integrals
+from nestedctl.outputs import plot_three_panels, write_csv
+from nestedctl.poles import PoleSource
 from nestedctl.references import Samples, Signal, Sine, exact_output, signal_of
+from nestedctl.spec import Experiment, design_point
+from nestedctl.tables import load_paper_table
 
 Array = NDArray[np.float64]
 
@@ -614,7 +621,6 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
     time), glitches, the logged r's frequency and amplitude against the spec's (naming the time
     or position unit that would fit), the window's samples, F defined and >= 0, P within the
     reference's peak. A log that fails is refused with one line (:class:`LogError`)."""
-    label = str(log.path)
     system = _system_of(log, setting)
     tau = log.t - log.t[0]
     duration = float(tau[-1])
@@ -623,6 +629,31 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
     peak = reference_peak(setting)
     _check_cells(log, setting, peak)
     fit = fit_sine(tau, log.r) if periodic else None
+    freq, source = _checked_frequency(log, tau, dt, setting, fit)
+    amplitude = _check_amplitude(log, tau, setting, freq, fit, slack)
+    top = amplitude if amplitude is not None else peak
+    _check_position(log, top)
+    window, what = _window_of(log, setting, duration, freq)
+    _check_window(log, tau, dt, window, what, duration)
+    drive, hold = _drive(log, setting, tau, freq, slack)
+    Ar, br, cr = reference_model(system, setting.standard, setting.nested)
+    yr = exact_output(Ar, br, cr, drive, tau)
+    F, P, u_peak = score(tau, log.y, yr, window, log.u)
+    _check_scores(log, setting, F, P, window, f"{what} {window[0]:g}..{window[1]:g} s", top)
+    F_prev = P_prev = float("nan")
+    if periodic and freq is not None and setting.window is None and setting.spec_window is None \
+            and duration >= 2.0 / freq - 1e-9:
+        F_prev, P_prev, _ = score(tau, log.y, yr, (duration - 2.0 / freq, duration - 1.0 / freq))
+    return Evaluation(log, name, system, freq, source, (float(window[0]), float(window[1])), F, P, F_prev, P_prev,
+                      u_peak, hold, tau, yr)
+
+
+def _checked_frequency(log: Log, tau: Array, dt: float, setting: Setting,
+                       fit: tuple[float, bool, float] | None) -> tuple[float | None, str]:
+    """The reference frequency of a sine's log (and where it comes from), checked against the
+    samples; for another signal, (None, "") once the samples are dense enough for the settling time."""
+    label = str(log.path)
+    periodic = setting.signal_kind == "sine"
     if periodic and fit is None and not np.any(log.r != log.r[0]):
         raise LogError(f"{label}: column {log.columns[1]} is constant ({log.r[0] / log.pos_scale:g}): no reference "
                        "was logged (the spec's is a sine); check --columns r=")
@@ -642,30 +673,43 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
             raise LogError(f"{label}: time looks like {hint}: {what}; give --time-unit {hint}")
         raise LogError(f"{label}: {what}: fewer than {MIN_SAMPLES_PER_PERIOD} samples per settling time, too "
                        "coarse to score; give a denser log (or check --time-unit)")
-    amplitude = _check_amplitude(log, tau, setting, freq, fit, slack)
-    top = amplitude if amplitude is not None else peak
+    return freq, source
+
+
+def _check_position(log: Log, top: float) -> None:
+    """y within a few times the reference's peak ``top`` (m): else not this run's position."""
     i = int(np.argmax(np.abs(log.y)))
     if abs(log.y[i]) > POSITION_RANGE * top:
-        raise LogError(f"{label}: line {i + 2}, column {log.columns[2]}: y reaches {log.y[i] / log.pos_scale:g} "
+        raise LogError(f"{log.path}: line {i + 2}, column {log.columns[2]}: y reaches {log.y[i] / log.pos_scale:g} "
                        f"(read as {log.units}), {abs(log.y[i]) / top:.3g} times the reference's peak {top:g} m: not "
                        "the position of this run; check --columns y= and --units")
+
+
+def _window_of(log: Log, setting: Setting, duration: float, freq: float | None) -> tuple[tuple[float, float], str]:
+    """The window of F and P (s from the log's first time) and how messages name it."""
+    label = str(log.path)
     window = setting.window or setting.spec_window
     what = "--window" if setting.window is not None else "reference.window" if window is not None else "the window"
-    if window is None:
-        if not periodic:
-            signal = signal_of(setting.point, None, setting.base)
-            if duration <= signal.start:
-                hint = _time_hint(log, lambda k: duration * k > signal.start)
-                tail = f"; time looks like {hint}: give --time-unit {hint}" if hint is not None else \
-                    "; give a --window, or the --config the rig ran"
-                raise LogError(f"{label}: the log spans {duration:g} s and ends before the reference starts "
-                               f"({signal.start:g} s, reference.start){tail}")
-            window = signal.default_window(duration)
-        elif freq is None:
-            raise LogError(f"{label}: cannot recover the reference frequency from column {log.columns[1]} (not a "
-                           "clean sine over a whole period); give --freq")
-        else:
-            window = (duration - 1.0 / freq, duration)
+    if window is not None:
+        return window, what
+    if setting.signal_kind != "sine":
+        signal = signal_of(setting.point, None, setting.base)
+        if duration <= signal.start:
+            hint = _time_hint(log, lambda k: duration * k > signal.start)
+            tail = f"; time looks like {hint}: give --time-unit {hint}" if hint is not None else \
+                "; give a --window, or the --config the rig ran"
+            raise LogError(f"{label}: the log spans {duration:g} s and ends before the reference starts "
+                           f"({signal.start:g} s, reference.start){tail}")
+        return signal.default_window(duration), what
+    if freq is None:
+        raise LogError(f"{label}: cannot recover the reference frequency from column {log.columns[1]} (not a "
+                       "clean sine over a whole period); give --freq")
+    return (duration - 1.0 / freq, duration), what
+
+
+def _check_window(log: Log, tau: Array, dt: float, window: tuple[float, float], what: str, duration: float) -> None:
+    """The window inside the log, holding enough samples for F and P."""
+    label = str(log.path)
     if window[1] > duration * (1 + 1e-9) + 1e-12 or window[0] >= window[1]:
         raise LogError(f"{what}: {window[0]:g}..{window[1]:g} s is not inside the log {label!r} "
                        f"(0..{duration:g} s from its first time)")
@@ -674,20 +718,23 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
     if inside < MIN_WINDOW_SAMPLES:
         raise LogError(f"{what}: {window[0]:.17g}..{window[1]:.17g} s holds {inside} sample(s) of {label!r} (they "
                        f"are {dt:g} s apart); F and P need {MIN_WINDOW_SAMPLES} or more: give a wider --window")
-    # the signal that drove the run: the spec's, if the logged r is it; else r held linearly
-    drive: Signal = Samples(tau, log.r, label)
-    hold = "r (first-order hold)"
+
+
+def _drive(log: Log, setting: Setting, tau: Array, freq: float | None, slack: float) -> tuple[Signal, str]:
+    """The signal that drove the run: the spec's, if the logged r is it; else r held linearly."""
     if setting.hold == "auto":
         for cand in _candidates(setting, freq):
             if _matches(cand, tau, log.r, slack):
-                drive, hold = cand, "the spec's signal"
-                break
-    Ar, br, cr = reference_model(system, setting.standard, setting.nested)
-    yr = exact_output(Ar, br, cr, drive, tau)
-    F, P, u_peak = score(tau, log.y, yr, window, log.u)
-    span = f"{what} {window[0]:g}..{window[1]:g} s"
+                return cand, "the spec's signal"
+    return Samples(tau, log.r, str(log.path)), "r (first-order hold)"
+
+
+def _check_scores(log: Log, setting: Setting, F: float, P: float, window: tuple[float, float], span: str,
+                  top: float) -> None:
+    """F defined and >= 0, P within the reference's amplitude ``top`` (m): else not a run of this reference."""
+    label = str(log.path)
     if not math.isfinite(F):
-        begins = 0.0 if periodic else signal_of(setting.point, None, setting.base).start
+        begins = 0.0 if setting.signal_kind == "sine" else signal_of(setting.point, None, setting.base).start
         start = f" (the reference starts at {begins:g} s)" if begins > window[0] else ""
         raise LogError(f"{label}: F is undefined over {span}: the reference model's output is 0 there{start}; give "
                        "a --window where the reference moves")
@@ -703,12 +750,6 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
         raise LogError(f"{label}: P = {P:.4g} mm over {span} is larger than the reference's amplitude "
                        f"({1000.0 * top:g} mm): y does not follow r{zero}; check --columns y=, y's sign and unit, "
                        "--system and --config")
-    F_prev = P_prev = float("nan")
-    if periodic and freq is not None and setting.window is None and setting.spec_window is None \
-            and duration >= 2.0 / freq - 1e-9:
-        F_prev, P_prev, _ = score(tau, log.y, yr, (duration - 2.0 / freq, duration - 1.0 / freq))
-    return Evaluation(log, name, system, freq, source, (float(window[0]), float(window[1])), F, P, F_prev, P_prev,
-                      u_peak, hold, tau, yr)
 
 
 #: The stems of the files evaluate writes beside the logs' (scores.csv, table.csv/.md, comparison.csv/.md).
@@ -753,25 +794,25 @@ def table_problem(evals: Sequence[Evaluation]) -> str | None:
 def plot_log(ev: Evaluation, path: Path, title: str) -> None:
     """Figs. 10 and 11 of the paper: plant input; reference model output (dashed) vs position
     (solid); the error between them. The metric window is shaded."""
-    from nestedctl.outputs import plot_three_panels
-
     plot_three_panels(ev.t, ev.log.u, ev.log.y, ev.yr, ev.window, path,
                       f"{title}\nF = {ev.F:.2f} %, P = {ev.P_mm:.3g} mm (shaded: the metric window)")
 
 
-def setting_from_spec(spec: Any, system: str | None, freq: float | None, window: tuple[float, float] | None,
+def _poles(spec: Experiment) -> PoleSource:
+    """The spec's pole source (design.poles), as the designs take it."""
+    return cast(PoleSource, spec.poles)
+
+
+def setting_from_spec(spec: Experiment, system: str | None, freq: float | None, window: tuple[float, float] | None,
                       hold: Hold) -> Setting:
     """The designs and reference of a resolved spec (:class:`nestedctl.spec.Experiment`)."""
-    from nestedctl.design import nested_design, standard_design
-    from nestedctl.spec import design_point
-
     try:
         p = design_point(spec)
     except ConfigError as exc:
         raise ConfigError([e.replace("'design' shows one design", "'evaluate' scores against one design")
                            for e in exc.errors]) from None
-    std = standard_design(p["alpha"], p["beta"], p["ts"], spec.poles)
-    nested = nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], spec.poles)
+    std = standard_design(p["alpha"], p["beta"], p["ts"], _poles(spec))
+    nested = nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], _poles(spec))
     point = next(spec.points())
     kind = str(point.get("reference.signal") or "sine")
     if system is not None and system not in ARCHITECTURES:
@@ -806,3 +847,69 @@ def parse_window(text: str | None) -> tuple[float, float] | None:
     if not (math.isfinite(a) and math.isfinite(b)) or a < 0 or not b > a:
         raise LogError(f"--window: {text!r} must be 0 <= t0 < t1 (s from the log's first time)")
     return (a, b)
+
+
+@dataclass(frozen=True)
+class Evaluated:
+    """What :func:`score_logs` scored: one :class:`Evaluation` per log, their scores (scores.csv), the
+    table in the paper's layout (None, and ``problem`` says why, unless there is one log per system
+    and frequency), the comparison with the table ``against`` (None without a table to compare
+    with), and the folder written (None when nothing was)."""
+
+    evaluations: list[Evaluation]
+    scores: pd.DataFrame
+    table: pd.DataFrame | None
+    comparison: pd.DataFrame | None
+    problem: str | None
+    against: str | None
+    folder: Path | None = None
+
+
+def compared_table(spec: Experiment, compare: str | None) -> tuple[str | None, pd.DataFrame | None]:
+    """The table to compare the scores with (``compare``, else the spec's outputs.compare) and its
+    name, or (None, None); errors name --compare when it was given."""
+    against = compare if compare is not None else spec.compare
+    if against is None:
+        return None, None
+    try:
+        return against, load_paper_table(against, None if compare is not None or spec.path is None
+                                         else spec.path.parent)
+    except ConfigError as exc:
+        raise ConfigError([e.replace("outputs.compare", "--compare") if compare is not None else e
+                           for e in exc.errors]) from None
+
+
+def score_logs(paths: Sequence[Path], setting: Setting, columns: Columns, units: str, resolution: float | None,
+               time_unit: str, against: str | None, paper: pd.DataFrame | None) -> Evaluated:
+    """Read and score every log; the table (one log per system and frequency) and its comparison."""
+    slack = 0.5 * resolution * (1 + 1e-9) if resolution is not None else 0.0
+    evals = []
+    for path, name in zip(paths, unique_names(paths), strict=True):
+        _signals.check()
+        log = read_log(path, columns, units, resolution, time_unit)
+        evals.append(evaluate_log(log, setting, name, slack))
+    scores = scores_frame(evals)
+    problem = table_problem(evals)
+    table = comp = None
+    if problem is None:
+        table = paper_layout(scores[["system", "freq_hz", "F", "P_mm", "steady"]])
+        if paper is not None:
+            comp = comparison(table, paper)
+    return Evaluated(evals, scores, table, comp, problem, against)
+
+
+def write_evaluation(evaluated: Evaluated, folder: Path, spec: Experiment) -> None:
+    """scores.csv; per log its series (<log>.csv) and plot (<log>.png); table.csv/.md and
+    comparison.csv/.md when there are."""
+    write_csv(evaluated.scores, folder / "scores.csv")
+    for ev in evaluated.evaluations:
+        write_csv(ev.series(), folder / f"{ev.name}.csv")
+        plot_log(ev, folder / f"{ev.name}.png", f"{spec.name}: {ev.log.path.name} ({ev.system})")
+    if evaluated.table is not None:
+        write_csv(evaluated.table, folder / "table.csv")
+        (folder / "table.md").write_text(table_markdown(evaluated.table, spec))
+    comp = evaluated.comparison
+    if comp is not None and not comp.empty:
+        write_csv(comp, folder / "comparison.csv")
+        (folder / "comparison.md").write_text(comparison_markdown(comp, [], dataclasses.replace(
+            spec, compare=evaluated.against)))

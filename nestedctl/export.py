@@ -19,13 +19,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from nestedctl import blocks
+from nestedctl.batch import sampled_loop_problem
+from nestedctl.controllers import ControllerBlock
 from nestedctl.discrete import INPUTS, OUTPUTS, state_meaning
 from nestedctl.errors import ConfigError
+from nestedctl.files import read_text
+from nestedctl.friction import make_model, viscous_slope
+from nestedctl.spec import Experiment, hardware
 
 if TYPE_CHECKING:
     import control
-
-    from nestedctl.spec import Experiment
 
 Array = NDArray[np.float64]
 #: The export formats.
@@ -147,12 +151,6 @@ def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any
 
     Returns ``({"max_abs_z": ..., "plant": {...}}, problem)``: problem is None for a stable loop, else
     ``"the sampled loop is unstable (largest |z| = ...)"``."""
-    from nestedctl import blocks
-    from nestedctl.batch import sampled_loop_problem
-    from nestedctl.controllers import ControllerBlock
-    from nestedctl.friction import make_model, viscous_slope
-    from nestedctl.spec import hardware
-
     point = next(spec.points())
     friction = make_model(spec.friction_model, {k.split(".")[-1]: v for k, v in point.items()
                                                 if k.startswith("plant.friction.")}, "plant.friction")
@@ -179,8 +177,6 @@ def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any
 
 def load_controller(path: str | Path) -> ControllerExport:
     """Read a JSON export back (the same matrices, bit for bit). Raises ConfigError for a bad file."""
-    from nestedctl.files import read_text
-
     path = Path(path)
     text = read_text(path, str(path))  # a regular file of at most 10 MB (a FIFO would block forever)
     try:
@@ -286,13 +282,17 @@ def _header_comment(exp: ControllerExport, what: str) -> str:
 def c_sources(exp: ControllerExport, single: bool = False) -> tuple[str, str, str]:
     """``(basename, header text, source text)`` of a self-contained C99 controller: a state struct,
     ``<name>_init()`` and ``<name>_step()``, no allocation, ``double`` (``float`` if ``single``)."""
+    comment = _c_comment(_header_comment(exp, f"{exp.name}.h / {exp.name}.c"))
+    return exp.name, _c_header(exp, single, comment), _c_source(exp, single, comment)
+
+
+def _c_header(exp: ControllerExport, single: bool, comment: str) -> str:
     name, real = exp.name, ("float" if single else "double")
     up, n = name.upper(), exp.A.shape[0]
-    comment = _header_comment(exp, f"{name}.h / {name}.c")
     umax = (f"#define {up}_U_MAX {_c_number(exp.u_max, single, 'u_max')}  /* saturation limit, V */\n"
             if exp.u_max is not None else f"/* no saturation limit was given ({up}_U_MAX undefined) */\n")
-    header = f"""/*
-{_c_comment(comment)}
+    return f"""/*
+{comment}
  */
 #ifndef {up}_H
 #define {up}_H
@@ -314,11 +314,16 @@ void {name}_init({name}_state *s);
 
 #endif /* {up}_H */
 """
+
+
+def _c_source(exp: ControllerExport, single: bool, comment: str) -> str:
+    name, real = exp.name, ("float" if single else "double")
+    up, n = name.upper(), exp.A.shape[0]
     eye = np.eye(n)
     saturate = (f"    if (u > {up}_U_MAX) u = {up}_U_MAX;\n    else if (u < -{up}_U_MAX) u = -{up}_U_MAX;\n"
                 if exp.u_max is not None else "")
-    source = f"""/*
-{_c_comment(comment)}
+    return f"""/*
+{comment}
  */
 #include "{name}.h"
 
@@ -352,7 +357,6 @@ void {name}_init({name}_state *s)
 {saturate}    return u;
 }}
 """
-    return name, header, source
 
 
 def _c_comment(text: str) -> str:

@@ -195,6 +195,10 @@ def font_cache_missing() -> bool:
 
 
 FONT_CACHE_NOTE = "note: matplotlib is building its font cache (once, on its first use here); the figures follow"
+#: Whether matplotlib had no font cache when this module was first imported: nestedctl's package imports it
+#: before python-control, which imports matplotlib (and so builds the cache) at once.
+CACHE_MISSING_AT_IMPORT = "matplotlib.font_manager" not in sys.modules and font_cache_missing()
+_noted = [False]
 
 
 class Plotter:
@@ -206,6 +210,8 @@ class Plotter:
         self.quiet = quiet
 
     def draw(self, chart: Chart | Charts, path: Path) -> None:
-        if not self.quiet and "matplotlib.font_manager" not in sys.modules and font_cache_missing():
+        if not self.quiet and not _noted[0] and (CACHE_MISSING_AT_IMPORT or (
+                "matplotlib.font_manager" not in sys.modules and font_cache_missing())):
+            _noted[0] = True
             print(FONT_CACHE_NOTE, file=sys.stderr, flush=True)
         draw(chart, path)

@@ -51,10 +51,12 @@ from __future__ import annotations
 
 import copy
 import difflib
+import json
 import math
 import types
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import numpy as np
@@ -65,8 +67,19 @@ from scipy import optimize
 from nestedctl.batch import Run, simulate
 from nestedctl.errors import ConfigError, DesignError, SimulationError
 from nestedctl.friction import PARAMETERS, Stribeck, Table, make_model
+from nestedctl.outputs import plot_fit, plot_friction, write_csv
 from nestedctl.schema import DISTRIBUTION_TYPES, Spec, show
-from nestedctl.spec import VISCOUS_PARAMETER, Experiment, build_runs, design_point, parse_spec
+from nestedctl.spec import (
+    ENGINE_RATE,
+    RUN_STEP_BUDGET,
+    VISCOUS_PARAMETER,
+    Experiment,
+    build_runs,
+    count_text,
+    design_point,
+    duration_text,
+    parse_spec,
+)
 
 #: Parameters never fitted (switches and file names) ...
 NOT_FITTED = ("sign", "file", "v")
@@ -336,68 +349,75 @@ def spec_parameters(spec: Experiment, paths: Sequence[str],
     if dup is not None:
         raise ConfigError(f"--params: {dup!r} is given twice")
     keys = spec_keys(_validated(spec))
-    notes: list[str] = []
-    parameters: list[Parameter] = []
     bounds = dict(bounds or {})
     extra = [p for p in bounds if p not in paths]
     if extra:
         raise ConfigError(f"--bounds: {extra[0]!r} is not among --params ({', '.join(paths)})")
-    given: dict[str, Any] = {}
-    for path in paths:
-        key = keys.get(path)
-        if key is None:
-            raise ConfigError(f"--params: {path!r} is not a key of the spec{_suggestion(path, keys)}")
-        if key.section:
-            inner = [k.path for k in keys.values() if k.path.startswith(f"{path}.") and k.numeric]
-            raise ConfigError(f"--params: {path} is a section, not a number; name one of its keys, e.g. "
-                              f"{', '.join(inner[:3]) or path + '.<key>'}")
-        if key.absent is not None:
-            raise ConfigError(f"--params: {path}: the spec has no {key.absent}; give it (with a starting value "
-                              f"for {path.rsplit('.', 1)[-1]}) to fit {path}")
-        if not key.numeric:
-            if isinstance(key.value, int) and not isinstance(key.value, bool):
-                raise ConfigError(f"--params: {path} is a whole number ({key.value}), which a fit cannot vary "
-                                  "continuously; only numeric keys can be fitted")
-            hint = " (fit-friction --params F fits a friction table's forces)" if path == "plant.friction.F" else ""
-            raise ConfigError(f"--params: {path} is {show(key.value)}, not a number; only numeric keys can be "
-                              f"fitted{hint}")
-        value = key.value
-        if isinstance(value, DISTRIBUTION_TYPES):
-            raise ConfigError(f"{path}: drawn from a {value.distribution} distribution in the spec; a fitted "
-                              "parameter needs a single value, its start")
-        if isinstance(value, list):
-            if len(value) > 1:
-                raise ConfigError(f"{path}: swept in the spec ({', '.join(f'{v:g}' for v in value)}); a fitted "
-                                  "parameter needs a single value, its start")
-            value = value[0]
-        given[path] = value
+    given = {path: _start_value(path, keys) for path in paths}
     others = [k for k in spec.varied if k != "sample" and k not in paths]
     if others:
         raise ConfigError(f"{others[0]}: fit needs a spec without swept parameters; give it a single value")
-    for path, value in given.items():
-        origin = f"the spec's {path}"
-        if value is None:
-            derived = _derived_start(spec, path)
-            if derived is None:
-                raise ConfigError(f"{path}: empty in the spec, so the fit has no start; give it a starting value "
-                                  "in the spec")
-            value, source = derived
-            origin = f"from {source}"
-            notes.append(f"{path}: empty in the spec; the fit starts from {value:.6g} (from {source})")
-        x0 = float(value)
-        if path in bounds:
-            low, high = bounds[path]
-            if not low <= x0 <= high:
-                raise ConfigError(f"--bounds: {path}={low:g}:{high:g} does not hold the start {x0:g} ({origin})")
-        elif x0 > 0:
-            low, high = x0 / DEFAULT_RANGE, x0 * DEFAULT_RANGE
-        elif x0 < 0:
-            low, high = x0 * DEFAULT_RANGE, x0 / DEFAULT_RANGE
-        else:
-            raise ConfigError(f"{path}: starts at 0, so it has no default bounds (x0/{DEFAULT_RANGE:g} to "
-                              f"{DEFAULT_RANGE:g} x0); give them with --bounds {path}=LOW:HIGH")
-        parameters.append(Parameter(path, x0, low, high))
+    notes: list[str] = []
+    parameters = [_parameter(spec, path, value, bounds, notes) for path, value in given.items()]
     return parameters, notes
+
+
+def _start_value(path: str, keys: dict[str, Key]) -> Any:
+    """The spec's single value of the numeric key ``path`` (None: empty), else one line saying why not."""
+    key = keys.get(path)
+    if key is None:
+        raise ConfigError(f"--params: {path!r} is not a key of the spec{_suggestion(path, keys)}")
+    if key.section:
+        inner = [k.path for k in keys.values() if k.path.startswith(f"{path}.") and k.numeric]
+        raise ConfigError(f"--params: {path} is a section, not a number; name one of its keys, e.g. "
+                          f"{', '.join(inner[:3]) or path + '.<key>'}")
+    if key.absent is not None:
+        raise ConfigError(f"--params: {path}: the spec has no {key.absent}; give it (with a starting value "
+                          f"for {path.rsplit('.', 1)[-1]}) to fit {path}")
+    if not key.numeric:
+        if isinstance(key.value, int) and not isinstance(key.value, bool):
+            raise ConfigError(f"--params: {path} is a whole number ({key.value}), which a fit cannot vary "
+                              "continuously; only numeric keys can be fitted")
+        hint = " (fit-friction --params F fits a friction table's forces)" if path == "plant.friction.F" else ""
+        raise ConfigError(f"--params: {path} is {show(key.value)}, not a number; only numeric keys can be "
+                          f"fitted{hint}")
+    value = key.value
+    if isinstance(value, DISTRIBUTION_TYPES):
+        raise ConfigError(f"{path}: drawn from a {value.distribution} distribution in the spec; a fitted "
+                          "parameter needs a single value, its start")
+    if isinstance(value, list):
+        if len(value) > 1:
+            raise ConfigError(f"{path}: swept in the spec ({', '.join(f'{v:g}' for v in value)}); a fitted "
+                              "parameter needs a single value, its start")
+        value = value[0]
+    return value
+
+
+def _parameter(spec: Experiment, path: str, value: Any, bounds: Mapping[str, tuple[float, float]],
+               notes: list[str]) -> Parameter:
+    """The :class:`Parameter` of ``path`` from its start ``value`` (None: derived, with a note) and bounds."""
+    origin = f"the spec's {path}"
+    if value is None:
+        derived = _derived_start(spec, path)
+        if derived is None:
+            raise ConfigError(f"{path}: empty in the spec, so the fit has no start; give it a starting value "
+                              "in the spec")
+        value, source = derived
+        origin = f"from {source}"
+        notes.append(f"{path}: empty in the spec; the fit starts from {value:.6g} (from {source})")
+    x0 = float(value)
+    if path in bounds:
+        low, high = bounds[path]
+        if not low <= x0 <= high:
+            raise ConfigError(f"--bounds: {path}={low:g}:{high:g} does not hold the start {x0:g} ({origin})")
+    elif x0 > 0:
+        low, high = x0 / DEFAULT_RANGE, x0 * DEFAULT_RANGE
+    elif x0 < 0:
+        low, high = x0 * DEFAULT_RANGE, x0 / DEFAULT_RANGE
+    else:
+        raise ConfigError(f"{path}: starts at 0, so it has no default bounds (x0/{DEFAULT_RANGE:g} to "
+                          f"{DEFAULT_RANGE:g} x0); give them with --bounds {path}=LOW:HIGH")
+    return Parameter(path, x0, low, high)
 
 
 # ----------------------------------------------------------------------------- the friction curve's parameters
@@ -501,8 +521,6 @@ def fit_sweeps(n_params: int, max_evals: int) -> int:
 def fit_budget_errors(spec: Experiment, n_params: int, max_evals: int) -> list[str]:
     """The work budget of a fit (:data:`nestedctl.spec.RUN_STEP_BUDGET` run-steps in all, as for a sweep):
     refuse (unless ``--force``) a fit whose sweeps, :func:`fit_sweeps`, ask for more, with the estimate."""
-    from nestedctl.spec import ENGINE_RATE, RUN_STEP_BUDGET, count_text, duration_text
-
     per_sweep = spec.run_steps()
     sweeps = fit_sweeps(n_params, max_evals)
     work = per_sweep * sweeps
@@ -580,59 +598,53 @@ class _Outcome:
     at_bound: list[tuple[str, str, float]]  # (path, lower/upper, bound)
 
 
-def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter], f_scale: float, p_scale: float,
-         f_rel: float, min_f: float, max_evals: int, f_max: float,
-         progress: Callable[[int, float], None] | None, what: str) -> _Outcome:
-    """Least squares over ``parameters``: each evaluation resolves the spec with their values."""
-    doc = _document(spec)
-    table_forces: tuple[float, ...] = ()
-    if any(p.index >= 0 for p in parameters):
-        table_forces = tuple(float(x) for x in spec.values["plant.friction.F"][0])
+@dataclass(frozen=True)
+class _Problem:
+    """The spec's document and the parameters varied in it: the runs at any parameter values."""
 
-    def forces_at(values: Sequence[float]) -> tuple[float, ...]:
-        forces = list(table_forces)
-        for p, v in zip(parameters, values, strict=True):
+    spec: Experiment
+    parameters: Sequence[Parameter]
+    doc: dict[str, Any]
+    table_forces: tuple[float, ...]  # a friction table's forces at the start (() without a table force)
+
+    def forces_at(self, values: Sequence[float]) -> tuple[float, ...]:
+        forces = list(self.table_forces)
+        for p, v in zip(self.parameters, values, strict=True):
             if p.index >= 0:
                 forces[p.index] = float(v)
                 if p.mirror >= 0:
                     forces[p.mirror] = -float(v)
         return tuple(forces)
 
-    def runs_at(values: Sequence[float]) -> list[Run] | ConfigError | DesignError:
-        d = copy.deepcopy(doc)
-        for p, v in zip(parameters, values, strict=True):
+    def runs_at(self, values: Sequence[float]) -> list[Run] | ConfigError | DesignError:
+        d = copy.deepcopy(self.doc)
+        for p, v in zip(self.parameters, values, strict=True):
             if p.index < 0:
                 _set(d, p.path, float(v))
-        if table_forces:
-            _set(d, "plant.friction.F", list(forces_at(values)))
+        if self.table_forces:
+            _set(d, "plant.friction.F", list(self.forces_at(values)))
         try:
-            return build_runs(parse_spec(d, name=spec.name, path=spec.path, force=True))
+            return build_runs(parse_spec(d, name=self.spec.name, path=self.spec.path, force=True))
         except (ConfigError, DesignError) as exc:
             return exc
 
-    cells = _targets(spec, table, min_f, what)
-    target = np.array([c[3] for c in cells])
-    scale = np.array([min(f_scale + f_rel * (100.0 - c[3]), f_max) if c[0] == "F" else p_scale for c in cells])
-    start = [p.start for p in parameters]
-    start_runs = runs_at(start)
-    if not isinstance(start_runs, list):
-        raise start_runs  # the start itself is not a valid spec: say why
-    index = {(r.system, r.freq): i for i, r in enumerate(start_runs)}
-    at_freq = {c[2]: next(g for g in spec.freqs if math.isclose(g, c[2])) for c in cells}
+    def value_of(self, x: np.ndarray) -> list[float]:
+        return [p.from_x(float(xi)) for p, xi in zip(self.parameters, x, strict=True)]
 
-    def values(results: Sequence[Any]) -> np.ndarray:
-        return np.array([(lambda r: r.F if qty == "F" else r.P_mm)(results[index[(system, at_freq[f])]])
-                         for qty, system, f, _ in cells])
 
-    start_ours = values(simulate(start_runs))  # a start that cannot run (too stiff for the step, say) says why, first
+def _problem(spec: Experiment, parameters: Sequence[Parameter]) -> _Problem:
+    table_forces: tuple[float, ...] = ()
+    if any(p.index >= 0 for p in parameters):
+        table_forces = tuple(float(x) for x in spec.values["plant.friction.F"][0])
+    return _Problem(spec, parameters, _document(spec), table_forces)
 
-    def value_of(x: np.ndarray) -> list[float]:
-        return [p.from_x(float(xi)) for p, xi in zip(parameters, x, strict=True)]
 
-    lb = np.array([p.x_bounds()[0] for p in parameters])
-    ub = np.array([p.x_bounds()[1] for p in parameters])
-    evals = [0]
-    dead: list[str] = []
+def _residuals(prob: _Problem, n_cells: int, target: np.ndarray, scale: np.ndarray,
+               values: Callable[[Sequence[Any]], np.ndarray], ub: np.ndarray,
+               progress: Callable[[int, float], None] | None, evals: list[int],
+               dead: list[str]) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The scaled residuals and their forward-difference Jacobian at x, in one batched simulation
+    (the last point cached); counts the evaluations in ``evals``, notes ``dead`` parameters at the first."""
     cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     def both(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -643,17 +655,17 @@ def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter],
         xs = [x] + [x + steps[i] * np.eye(len(x))[i] for i in range(len(x))]
         batches = []
         for xi in xs:
-            runs = runs_at(value_of(xi))
+            runs = prob.runs_at(prob.value_of(xi))
             batches.append(runs if isinstance(runs, list) else None)
-        vals = _simulate_batches(batches, values, len(cells))
+        vals = _simulate_batches(batches, values, n_cells)
         r0 = (vals[0] - target) / scale
         if not np.all(np.isfinite(r0)):
-            r0 = np.full(len(cells), 1e3)
+            r0 = np.full(n_cells, 1e3)
         jac = np.column_stack([((v - target) / scale - r0) / s if np.all(np.isfinite(v)) else
-                               np.zeros(len(cells)) for v, s in zip(vals[1:], steps, strict=True)])
+                               np.zeros(n_cells) for v, s in zip(vals[1:], steps, strict=True)])
         evals[0] += 1
         if evals[0] == 1:  # a parameter that moves no cell (beyond round-off) cannot be fitted from the table
-            dead.extend(p.path for p, v in zip(parameters, vals[1:], strict=True)
+            dead.extend(p.path for p, v in zip(prob.parameters, vals[1:], strict=True)
                         if np.all(np.isfinite(v)) and np.allclose(v, vals[0], rtol=NO_EFFECT, atol=0.0))
         if progress is not None:
             progress(evals[0], soft_l1_cost(r0))
@@ -661,25 +673,58 @@ def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter],
         cache[key] = (r0, jac)
         return r0, jac
 
+    return both
+
+
+def _at_bounds(parameters: Sequence[Parameter], x: np.ndarray, lb: np.ndarray,
+               ub: np.ndarray) -> list[tuple[str, str, float]]:
+    """The parameters that ended at a bound: (path, lower/upper, bound)."""
+    at_bound = []
+    for p, xi, lo, hi in zip(parameters, x, lb, ub, strict=True):
+        for side, b in (("lower", lo), ("upper", hi)):
+            if math.isfinite(b) and abs(xi - b) <= AT_BOUND * max(1.0, abs(b)):
+                at_bound.append((p.path, side, p.from_x(float(b))))
+    return at_bound
+
+
+def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter], f_scale: float, p_scale: float,
+         f_rel: float, min_f: float, max_evals: int, f_max: float,
+         progress: Callable[[int, float], None] | None, what: str) -> _Outcome:
+    """Least squares over ``parameters``: each evaluation resolves the spec with their values."""
+    prob = _problem(spec, parameters)
+    cells = _targets(spec, table, min_f, what)
+    target = np.array([c[3] for c in cells])
+    scale = np.array([min(f_scale + f_rel * (100.0 - c[3]), f_max) if c[0] == "F" else p_scale for c in cells])
+    start_runs = prob.runs_at([p.start for p in parameters])
+    if not isinstance(start_runs, list):
+        raise start_runs  # the start itself is not a valid spec: say why
+    index = {(r.system, r.freq): i for i, r in enumerate(start_runs)}
+    at_freq = {c[2]: next(g for g in spec.freqs if math.isclose(g, c[2])) for c in cells}
+
+    def values(results: Sequence[Any]) -> np.ndarray:
+        return np.array([(lambda r: r.F if qty == "F" else r.P_mm)(results[index[(system, at_freq[f])]])
+                         for qty, system, f, _ in cells])
+
+    start_ours = values(simulate(start_runs))  # a start that cannot run (too stiff for the step, say) says why, first
+    lb = np.array([p.x_bounds()[0] for p in parameters])
+    ub = np.array([p.x_bounds()[1] for p in parameters])
+    evals = [0]
+    dead: list[str] = []
+    both = _residuals(prob, len(cells), target, scale, values, ub, progress, evals, dead)
     x0 = np.array([p.to_x(p.start) for p in parameters])
     sol = optimize.least_squares(lambda x: both(x)[0], x0, jac=lambda x: both(x)[1], loss="soft_l1",
                                  method="trf", max_nfev=max_evals, x_scale=1.0, bounds=(lb, ub))
-    fitted = value_of(sol.x)
-    final_runs = runs_at(fitted)
+    fitted = prob.value_of(sol.x)
+    final_runs = prob.runs_at(fitted)
     if not isinstance(final_runs, list):  # pragma: no cover - the optimizer keeps to evaluated, valid points
         raise final_runs
     ours = values(simulate(final_runs))
     frame = pd.DataFrame({"quantity": [c[0] for c in cells], "system": [c[1] for c in cells],
                           "freq_hz": [c[2] for c in cells], "start": start_ours, "ours": ours, "target": target,
                           "difference": ours - target, "weight_scale": scale})
-    at_bound = []
-    for p, xi, lo, hi in zip(parameters, sol.x, lb, ub, strict=True):
-        for side, b in (("lower", lo), ("upper", hi)):
-            if math.isfinite(b) and abs(xi - b) <= AT_BOUND * max(1.0, abs(b)):
-                at_bound.append((p.path, side, p.from_x(float(b))))
-    return _Outcome(fitted, forces_at(fitted) if table_forces else (), table_forces, frame,
+    return _Outcome(fitted, prob.forces_at(fitted) if prob.table_forces else (), prob.table_forces, frame,
                     soft_l1_cost((ours - target) / scale), soft_l1_cost((start_ours - target) / scale), evals[0],
-                    bool(sol.success), str(sol.message), dead, at_bound)
+                    bool(sol.success), str(sol.message), dead, _at_bounds(parameters, sol.x, lb, ub))
 
 
 def _bounds_of(parameters: Sequence[Parameter], label: Callable[[str], str]) -> dict[str, tuple[float, float]]:
@@ -771,3 +816,71 @@ def fit_friction(spec: Experiment, table: pd.DataFrame, params: Sequence[str] | 
     return FitResult(fitted, {label(p.path): p.start for p in parameters}, out.cells, out.cost, out.evaluations,
                      out.success, out.message, tuple(notes), curve, first, _bounds_of(parameters, label),
                      {label(p.path): p.scale for p in parameters}, out.start_cost)
+
+
+# -- the files 'fit' and 'fit-friction' write -----------------------------------------------------------
+
+COST_DEFINITION = "soft-L1: sum(sqrt(1 + r^2) - 1) over the scaled residuals r"
+
+
+def _json_bound(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _worst_rows(worst: pd.DataFrame) -> list[dict[str, Any]]:
+    return [{"quantity": r.quantity, "system": r.system, "freq_hz": r.freq_hz, "difference": r.difference}
+            for r in worst.itertuples()]
+
+
+def _friction_curves(spec: Experiment, result: FitResult, alphas: tuple[float, float]) -> list[tuple[str, Any, Any]]:
+    """The starting and the fitted friction curve over -0.5..0.5 m/s (viscous slopes from ``alphas``)."""
+    point = next(spec.points())
+    base = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
+    v = np.linspace(-0.5, 0.5, 2001)
+    start = make_model(spec.friction_model, base | result.start, "plant.friction")
+    fitted = make_model(spec.friction_model, base | result.curve, "plant.friction")
+    return [("start", v, start.force(v, alphas[0])), ("fitted", v, fitted.force(v, alphas[1]))]
+
+
+def write_fit(result: FitResult, folder: Path, spec: Experiment, params: Sequence[str], against: str,
+              options: Mapping[str, float]) -> None:
+    """What 'fit' writes: residuals.csv, fit.json, fit.png and, with friction parameters, friction.png.
+    ``options``: the weights and limits (f_scale, f_rel, f_max, p_scale, min_f)."""
+    o = options
+    write_csv(result.cells, folder / "residuals.csv")
+    (folder / "fit.json").write_text(json.dumps({
+        "params": list(params), "fitted": result.params, "initial": result.initial,
+        "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
+        "scale": result.scales, "compare": against, "f_scale": o["f_scale"], "f_rel": o["f_rel"],
+        "f_max": o["f_max"], "p_scale": o["p_scale"], "min_f": o["min_f"], "cells": len(result.cells),
+        "cost": result.cost, "start_cost": result.start_cost, "cost_definition": COST_DEFINITION,
+        "worst": _worst_rows(result.worst()), "residuals": result.cells.to_dict(orient="records"),
+        "iterations": result.evaluations, "success": result.success, "message": result.message,
+        "notes": list(result.notes),
+    }, indent=2) + "\n")
+    plot_fit(result.cells, folder / "fit.png", f"{spec.name}: fit of {', '.join(params)} to {against}\n"
+             f"soft-L1 cost {result.start_cost:.4g} at the start, {result.cost:.4g} fitted")
+    if result.curve:
+        alpha = next(spec.points())["plant.alpha"]
+        curves = _friction_curves(spec, result, (alpha, result.params.get("plant.alpha", alpha)))
+        plot_friction(curves, folder / "friction.png", f"{spec.name}: fitted friction curve ({spec.friction_model})")
+
+
+def write_fit_friction(result: FitResult, folder: Path, spec: Experiment, against: str,
+                       options: Mapping[str, float]) -> None:
+    """What 'fit-friction' writes: residuals.csv, fit.json and friction.png."""
+    o = options
+    cells = result.cells.drop(columns="start")
+    write_csv(cells, folder / "residuals.csv")
+    (folder / "fit.json").write_text(json.dumps({
+        "model": spec.friction_model, "fitted": result.params, "initial": result.initial,
+        "compare": against, "against": against, "f_scale": o["f_scale"], "f_rel": o["f_rel"], "f_max": o["f_max"],
+        "p_scale": o["p_scale"], "min_f": o["min_f"], "cells": len(cells),
+        "cost": result.cost, "cost_definition": COST_DEFINITION,
+        "worst": _worst_rows(result.worst().drop(columns="start")),
+        "iterations": result.evaluations, "success": result.success, "message": result.message,
+        "notes": list(result.notes),
+    }, indent=2) + "\n")
+    alpha = next(spec.points())["plant.alpha"]
+    plot_friction(_friction_curves(spec, result, (alpha, alpha)), folder / "friction.png",
+                  f"{spec.name}: fitted friction curve ({spec.friction_model})")

@@ -200,7 +200,7 @@ def test_export_takes_the_design_from_a_config(tmp_path: Path) -> None:
 
 
 def test_the_spec_saturation_limit_is_read_when_the_spec_has_one() -> None:
-    from nestedctl.cli import _spec_u_max
+    from nestedctl.api import spec_u_max as _spec_u_max
 
     assert _spec_u_max(SimpleNamespace(values={"actuator.u_max": (7.5,)})) == 7.5
     assert _spec_u_max(SimpleNamespace(values={}, actuator=SimpleNamespace(u_max=3))) == 3.0
