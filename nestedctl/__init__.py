@@ -41,8 +41,9 @@ from pathlib import Path
 # _signals: the standard library only; figures: before matplotlib (python-control imports it), to note a
 # missing font cache (nestedctl.figures.CACHE_MISSING_AT_IMPORT)
 from nestedctl import _signals, figures  # noqa: F401
+from nestedctl.catalog import VERSION
 
-__version__ = "0.1.0"
+__version__ = VERSION
 
 # The engine runs one thread per core; OpenBLAS's threads (idle spinning after each small LAPACK
 # call of the set-up) would only compete with them. Set before numpy is first imported (below).

@@ -31,11 +31,11 @@ from typing import Any, Literal, cast
 import numpy as np
 import pandas as pd
 
-from nestedctl import __version__, _signals, batch, outputs
+from nestedctl import _signals, batch, outputs
 from nestedctl import export as controller_files
 from nestedctl import spec as resolver
 from nestedctl.batch import Run, RunResult
-from nestedctl.catalog import ARCHITECTURES, METHODS
+from nestedctl.catalog import ARCHITECTURES, METHODS, VERSION
 from nestedctl.design import nested_design, standard_design
 from nestedctl.discrete import discrete_nested_design, discrete_standard_design, sampled_controller
 from nestedctl.errors import ConfigError, DesignError, OutputError
@@ -343,7 +343,7 @@ def export(*, system: str, sample_period: float, out: str | Path | None = None,
     ctrl = _export_controller(spec, p, system, sample_period, method)
     info = {"system": system, "alpha": p["alpha"], "beta": p["beta"], "ts": p["ts"], "tsv": p["tsv"],
             "tso": p["tso"], "pole_source": spec.poles, "domain": "discrete" if method is None else "continuous",
-            "method": method, "nestedctl": __version__}
+            "method": method, "nestedctl": VERSION}
     exp = controller_export(ctrl, system, info, limit)
     loop, problem = sampled_loop(exp, spec)  # sweep's check of the loop it closes with the spec's plant
     if problem is not None:

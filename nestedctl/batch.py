@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from nestedctl import _signals, blocks, engine, references
+from nestedctl import _signals, blocks, engine, references, rules
 from nestedctl._expm import expm
 from nestedctl.blocks import IDEAL, Hardware
-from nestedctl.catalog import MIN_DURATION, SETTLE_FACTOR, STEPS_PER_RESONANCE
+from nestedctl.catalog import STEPS_PER_RESONANCE
 from nestedctl.controllers import ControllerBlock
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
@@ -56,15 +56,13 @@ def default_duration(freq: float, ts: float, step: float) -> float:
         raise SimulationError(f"step {step!r} must be a positive number of seconds")
     if not (freq > 0 and math.isfinite(freq)):
         raise SimulationError(f"frequency {freq!r} must be > 0 Hz")
-    t = max(MIN_DURATION, SETTLE_FACTOR * ts + 2.0 / freq)
-    return math.ceil(t / step - 1e-9) * step
+    return rules.whole_steps_up(rules.default_length(ts, freq), step)
 
 
 def signal_duration(signal: Any, ts: float, step: float) -> float:
     """Default length of a run with a non-periodic reference: max(8 s, its last corner + 3 Ts), whole steps."""
     end = float(np.max(signal.breakpoints)) if len(signal.breakpoints) else 0.0
-    t = max(MIN_DURATION, end + SETTLE_FACTOR * ts)
-    return math.ceil(t / step - 1e-9) * step
+    return rules.whole_steps_up(rules.signal_length(ts, end), step)
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,8 +182,8 @@ RUN_RULES = ("run", "sampling", "belt")
 
 
 def _run_problems(run: Run, rule: str = "run", sample_period: float | None = None) -> str | None:
-    """The batch's own copies of the pre-run rules that nestedctl.schema and nestedctl.spec hold too (the
-    run length, whole steps, the belt's resolution; one day nestedctl.rules): the run's problem under
+    """The pre-run rules (:mod:`nestedctl.rules`, which the schema and the resolver apply too: the run
+    length, whole steps, the belt's resolution) as the batch applies them: the run's problem under
     ``rule`` (:data:`RUN_RULES`), or None.
 
     ``run``: a bad step or frequency, a step that does not divide the duration, a run shorter than the
@@ -195,16 +193,15 @@ def _run_problems(run: Run, rule: str = "run", sample_period: float | None = Non
     """
     if rule == "sampling":
         T = float(sample_period)  # type: ignore[arg-type]
-        ns = round(T / run.step)
-        if ns < 1 or abs(T / run.step - ns) > 1e-6:
+        if not rules.whole_steps(T, run.step):
             return f"the controller's sample period {T:g} s is not a whole number of steps ({run.step:g} s)"
         return None
     if rule == "belt":
         belt = run.hardware.belt
         if belt is None:
             return None
-        need = 1.0 / (STEPS_PER_RESONANCE * belt.f_res)
-        if run.step > need * (1 + 1e-9):
+        need = rules.belt_step_limit(belt.f_res)
+        if not rules.resolves_belt(run.step, belt.f_res):
             return (f"step {run.step:g} s cannot resolve the belt resonance at {belt.f_res:g} Hz "
                     f"({STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
         return None
@@ -212,11 +209,10 @@ def _run_problems(run: Run, rule: str = "run", sample_period: float | None = Non
         return f"step {run.step!r} must be a positive number of seconds"
     if run.signal is None and not (math.isfinite(run.freq) and run.freq > 0):
         return f"frequency {run.freq!r} must be > 0 Hz"
-    n = run.duration / run.step
-    if abs(n - round(n)) > 1e-6:
+    if not rules.divides(run.step, run.duration):
         return f"step {run.step:g} s does not divide the duration {run.duration:g} s"
     need = run.settling + (1.0 / run.freq if run.signal is None else 0.0)
-    if run.duration < need - 1e-9:
+    if rules.too_short(run.duration, need):
         return f"duration {run.duration:g} s is shorter than the settling time plus one period ({need:g} s)"
     return None
 
@@ -253,9 +249,8 @@ def _failing(h: Array, freq: Array, duration: Array, settling: Array, worst: NDA
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         bad = ~(np.isfinite(h) & (h > 0))
         bad |= ~(np.isfinite(freq) & (freq > 0))
-        n = duration / h
-        bad |= ~(np.abs(n - np.round(n)) <= 1e-6)
-        bad |= duration < settling + 1.0 / freq - 1e-9
+        bad |= ~rules.divides(h, duration)
+        bad |= rules.too_short(duration, settling + 1.0 / freq)
         bad |= worst.real > UNSTABLE_TOL
         bad |= h * lam > MAX_H_LAMBDA
     return bad

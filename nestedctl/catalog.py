@@ -10,6 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+#: The package's version (pyproject.toml reads it from here: [tool.setuptools.dynamic]).
+VERSION = "0.1.0"
+
 
 @dataclass(frozen=True)
 class Architecture:

@@ -16,7 +16,8 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 
-from nestedctl import __version__, _signals, api, parallel
+from nestedctl import _signals, api, parallel
+from nestedctl.catalog import VERSION
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
 from nestedctl.evaluate import Evaluated
 from nestedctl.experiment import SweepOutcome, claims_skipped
@@ -713,7 +714,7 @@ def fit_friction_cmd(
 @handles_errors
 def schema(
     markdown: Annotated[bool, typer.Option("--markdown", help="Print the table of spec keys (Markdown) instead, "
-                                                              "as in the README.")] = False,
+                                                              "as in docs/spec.md.")] = False,
 ) -> None:
     """Print the JSON Schema of experiment specs (for editors: checking and completion as you type).
 
@@ -766,7 +767,7 @@ for _command in app.registered_commands:
 
 def _print_version(value: bool) -> None:
     if value:
-        typer.echo(f"nestedctl {__version__}")
+        typer.echo(f"nestedctl {VERSION}")
         raise typer.Exit()
 
 

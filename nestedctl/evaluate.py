@@ -32,6 +32,7 @@ from typing import Any, Literal, cast
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
 
 from nestedctl import _signals
 from nestedctl.catalog import ARCHITECTURES
@@ -273,8 +274,6 @@ def fit_sine(t: Array, r: Array) -> tuple[float, bool, float] | None:
     whether it is clean (leaves at most :data:`CLEAN_TOL` of r's rms, over a whole period) and its
     amplitude; None when r is constant or has fewer than 8 samples. ``f`` is r's strongest
     frequency even when r is not a clean sine (e.g. held at 0 before the sine starts)."""
-    from scipy.optimize import minimize_scalar
-
     n = len(t)
     span = float(t[-1] - t[0])
     if n < 8 or not span > 0 or not np.any(r != r[0]):

@@ -99,7 +99,7 @@ class ControllerExport:
 
     def statespace(self) -> control.StateSpace:
         """The controller as a python-control ``StateSpace`` (dt = T) from (r, y, v) to u."""
-        import control
+        import control  # noqa: PLC0415 - python-control costs more start-up than numpy, pandas and matplotlib together
 
         return control.ss(self.A, self.B, self.C, self.D, dt=self.T, inputs=[n for n, _ in INPUTS],
                           outputs=[n for n, _ in OUTPUTS], states=list(self.states), name=f"{self.system} controller")

@@ -22,8 +22,8 @@ DPI = 110
 def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kwargs: Any) -> tuple[Any, Any]:
     """pyplot's ``subplots`` on matplotlib's Figure and Agg canvas: importing pyplot (its backend machinery)
     costs about half a second of every command that draws; the PNGs are the same."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415 - matplotlib costs about 0.3 s of every command that draws nothing (design, validate, export)
+    from matplotlib.figure import Figure  # noqa: PLC0415 - as above
 
     fig = Figure(figsize=figsize)
     FigureCanvasAgg(fig)

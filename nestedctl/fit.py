@@ -67,7 +67,7 @@ from scipy import optimize
 from nestedctl.batch import Run, simulate
 from nestedctl.errors import ConfigError, DesignError, SimulationError
 from nestedctl.fields import DISTRIBUTION_TYPES, count_text, show
-from nestedctl.friction import PARAMETERS, Stribeck, Table, make_model
+from nestedctl.friction import CROSSING_PARAMETER, PARAMETERS, Stribeck, Table, make_model
 from nestedctl.outputs import plot_fit, plot_friction, write_csv
 from nestedctl.schema import Spec
 from nestedctl.spec import (
@@ -86,8 +86,6 @@ NOT_FITTED = ("sign", "file", "v")
 #: ... and those fitted only when asked for: the shape exponent, the sign's crossing width
 #: and a table's forces.
 NOT_BY_DEFAULT = ("delta", "v_eps", "dv", "F")
-#: The crossing-width parameter of each sign treatment that has one worth fitting.
-WIDTH_OF_SIGN = {"tanh": "v_eps", "sat": "dv"}
 FD_STEP = 1e-3  # forward-difference step, in the fitted coordinates
 #: Start of a parameter given as 0 (a log scale cannot start at 0), in the parameter's units.
 ZERO_START = 1e-3
@@ -438,7 +436,7 @@ def fit_parameters(spec: Experiment, params: Sequence[str] | None = None) -> lis
     point = next(spec.points())
     base = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
     sign = _sign_of(spec, base)
-    width = WIDTH_OF_SIGN.get(sign or "")
+    width = CROSSING_PARAMETER.get(sign or "")
     allowed = [p for p in PARAMETERS[spec.friction_model]
                if p not in NOT_FITTED and (p not in ("v_eps", "dv") or p == width)]
     if params is None:

@@ -186,7 +186,7 @@ class Viscous(FrictionBase):
 #: table2 --params Fc,Fs,vs,sigma,delta --min-f 50 --f-max 100`` (Fc ~ 1e-10, Fs 0.5732,
 #: vs 0.1466, sigma 1.310, delta 3.139), rounded to 3 significant figures (Fc to 0). It misses
 #: the standard system at 1.5 and 2 Hz; configs/table2.yaml reproduces all of Table II with a
-#: saturated-linear crossing (``sign="sat"``, ``dv`` 1.08 cm/s) instead. See README.
+#: saturated-linear crossing (``sign="sat"``, ``dv`` 1.08 cm/s) instead. See docs/studies/friction-curve.md.
 FIG3 = {"Fc": 0.0, "Fs": 0.573, "vs": 0.147, "sigma": 1.31, "delta": 3.14}
 
 

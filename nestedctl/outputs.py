@@ -8,6 +8,7 @@ drawn by :mod:`nestedctl.figures` (matplotlib's Figure on the Agg canvas, no pyp
 
 from __future__ import annotations
 
+import csv
 import datetime as _dt
 import hashlib
 import json
@@ -22,10 +23,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from nestedctl import __version__
 from nestedctl.analyses.base import Artifact
 from nestedctl.analyses.timeseries import series_artifacts, series_frame
 from nestedctl.batch import RunResult
+from nestedctl.catalog import VERSION
 from nestedctl.charts import (
     F_FLOOR,
     PARAM_UNITS,
@@ -82,8 +83,6 @@ def write_csv(df: pd.DataFrame, path: Path) -> None:
     if cols is None:
         df.to_csv(path, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
         return
-    import csv
-
     with open(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow([str(c) for c in df.columns])
@@ -146,7 +145,7 @@ def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
     """A fit's cells against frequency, one colour per system: the table (crosses), the start
     (dotted) and the fit (solid). F as its shortfall 100 - F on a log axis (so 99.9 and 57 %
     are both readable), P in mm."""
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # noqa: PLC0415 - matplotlib costs about 0.3 s of every command that draws nothing (design, validate, export)
 
     plt = _pyplot()
     quantities = [q for q in ("F", "P_mm") if q in set(cells["quantity"])]
@@ -290,7 +289,7 @@ def run_record(spec: Experiment, started: float, finished: float) -> dict[str, A
         "finished": _dt.datetime.fromtimestamp(finished, iso).isoformat(timespec="seconds"),
         "wall_time_s": round(finished - started, 3),
         "git": _git_state(),
-        "versions": {"nestedctl": __version__, **{p: _version(p) for p in ("numpy", "scipy", "control",
+        "versions": {"nestedctl": VERSION, **{p: _version(p) for p in ("numpy", "scipy", "control",
                                                                              "pandas", "matplotlib")},
                      "python": platform.python_version()},
     }

@@ -317,8 +317,8 @@ def _connect_error(address: str, exc: BaseException, waited: float) -> str:
 def _dask_blocks(blocks: Iterable[Sequence[Run]], address: str, record_every: int | None,
                  progress: Callable[[int], None] | None) -> Generator[list[RunResult], None, None]:
     try:  # dask.distributed is optional (the 'dask' extra), and takes about a second to import: only here
-        from dask.distributed import Client
-        from dask.distributed import as_completed as dask_completed
+        from dask.distributed import Client  # noqa: PLC0415 - optional (the dask extra), about 1 s to import
+        from dask.distributed import as_completed as dask_completed  # noqa: PLC0415 - as above
     except ImportError:
         raise ExecutorError("--scheduler: running on a Dask cluster needs dask.distributed: "
                             "pip install 'nestedctl[dask]'") from None

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from nestedctl.errors import ConfigError
@@ -255,8 +256,6 @@ class Samples(_Piecewise):
         """Read a trajectory CSV with a header naming its columns ``t`` (or ``t_s``) and ``r`` (or
         ``r_m``). Raises :class:`ConfigError` ``<where>: ...`` naming the line of a bad value."""
         text = read_text(path, f"{where}: {str(path)!r}")
-        # pandas here, not at the top: its import takes about 0.3 s, and every run imports this module
-        import pandas as pd
 
 
         try:

@@ -78,7 +78,7 @@ KINDS: dict[str, str] = {
     "plant.belt.zeta": "nonneg", "plant.belt.mass_ratio": "pos", "plant.belt.friction_split": "unit",
 }
 #: Total work a spec may ask for without ``--force``: runs x steps ("run-steps"). At the engine's
-#: measured rate (:data:`ENGINE_RATE`, the README's Monte Carlo benchmark on 2 cores) this is
+#: measured rate (:data:`ENGINE_RATE`, the Monte Carlo benchmark of benchmarks/README.md, 2 cores) this is
 #: about half an hour.
 RUN_STEP_BUDGET = 2e10
 #: Engine throughput used for time estimates (run-steps per second).
@@ -94,9 +94,9 @@ SETUP_PER_RUN = 6e-4
 #: Time series a command may hold in memory (bytes; 6 channels of 8 bytes per recorded sample).
 MAX_SERIES_BYTES = 5e8
 SERIES_BYTES_PER_SAMPLE = 6 * 8
-#: The friction parameter that gives each model's viscous term (None: the model has none of its own).
-VISCOUS_PARAMETER = {"viscous": "alpha", "coulomb-viscous": "sigma", "stribeck": "sigma", "lugre": "sigma2",
-                     "table": None}
+#: The friction parameter that gives each model's viscous term (None: the model has none of its own), as
+#: each model class says (its ``viscous_param``).
+VISCOUS_PARAMETER: dict[str, str | None] = {name: model.viscous_param for name, model in MODELS.items()}
 _TIMES = ("design.ts", "design.tsv", "design.tsv_ratio", "design.tso", "design.tso_ratio")
 
 
