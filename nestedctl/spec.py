@@ -22,7 +22,7 @@ import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -41,7 +41,7 @@ from nestedctl.discrete import discrete_pair
 from nestedctl.errors import ConfigError, DesignError
 from nestedctl.fields import DISTRIBUTION_TYPES, LogNormal, Normal, Uniform, count_text, name_problem, show
 from nestedctl.files import read_text
-from nestedctl.friction import MODELS, FrictionModel, make_model
+from nestedctl.friction import MODELS, FrictionBase, FrictionModel, make_model
 from nestedctl.friction import Table as FrictionTable
 from nestedctl.references import Samples, signal_of
 from nestedctl.rules import (
@@ -96,7 +96,8 @@ MAX_SERIES_BYTES = 5e8
 SERIES_BYTES_PER_SAMPLE = 6 * 8
 #: The friction parameter that gives each model's viscous term (None: the model has none of its own), as
 #: each model class says (its ``viscous_param``).
-VISCOUS_PARAMETER: dict[str, str | None] = {name: model.viscous_param for name, model in MODELS.items()}
+VISCOUS_PARAMETER: dict[str, str | None] = {name: cast("type[FrictionBase]", model).viscous_param
+                                            for name, model in MODELS.items()}
 _TIMES = ("design.ts", "design.tsv", "design.tsv_ratio", "design.tso", "design.tso_ratio")
 
 
