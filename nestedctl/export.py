@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,8 +33,6 @@ if TYPE_CHECKING:
     import control
 
 Array = NDArray[np.float64]
-#: The export formats.
-FORMATS: tuple[str, ...] = ("json", "c", "python")
 #: Written into every JSON export; load_controller refuses others.
 JSON_KIND = "nestedctl controller"
 JSON_VERSION = 1
@@ -422,21 +421,37 @@ def step(x, r, y, v):
 '''
 
 
+def _json_files(exp: ControllerExport, single: bool) -> dict[str, str]:
+    return {f"{exp.name}.json": json_text(exp)}
+
+
+def _c_files(exp: ControllerExport, single: bool) -> dict[str, str]:
+    base, header, source = c_sources(exp, single)
+    return {f"{base}.h": header, f"{base}.c": source}
+
+
+def _python_files(exp: ControllerExport, single: bool) -> dict[str, str]:
+    return {f"{exp.name}.py": python_source(exp)}
+
+
+#: The export formats: each one's files (name: text) for a controller (``single``: C's float type).
+#: A new format is one function and one entry here.
+EXPORTERS: dict[str, Callable[[ControllerExport, bool], dict[str, str]]] = {
+    "json": _json_files,
+    "c": _c_files,
+    "python": _python_files,
+}
+#: The export formats, in the order the help lists them.
+FORMATS: tuple[str, ...] = tuple(EXPORTERS)
+
+
 def write_export(exp: ControllerExport, folder: Path, formats: tuple[str, ...], single: bool = False) -> list[str]:
     """Write the chosen formats into ``folder`` (a staging folder); return the file names written."""
     names: list[str] = []
     for fmt in formats:
-        if fmt == "json":
-            (folder / f"{exp.name}.json").write_text(json_text(exp), encoding="utf-8")
-            names.append(f"{exp.name}.json")
-        elif fmt == "c":
-            base, header, source = c_sources(exp, single)
-            (folder / f"{base}.h").write_text(header, encoding="utf-8")
-            (folder / f"{base}.c").write_text(source, encoding="utf-8")
-            names += [f"{base}.h", f"{base}.c"]
-        elif fmt == "python":
-            (folder / f"{exp.name}.py").write_text(python_source(exp), encoding="utf-8")
-            names.append(f"{exp.name}.py")
-        else:
+        if fmt not in EXPORTERS:
             raise ConfigError(f"--format: {fmt!r} must be one of {', '.join(FORMATS)}")
+        for name, text in EXPORTERS[fmt](exp, single).items():
+            (folder / name).write_text(text, encoding="utf-8")
+            names.append(name)
     return names
