@@ -11,7 +11,7 @@ through ``nestedctl.api``; the others are here as well:
   (``method=``);
 - :func:`simulate` -- run a spec's runs and get their time series (``{run name: DataFrame}``);
   :func:`simulate_to` -- as ``nestedctl simulate``, writing its CSVs and plots with ``out=``;
-- :func:`sweep` -- run a spec, get the runs as a pandas DataFrame; :func:`study` -- the whole
+- :func:`sweep` -- run a spec, get the runs as a pandas DataFrame; :func:`sweep_to` -- the whole
   ``nestedctl sweep`` (tables, plots, manifest, the paper's claims) into a folder;
 - :func:`nestedctl.api.fit`, :func:`fit_friction` -- fit spec parameters (or the friction
   curve's) to a table of F and P (a :class:`nestedctl.api.Fitted`);
@@ -88,11 +88,11 @@ if _is_the_command():
 
 # the API, imported after the handlers above
 from nestedctl import api  # noqa: E402
-from nestedctl.api import fit_friction, simulate, simulate_to, study, sweep, validate  # noqa: E402
+from nestedctl.api import fit_friction, simulate, simulate_to, sweep, sweep_to, validate  # noqa: E402
 from nestedctl.design import NestedDesign, TrackingDesign, nested_design, standard_design  # noqa: E402
 from nestedctl.errors import ConfigError, DesignError, NestedCtlError, SimulationError  # noqa: E402
 from nestedctl.schema import Spec  # noqa: E402
 
 __all__ = ["ConfigError", "DesignError", "NestedCtlError", "NestedDesign", "SimulationError", "Spec",
            "TrackingDesign", "__version__", "api", "fit_friction", "nested_design", "simulate", "simulate_to",
-           "standard_design", "study", "sweep", "validate"]
+           "standard_design", "sweep", "sweep_to", "validate"]

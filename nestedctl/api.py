@@ -481,7 +481,7 @@ def sweep(spec: SpecLike, *, out: str | Path | None = None, jobs: int = 1,
     """Run every run of ``spec``; return one row per run (the columns of runs.csv).
 
     Nothing is written unless ``out`` names a folder: then everything ``nestedctl sweep --out``
-    writes goes there (tables, plots, manifest); :func:`study` returns all of it.
+    writes goes there (tables, plots, manifest); :func:`sweep_to` returns all of it.
 
     Examples
     --------
@@ -492,11 +492,11 @@ def sweep(spec: SpecLike, *, out: str | Path | None = None, jobs: int = 1,
     target = _out_path(out)
     exp = experiment(spec)
     if target is not None:
-        return study(exp, out=target, jobs=jobs, progress=progress).runs
+        return sweep_to(exp, out=target, jobs=jobs, progress=progress).runs
     return results_frame(execute(build_runs(exp), jobs, progress=progress))
 
 
-def study(spec: SpecLike, *, out: str | Path, jobs: int | None = None, scheduler: str | None = None,
+def sweep_to(spec: SpecLike, *, out: str | Path, jobs: int | None = None, scheduler: str | None = None,
           timeseries: bool | None = None, progress: Callable[[int], None] | None = None,
           plotter: Plotter | None = None, names: Names = OUT_NAMES, force: bool = False) -> SweepOutcome:
     """Run every run of ``spec`` as ``nestedctl sweep`` does and write everything into the folder

@@ -531,7 +531,7 @@ def sweep(
     _note_jobs_cap(jobs, spec.executor if scheduler is None else {})
     update, close = _progress(spec.n_runs, quiet, f"{spec.name}: {spec.n_runs} runs")
     try:
-        outcome = api.study(spec, out=folder, timeseries=True if timeseries else None, progress=update, jobs=jobs,
+        outcome = api.sweep_to(spec, out=folder, timeseries=True if timeseries else None, progress=update, jobs=jobs,
                             scheduler=scheduler, names=CLI_NAMES if out is not None else ("outputs.dir", "name"),
                             plotter=Plotter(quiet))
     except OutputError as exc:  # the target itself: the message says what was (not) written

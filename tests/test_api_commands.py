@@ -19,7 +19,7 @@ from nestedctl.export import ControllerExport
 from nestedctl.fit import FitResult
 
 QUICK = {"name": "quick", "systems": ["standard", "nested-reduced"], "reference": {"freqs": [1.0]}}
-COMMANDS = ("design", "simulate", "simulate_to", "sweep", "study", "fit", "fit_friction", "evaluate", "export",
+COMMANDS = ("design", "simulate", "simulate_to", "sweep", "sweep_to", "fit", "fit_friction", "evaluate", "export",
             "friction", "validate", "schema")
 
 
@@ -87,11 +87,11 @@ def test_simulate_and_simulate_to(empty: Path, tmp_path: Path) -> None:
     assert (tmp_path / "sim" / f"{sim.names[0]}.png").is_file()
 
 
-def test_sweep_and_study(empty: Path, tmp_path: Path) -> None:
+def test_sweep_and_sweep_to(empty: Path, tmp_path: Path) -> None:
     runs = api.sweep(QUICK)
     assert isinstance(runs, pd.DataFrame) and len(runs) == 2
     _nothing_in(empty)
-    outcome = api.study(QUICK, out=tmp_path / "res")
+    outcome = api.sweep_to(QUICK, out=tmp_path / "res")
     assert isinstance(outcome, SweepOutcome) and (tmp_path / "res" / "runs.csv").is_file()
     assert outcome.runs[["system", "F"]].equals(runs[["system", "F"]])
 
