@@ -14,9 +14,7 @@ interrupt is seen within a fraction of a second however long the runs.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -28,13 +26,12 @@ from numpy.typing import NDArray
 from nestedctl import _signals, blocks, engine, references, rules
 from nestedctl._expm import expm
 from nestedctl.blocks import IDEAL, Hardware
-from nestedctl.catalog import STEPS_PER_RESONANCE
-from nestedctl.controllers import ControllerBlock
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
 from nestedctl.friction import N_PARAMS, FrictionModel, stiffness
 from nestedctl.loops import NX_RIGID, ClosedLoop, closed_loop, plant_rows
 from nestedctl.metrics import STEADY_TOL
+from nestedctl.rig import RigArrays, design_period, discrete_reference, run_problems
 
 #: RK4's stability interval on the negative real axis is 2.785; refuse steps beyond this.
 MAX_H_LAMBDA = 2.5
@@ -177,56 +174,16 @@ def _linear_checks(m: Array, viscous: Array, steepest: Array, h: Array | None = 
     return worst, fastest
 
 
-#: The rules of :func:`_run_problems`.
-RUN_RULES = ("run", "sampling", "belt")
-
-
-def _run_problems(run: Run, rule: str = "run", sample_period: float | None = None) -> str | None:
-    """The pre-run rules (:mod:`nestedctl.rules`, which the schema and the resolver apply too: the run
-    length, whole steps, the belt's resolution) as the batch applies them: the run's problem under
-    ``rule`` (:data:`RUN_RULES`), or None.
-
-    ``run``: a bad step or frequency, a step that does not divide the duration, a run shorter than the
-    settling time plus a period (the first of them); ``sampling``: a controller ``sample_period`` (s) that
-    is not a whole number of steps; ``belt``: a belt resonance the step cannot resolve.
-    :func:`_failing` is the ``run`` rule's twin on arrays.
-    """
-    if rule == "sampling":
-        T = float(sample_period)  # type: ignore[arg-type]
-        if not rules.whole_steps(T, run.step):
-            return f"the controller's sample period {T:g} s is not a whole number of steps ({run.step:g} s)"
-        return None
-    if rule == "belt":
-        belt = run.hardware.belt
-        if belt is None:
-            return None
-        need = rules.belt_step_limit(belt.f_res)
-        if not rules.resolves_belt(run.step, belt.f_res):
-            return (f"step {run.step:g} s cannot resolve the belt resonance at {belt.f_res:g} Hz "
-                    f"({STEPS_PER_RESONANCE} steps a period: step <= {need:.3g} s)")
-        return None
-    if not (math.isfinite(run.step) and run.step > 0):
-        return f"step {run.step!r} must be a positive number of seconds"
-    if run.signal is None and not (math.isfinite(run.freq) and run.freq > 0):
-        return f"frequency {run.freq!r} must be > 0 Hz"
-    if not rules.divides(run.step, run.duration):
-        return f"step {run.step:g} s does not divide the duration {run.duration:g} s"
-    need = run.settling + (1.0 / run.freq if run.signal is None else 0.0)
-    if rules.too_short(run.duration, need):
-        return f"duration {run.duration:g} s is shorter than the settling time plus one period ({need:g} s)"
-    return None
-
-
 def _check_run(i: int, run: Run, linear: tuple[complex, float],
                unstable: Callable[[str], None] | None = None) -> None:
     """Raise :class:`SimulationError` naming run ``i`` for a bad step, frequency or duration
-    (:func:`_run_problems`), a step too large for the model, or an unstable loop (``unstable(note)``, when
+    (:func:`run_problems`), a step too large for the model, or an unstable loop (``unstable(note)``, when
     given, is told of that instead)."""
 
     def where() -> str:  # only for a message (describe() is most of the cost of a check that passes)
         return f"run {i} ({run.describe()})"
 
-    problem = _run_problems(run)
+    problem = run_problems(run)
     if problem is not None:
         raise SimulationError(f"{where()}: {problem}")
     worst, lam = linear
@@ -254,227 +211,6 @@ def _failing(h: Array, freq: Array, duration: Array, settling: Array, worst: NDA
         bad |= worst.real > UNSTABLE_TOL
         bad |= h * lam > MAX_H_LAMBDA
     return bad
-
-
-_LAYOUT_AT = {name: i for i, name in enumerate(engine.LAYOUT)}  # the layout's and hw's columns by name
-_HW_AT = {name: i for i, name in enumerate(engine.HW)}
-
-
-@dataclass(frozen=True)
-class _Proto:
-    """What the runs of one kind (design, system, rig, step) share in the engine's arrays."""
-
-    layout: NDArray[np.int64]
-    coef: Array
-    hw: Array
-    hardware: Hardware  # the rig as run (a discrete design's at its own period)
-    continuous: bool
-    problem: str | None
-
-
-class _Hardware:
-    """The engine's arrays for the runs that are not the ideal loop (:class:`nestedctl.blocks.Hardware`).
-
-    Per run: the plant block (rigid or belt), the controller block (continuous, interconnected
-    with the plant; or sampled), the layout, the sensors' and actuator's figures, the linear
-    checks (continuous poles, or the sampled loop's largest |z|) and any problem found.
-    """
-
-    def __init__(self, n: int) -> None:
-        NX = engine.NX
-        self.layout = np.tile(engine.default_layout(), (n, 1))
-        self.bu = np.zeros((n, NX))
-        self.coef = np.ones((n, 2))
-        self.hw = np.tile(engine.default_hw(), (n, 1))
-        self.cA = np.zeros((n, engine.NC, engine.NC))
-        self.cB = np.zeros((n, engine.NC, 3))
-        self.cC = np.zeros((n, 3, engine.NC))
-        self.cD = np.zeros((n, 3, 3))
-        self.seed = np.zeros(n, dtype=np.uint64)
-        self.linear: dict[int, tuple[complex, float]] = {}
-        self.problems: dict[int, str] = {}
-        self.unstable: set[int] = set()  # the runs whose problem is an unstable sampled loop
-        self._ctrl: dict[tuple[Any, ...], ControllerBlock] = {}
-        self._checks: dict[tuple[Any, ...], int] = {}  # a loop's key -> its index in _pending
-        self._pending: list[tuple[Run, blocks.PlantBlock, ControllerBlock, float, float]] = []
-        self._check_of: dict[int, int] = {}  # run -> its loop in _pending
-        self._protos: dict[tuple[Any, ...], _Proto] = {}
-
-    def arrays(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in ("layout", "bu", "coef", "hw", "cA", "cB", "cC", "cD", "seed")}
-
-    def controller(self, run: Run) -> ControllerBlock:
-        hw = run.hardware
-        key = (id(run.design), run.system, hw.sample_period, hw.method)
-        got = self._ctrl.get(key)
-        if got is None:
-            got = self._ctrl[key] = blocks.run_controller(run.system, run.design, hw.sample_period, hw.method)
-        return got
-
-    def build(self, i: int, offset: int, run: Run, M: Array, nvec: Array, urow: Array, x3row: Array, fbrow: Array,
-              viscous: float, steepest: float) -> None:
-        plant = blocks.plant_block(run.plant_beta, run.hardware.belt)
-        ctrl = self.controller(run)
-        kind = (id(run.design), run.system, run.hardware, run.step)
-        proto = self._protos.get(kind)
-        if proto is None:  # what the runs that differ only in beta share: built once
-            proto = self._protos[kind] = self._proto(run, plant, ctrl)
-        hw, continuous, problem = proto.hardware, proto.continuous, proto.problem
-        self.layout[i], self.coef[i], self.hw[i] = proto.layout, proto.coef, proto.hw
-        if problem is not None:
-            self.problems[i] = problem
-        if continuous:
-            nx = blocks.state_count(plant, continuous)
-            loop = blocks.interconnect(plant, ctrl, nx, hw.u_max is not None)
-            M[i, :nx, :nx] = loop.M
-            nvec[i, :nx], urow[i, :nx], x3row[i, :nx], fbrow[i, :nx] = loop.n, loop.urow, loop.x3row, loop.fbrow
-            self.bu[i, :nx] = loop.bu
-        else:
-            M[i, :plant.n, :plant.n] = plant.A
-            self.bu[i, :plant.n] = plant.b
-            nc = len(ctrl.states)
-            self.cA[i, :nc, :nc], self.cB[i, :nc], self.cC[i, :, :nc], self.cD[i] = ctrl.A, ctrl.B, ctrl.C, ctrl.D
-        if hw.noise_position or hw.noise_velocity:
-            text = repr((hw.seed, run.system, run.freq, run.amplitude, run.label)).encode()
-            self.seed[i] = int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "little")
-        key = (id(run.design), run.system, hw, run.plant_beta, viscous, steepest, run.step)
-        if key not in self._checks:
-            self._checks[key] = len(self._pending)
-            self._pending.append((run, plant, ctrl, viscous, steepest))
-        self._check_of[i] = self._checks[key]
-
-    def _proto(self, run: Run, plant: blocks.PlantBlock, ctrl: ControllerBlock) -> _Proto:
-        """The layout, hardware figures and problem of a run's kind (all but its plant's beta)."""
-        hw = run.hardware
-        L = _LAYOUT_AT.__getitem__
-        H = _HW_AT.__getitem__
-        lay = engine.default_layout()
-        coef = np.ones(2)
-        hwrow = engine.default_hw()
-        problem = None
-        continuous = hw.sample_period is None
-        if blocks.is_discrete(run.design) and hw.sample_period != _period(run.design):
-            problem = (f"a discrete design (T = {_period(run.design):g} s) runs sampled at its own period; "
-                       f"the run's controller sample period is {hw.sample_period}")
-            hw = dataclasses.replace(hw, sample_period=_period(run.design))
-            continuous = False
-        lay[L("iy")] = plant.iy
-        lay[L("imy")], lay[L("imv")] = plant.imy, plant.imv
-        lay[L("sites")] = len(plant.sites)
-        for s, (vel, row, c) in enumerate(plant.sites):
-            lay[L(f"iv{s}")], lay[L(f"ir{s}")] = vel, row
-            lay[L(f"iz{s}")] = blocks.friction_state(plant, s, continuous)
-            coef[s] = c
-        if len(plant.sites) == 1:
-            lay[L("iv1")], lay[L("ir1")], lay[L("iz1")] = lay[L("iv0")], lay[L("ir0")], lay[L("iz0")]
-        if hw.u_max is not None:
-            hwrow[H("u_max")] = hw.u_max
-        if continuous:
-            lay[L("sat")] = int(hw.u_max is not None)
-        else:
-            T = float(hw.sample_period)  # type: ignore[arg-type]
-            ns = round(T / run.step)
-            sampling = _run_problems(run, "sampling", T)
-            if sampling is not None:
-                problem = sampling
-                ns = max(ns, 1)
-            lay[L("ns")], lay[L("nxc")], lay[L("delay")] = ns, len(ctrl.states), hw.delay
-            lay[L("vel")] = engine.VEL_CODES[hw.velocity]
-            hwrow[H("T")] = T
-            hwrow[H("dac")] = hw.dac or 0.0
-            hwrow[H("q_pos")] = hw.position_resolution or 0.0
-            if hw.velocity == "filtered":
-                hwrow[H("vf_a")] = math.exp(-T / float(hw.velocity_tau or T))
-            hwrow[H("noise_y")], hwrow[H("noise_v")] = hw.noise_position, hw.noise_velocity
-        return _Proto(lay, coef, hwrow, hw, continuous, problem)
-
-    def finish(self) -> None:
-        """The linear checks of every distinct loop built, their eigenvalues in one call per matrix size."""
-        mats: list[tuple[int, str, Array]] = []  # (pending index, what, matrix)
-        # the loops grouped by their parts (everything but the plant's input column, i.e. beta): one
-        # loop_parts a group, its matrices for all of the group's plants at once
-        groups: dict[tuple[Any, ...], tuple[str, float, tuple[Any, ...], list[int]]] = {}
-        for j, (run, plant, ctrl, viscous, steepest) in enumerate(self._pending):
-            hw = run.hardware
-            sensing = (hw.velocity, hw.velocity_tau, hw.delay) if ctrl.dt else ()
-            for what, slope in (("z", viscous),) if ctrl.dt else (("poles", viscous), ("fast", steepest)):
-                key = (what, plant.A.tobytes(), plant.sites, plant.imy, plant.imv, id(ctrl), slope, sensing)
-                groups.setdefault(key, (what, slope, sensing, []))[3].append(j)
-        for what, slope, sensing, js in groups.values():
-            _, plant, ctrl, _, _ = self._pending[js[0]]
-            parts = blocks.loop_parts(plant, np.full(len(plant.sites), slope), ctrl, *sensing)
-            stack = blocks.with_inputs(parts, np.stack([self._pending[j][1].b for j in js]))
-            mats.extend((j, what, m) for j, m in zip(js, stack, strict=True))
-        eig: dict[tuple[int, str], NDArray[np.complex128]] = {}
-        by_shape: dict[int, list[int]] = {}
-        for k, (_, _, m) in enumerate(mats):
-            by_shape.setdefault(len(m), []).append(k)
-        for ks in by_shape.values():
-            values = np.linalg.eigvals(np.stack([mats[k][2] for k in ks]))
-            for k, v in zip(ks, values, strict=True):
-                eig[(mats[k][0], mats[k][1])] = v
-        results = [self._result(j, eig) for j in range(len(self._pending))]
-        for i, j in self._check_of.items():
-            linear, problem = results[j]
-            self.linear[i] = linear
-            if problem is not None and i not in self.problems:
-                self.problems[i] = problem
-                if problem.startswith("the sampled loop is unstable"):
-                    self.unstable.add(i)
-
-    def _result(self, j: int, eig: dict[tuple[int, str], NDArray[np.complex128]]
-                ) -> tuple[tuple[complex, float], str | None]:
-        """((rightmost continuous pole, fastest dynamics), problem) of pending loop ``j``."""
-        run, plant, ctrl, _viscous, steepest = self._pending[j]
-        hw = run.hardware
-        problem = _run_problems(run, "belt")
-        if ctrl.dt:
-            big = float(np.max(np.abs(eig[(j, "z")])))
-            if problem is None:
-                problem = sampled_loop_problem(big, ctrl.dt, ctrl.method, hw.delay)
-            fastest = _stiff_radius(plant.A.tobytes(), plant.n, plant.sites, steepest)
-            return (0j, max(fastest, steepest)), problem
-        poles = eig[(j, "poles")]
-        worst = complex(poles[np.argmax(poles.real)])
-        return (worst, max(float(np.max(np.abs(eig[(j, "fast")]))), steepest)), problem
-
-
-def sampled_loop_problem(big: float, T: float, method: str | None, delay: int = 0) -> str | None:
-    """The verdict on a sampled loop whose eigenvalues' largest magnitude is ``big``: None (stable), or
-    why it is refused (sweep's check; ``nestedctl export`` uses it as well)."""
-    if big < 1.0 - 1e-9:
-        return None
-    return (f"the sampled loop is unstable (largest |z| = {big:.6g} at T = {T:g} s, "
-            f"{method}{', one-sample delay' if delay else ''}); shorten the sample period")
-
-
-def _period(design: Any) -> float:
-    """A discrete design's sample period (s)."""
-    return float(design.T)
-
-
-def _discrete_reference(run: Run, n: int, ns: int) -> Array:
-    """yr on the step grid of ``n`` steps: the discrete reference model ``x[k+1] = Ar x + br r(kT)``,
-    ``yr = cr x`` at the sample instants (every ``ns`` steps), held between them."""
-    d: Any = run.design
-    Ar, br, cr = np.asarray(d.Ar), np.asarray(d.br), np.asarray(d.cr)
-    T = d.T
-    samples = n // ns + 1
-    r = run.amplitude * np.sin(2.0 * math.pi * run.freq * T * np.arange(samples))
-    x = np.zeros(len(br))
-    yr = np.empty(samples)
-    for k in range(samples):
-        yr[k] = cr @ x
-        x = Ar @ x + br * r[k]
-    return np.repeat(yr, ns)[:n + 1]
-
-
-@functools.lru_cache(maxsize=4096)
-def _stiff_radius(a_bytes: bytes, n: int, sites: tuple[tuple[int, int, float], ...], slope: float) -> float:
-    """The largest |eigenvalue| of a plant's linear part with its friction replaced by ``slope`` (the
-    fastest dynamics under a held input; plants that differ only in beta share it)."""
-    a = blocks.linearized(np.frombuffer(a_bytes).reshape(n, n), sites, np.full(len(sites), slope))
-    return float(np.max(np.abs(np.linalg.eigvals(a))))
 
 
 def _stage_inputs(signal: Any, h: float, n: int) -> Array:
@@ -574,10 +310,10 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
     skipped = _pre_run_checks(runs, offset, arrays, loops, friction, rig)
     refs = _prepare_references(runs, loops, arrays)
     if refs.tabled:  # r and yr from the tables: the layout says so
-        rig = rig if rig is not None else _Hardware(len(runs))
+        rig = rig if rig is not None else RigArrays(len(runs))
         rig.layout[sorted(refs.tabled), engine.LAYOUT.index("ref")] = 1
         for i in refs.discrete:  # F and P at the sample instants, where the discrete reference model is defined
-            rig.layout[i, engine.LAYOUT.index("mevery")] = round(_period(runs[i].design) / runs[i].step)
+            rig.layout[i, engine.LAYOUT.index("mevery")] = round(design_period(runs[i].design) / runs[i].step)
     batch = _engine_batch(loops, friction, arrays, refs, rig, record_every)
     for i in skipped:
         batch.status[i] = engine.STATUS_SKIPPED
@@ -607,7 +343,7 @@ def _run_arrays(runs: Sequence[Run]) -> _Arrays:
 @dataclass(frozen=True)
 class _Loops:
     """The engine's linear parts of the chunk's runs (the ideal ones filled in here, the others by
-    :class:`_Hardware`) and the continuous closed loops by (design, system)."""
+    :class:`RigArrays`) and the continuous closed loops by (design, system)."""
 
     M: Array
     nvec: Array
@@ -691,11 +427,11 @@ def _pack_friction(runs: Sequence[Run]) -> _Friction:
     return _Friction(code, par, viscous, steepest, tv, tf, tn, bump)
 
 
-def _rig_loops(runs: Sequence[Run], offset: int, loops: _Loops, friction: _Friction) -> _Hardware | None:
+def _rig_loops(runs: Sequence[Run], offset: int, loops: _Loops, friction: _Friction) -> RigArrays | None:
     """The engine's arrays of the runs that are not the ideal loop, with their linear checks (None: none)."""
     if loops.ideal.all():
         return None
-    rig = _Hardware(len(runs))
+    rig = RigArrays(len(runs))
     for i in np.flatnonzero(~loops.ideal).tolist():
         rig.build(i, offset, runs[i], loops.M, loops.nvec, loops.urow, loops.x3row, loops.fbrow,
                   float(friction.viscous[i]), float(friction.steepest[i]))
@@ -734,7 +470,7 @@ def _skip_or_raise(runs: Sequence[Run], offset: int, skipped: dict[int, str], i:
 
 
 def _pre_run_checks(runs: Sequence[Run], offset: int, arrays: _Arrays, loops: _Loops, friction: _Friction,
-                    rig: _Hardware | None) -> dict[int, str]:
+                    rig: RigArrays | None) -> dict[int, str]:
     """Every check before the integration (:func:`_check_run`, the rig's problems), naming the first run that
     fails; returns the runs found unstable whose spec asks to record them rather than stop (why, by run)."""
     worst, lam = _ideal_linear_checks(runs, loops, friction, arrays)
@@ -855,11 +591,11 @@ def _reference_tables(runs: Sequence[Run], loops: _Loops, refs: _References) -> 
         run = runs[i]
         n = int(refs.nsteps[i])
         sine = references.Sine(run.amplitude, run.freq)
-        ns = round(_period(run.design) / run.step)
+        ns = round(design_period(run.design) / run.step)
         refs.rt_idx[i] = row(r_rows, r_list, (hash((run.amplitude, run.freq)), run.step, n),
                              functools.partial(_stage_inputs, sine, run.step, n))
         refs.yt_idx[i] = row(y_rows, y_list, (hash((run.amplitude, run.freq)), id(run.design), run.system, run.step, n),
-                             functools.partial(_discrete_reference, run, n, ns))
+                             functools.partial(discrete_reference, run, n, ns))
     refs.rtab, refs.yrtab = _padded(r_list), _padded(y_list)
 
 
@@ -889,7 +625,7 @@ def _bump_tables(friction: _Friction) -> tuple[Array, Array, NDArray[np.int64]]:
     return bump, bump_meta, bump_idx.astype(np.int64)
 
 
-def _engine_batch(loops: _Loops, friction: _Friction, arrays: _Arrays, refs: _References, rig: _Hardware | None,
+def _engine_batch(loops: _Loops, friction: _Friction, arrays: _Arrays, refs: _References, rig: RigArrays | None,
                   record_every: int | None) -> engine.Batch:
     """The engine's batch of the chunk's arrays."""
     bump, bump_meta, bump_idx = _bump_tables(friction)

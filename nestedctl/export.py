@@ -21,12 +21,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nestedctl import blocks
-from nestedctl.batch import sampled_loop_problem
 from nestedctl.controllers import ControllerBlock
 from nestedctl.discrete import INPUTS, OUTPUTS, state_meaning
 from nestedctl.errors import ConfigError
 from nestedctl.files import read_text
 from nestedctl.friction import make_model, viscous_slope
+from nestedctl.rig import sampled_loop_problem
 from nestedctl.spec import Experiment, hardware
 
 if TYPE_CHECKING:
@@ -146,7 +146,7 @@ def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any
     the friction's viscous slope, a belt) and rig (the velocity measurement, a delay), sampled at
     ``exp.T``: as sweep checks a run's loop before simulating it (the same loop matrix,
     :func:`nestedctl.blocks.loop_eigenvalues`, and the same verdict,
-    :func:`nestedctl.batch.sampled_loop_problem`).
+    :func:`nestedctl.rig.sampled_loop_problem`).
 
     Returns ``({"max_abs_z": ..., "plant": {...}}, problem)``: problem is None for a stable loop, else
     ``"the sampled loop is unstable (largest |z| = ...)"``."""

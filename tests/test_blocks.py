@@ -276,8 +276,8 @@ def test_a_rig_with_two_problems_is_refused_for_its_sample_period_first() -> Non
 
 
 def test_the_batch_rules_in_one_place() -> None:
-    """batch._run_problems: the run-length, whole-step and belt rules the batch applies (nestedctl.rules one day)."""
-    from nestedctl.batch import _run_problems
+    """rig.run_problems: the run-length, whole-step and belt rules the batch applies (through nestedctl.rules)."""
+    from nestedctl.rig import run_problems as _run_problems
 
     run = _run("standard", hardware=Hardware(belt=Belt(300.0), sample_period=0.0015))
     assert _run_problems(run) is None
