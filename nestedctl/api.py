@@ -37,7 +37,7 @@ from nestedctl import spec as resolver
 from nestedctl.batch import Run, RunResult
 from nestedctl.catalog import ARCHITECTURES, METHODS, VERSION
 from nestedctl.design import nested_design, standard_design
-from nestedctl.discrete import discrete_nested_design, discrete_standard_design, sampled_controller
+from nestedctl.discrete import discrete_nested_design, discrete_standard_design, discretized_controller
 from nestedctl.errors import ConfigError, DesignError, OutputError
 from nestedctl.evaluate import (
     Columns,
@@ -306,7 +306,7 @@ def _export_controller(spec: Experiment, p: dict[str, float], system: str, sampl
                                           _poles(spec)).controller(system)
         cont = (standard_design(p["alpha"], p["beta"], p["ts"], _poles(spec)) if system == "standard" else
                 nested_design(p["alpha"], p["beta"], p["ts"], p["tsv"], p["tso"], _poles(spec)))
-        return sampled_controller(cont, system, sample_period, method)
+        return discretized_controller(cont, system, sample_period, method)
 
 
 def export(*, system: str, sample_period: float, out: str | Path | None = None,

@@ -507,7 +507,7 @@ def zoh_closed_loop(ctrl: control.StateSpace, alpha: float, beta: float) -> cont
                       states=["x1", "x2", *[f"{s}" for s in ctrl.state_labels]])
 
 
-def sampled_controller(design: TrackingDesign | NestedDesign, system: str, T: float,
+def discretized_controller(design: TrackingDesign | NestedDesign, system: str, T: float,
                        method: str = "zoh") -> control.StateSpace:
     """The continuous design's controller of ``system`` discretized by ``method`` at period ``T`` (one of
     :data:`METHODS`): the controller a sampled run executes (:func:`nestedctl.controllers.sampled_controller`,

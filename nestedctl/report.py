@@ -16,7 +16,7 @@ from nestedctl.discrete import (
     DiscreteTrackingDesign,
     check_sample_period,
     continuous_system_poles,
-    sampled_controller,
+    discretized_controller,
     z_poles,
     zoh_closed_loop,
 )
@@ -149,7 +149,7 @@ def sampled_design_dict(std: TrackingDesign, nested: NestedDesign, T: float, met
     ``method`` and closed around the ZOH plant, against ``exp(s T)`` of the continuous loop's poles."""
     T = check_sample_period(T)
     data = design_dict(std, nested)
-    controllers = {s: sampled_controller(std if s == "standard" else nested, s, T, method) for s in SYSTEMS}
+    controllers = {s: discretized_controller(std if s == "standard" else nested, s, T, method) for s in SYSTEMS}
     requested = {s: z_poles(continuous_system_poles(s, std.poles, nested), T) for s in SYSTEMS}
     return {"domain": "continuous, sampled", "method": method, "sample_period_s": T, **data,
             "closed_loops": _closed_loops(controllers, requested, nested.alpha, nested.beta)}

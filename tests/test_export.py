@@ -18,7 +18,7 @@ import pytest
 
 from nestedctl.catalog import ARCHITECTURES as SYSTEMS
 from nestedctl.design import nested_design
-from nestedctl.discrete import discrete_nested_design, discrete_standard_design, sampled_controller
+from nestedctl.discrete import discrete_nested_design, discrete_standard_design, discretized_controller
 from nestedctl.export import load_controller
 from tests.conftest import run_cli
 
@@ -129,7 +129,7 @@ def test_the_float_build_agrees_to_single_precision(tmp_path: Path, system: str)
 @pytest.mark.parametrize("method", ["zoh", "tustin", "foh"])
 def test_a_discretized_continuous_controller_exports_too(tmp_path: Path, method: str) -> None:
     out = export(tmp_path, "nested-observer", "--format", "c", "--format", "python", "--method", method)
-    ctrl = sampled_controller(nested_design(), "nested-observer", T, method)
+    ctrl = discretized_controller(nested_design(), "nested-observer", T, method)
     w = inputs()
     want = reference_u(ctrl, w)
     name = "nestedctl_nested_observer"
