@@ -19,7 +19,7 @@ from nestedctl.discrete import (
     continuous_system_poles,
     discrete_nested_design,
     discrete_standard_design,
-    sampled_controller,
+    discretized_controller,
     z_poles,
     zoh_closed_loop,
     zoh_plant,
@@ -156,7 +156,7 @@ def test_a_sampled_continuous_controller_tends_to_exp_sT_as_T_tends_to_0(method:
     for T in (1e-2, 1e-3):
         worst = 0.0
         for system in SYSTEMS:
-            ctrl = sampled_controller(std_c if system == "standard" else cont, system, T, method)
+            ctrl = discretized_controller(std_c if system == "standard" else cont, system, T, method)
             assert ctrl.dt == T and list(ctrl.input_labels) == ["r", "y", "v"]
             z = np.linalg.eigvals(zoh_closed_loop(ctrl, 1.3, 1.3).A)
             want = continuous_system_poles(system, std_c.poles, cont)
@@ -285,7 +285,7 @@ def test_design_with_method_discretizes_the_continuous_controller() -> None:
     assert data["inner"]["L1v"] == nested_design().L1v  # the continuous gains
     std_c, cont = standard_design(), nested_design()
     for system in SYSTEMS:
-        ctrl = sampled_controller(std_c if system == "standard" else cont, system, 0.01, "tustin")
+        ctrl = discretized_controller(std_c if system == "standard" else cont, system, 0.01, "tustin")
         want = sorted_poles(np.linalg.eigvals(zoh_closed_loop(ctrl, 1.3, 1.3).A))
         got = np.array([complex(*p) for p in data["closed_loops"][system]["achieved_poles"]])
         np.testing.assert_allclose(got, want, atol=1e-14)
