@@ -52,9 +52,14 @@ from typing import Any
 # each small LAPACK call of simulate()'s set-up, would compete with the kernel's (before numpy loads)
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import control
 import numpy as np
 
+from nestedctl.batch import simulate
 from nestedctl.catalog import DEFAULT_STEP
+from nestedctl.loops import closed_loop
+from nestedctl.metrics import figure_of_merit
+from nestedctl.spec import build_runs, load_spec
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -188,11 +193,6 @@ def run_process(script: str, kernel: str, args: list[str], env: dict[str, str] |
 
 def python_control_run(run: Any) -> tuple[float, float]:
     """One run with control.input_output_response; returns (F, wall seconds)."""
-    import control
-
-    from nestedctl.loops import closed_loop
-    from nestedctl.metrics import figure_of_merit
-
     loop = closed_loop(run.system, run.design, run.plant_beta)
     fr, alpha = run.friction, run.plant_alpha
     M, nvec = loop.M, loop.n
@@ -230,8 +230,6 @@ def main() -> None:
     ap.add_argument("--no-reference", action="store_true", help="skip the reference C builds (need a C compiler)")
     ap.add_argument("--warm-repeats", type=int, default=7, help="warm Table II sweeps (median)")
     args = ap.parse_args()
-    from nestedctl.batch import simulate
-    from nestedctl.spec import build_runs, load_spec
 
     kernels = ["c", "numba"] if HAVE_NUMBA else ["c"]
     figures: dict[str, Any] = {"numba_installed": HAVE_NUMBA}

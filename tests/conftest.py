@@ -11,6 +11,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from nestedctl.cli import app
+from nestedctl.design import sorted_poles
 
 # A shell that starts the suite in the background (`bash .ci/run &`, no job control) ignores Ctrl-C
 # in it, and every command the tests start would inherit that: nestedctl keeps an ignored SIGINT
@@ -24,8 +25,6 @@ POLE_TOL = 1e-8
 
 
 def assert_same_poles(achieved: np.ndarray, requested: np.ndarray, tol: float = POLE_TOL) -> None:
-    from nestedctl.design import sorted_poles
-
     a, r = sorted_poles(achieved), sorted_poles(requested)
     assert a.shape == r.shape
     scale = max(1.0, float(np.max(np.abs(r))))

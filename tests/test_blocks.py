@@ -7,21 +7,24 @@ import itertools
 import math
 from pathlib import Path
 
+import control
 import numpy as np
 import pytest
 import yaml
 from scipy import linalg
 
 from nestedctl import blocks, catalog, controllers, engine
-from nestedctl.batch import Run, default_duration, simulate
+from nestedctl.batch import Run, _run_problems, default_duration, simulate
 from nestedctl.blocks import Belt, Hardware
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, standard_design
+from nestedctl.discrete import discrete_nested_design, discrete_standard_design
 from nestedctl.errors import ConfigError, SimulationError
 from nestedctl.friction import Stribeck, Viscous
 from nestedctl.loops import closed_loop
+from nestedctl.references import Step, Trapezoid
 from nestedctl.schema import Spec
-from nestedctl.spec import parse_spec
+from nestedctl.spec import build_runs, parse_spec
 from tests.conftest import run_cli
 
 STD, NESTED = standard_design(), nested_design()
@@ -60,8 +63,6 @@ def test_interconnection_is_the_paper_loop(system: str) -> None:
 @pytest.mark.parametrize("method", catalog.METHODS)
 @pytest.mark.parametrize("system", ARCHITECTURES)
 def test_discrete_matrices_are_python_controls(system: str, method: str) -> None:
-    import control
-
     design = STD if system == "standard" else NESTED
     cont = controllers.controller_block(system, design)
     T = 0.004
@@ -277,8 +278,6 @@ def test_a_rig_with_two_problems_is_refused_for_its_sample_period_first() -> Non
 
 def test_the_batch_rules_in_one_place() -> None:
     """batch._run_problems: the run-length, whole-step and belt rules the batch applies (nestedctl.rules one day)."""
-    from nestedctl.batch import _run_problems
-
     run = _run("standard", hardware=Hardware(belt=Belt(300.0), sample_period=0.0015))
     assert _run_problems(run) is None
     assert _run_problems(run, "sampling", 0.0015) == ("the controller's sample period 0.0015 s is not a whole number "
@@ -363,8 +362,6 @@ def test_unstable_sampled_loop_from_the_cli(tmp_path: Path) -> None:
 @pytest.mark.parametrize("system", ARCHITECTURES)
 def test_linear_plant_tracks_a_step_and_a_move_exactly(system: str) -> None:
     """Beyond sines: r and yr from nestedctl.references; the linear cart is its reference model to ~1e-10."""
-    from nestedctl.references import Step, Trapezoid
-
     for signal in (Step(0.05, 0.5), Trapezoid(0.1, 0.2, 1.0, 0.3)):
         run = dataclasses.replace(_run(system, Viscous(), duration=5.0), freq=0.0, signal=signal)
         (res,) = simulate([run], record_every=1)
@@ -378,7 +375,6 @@ def test_linear_plant_tracks_a_step_and_a_move_exactly(system: str) -> None:
 def test_a_step_spec_runs_one_run_per_system_with_a_window() -> None:
     doc = {"reference": {"signal": "step", "amplitude": 0.05, "start": 0.5, "window": [0.5, 3.0]},
            "simulation": {"duration": 5.0}, "plant": {"friction": {"model": "stribeck"}}}
-    from nestedctl.spec import build_runs
 
     runs = build_runs(parse_spec(doc))
     assert len(runs) == 4 and all(r.freq == 0.0 and r.window == (0.5, 3.0) for r in runs)
@@ -389,8 +385,6 @@ def test_a_step_spec_runs_one_run_per_system_with_a_window() -> None:
 
 
 def test_a_step_spec_without_a_duration_runs_past_its_last_corner() -> None:
-    from nestedctl.spec import build_runs
-
     move = {"signal": "trapezoid", "distance": 0.6, "speed": 0.1, "acceleration": 0.5, "start": 1.0}
     (run,) = build_runs(parse_spec({"reference": move, "systems": ["standard"]}))
     assert run.duration == pytest.approx(1.0 + 6.2 + 3.0)  # the move ends at 7.2 s, then 3 Ts
@@ -401,8 +395,6 @@ def test_a_step_spec_without_a_duration_runs_past_its_last_corner() -> None:
 # ------------------------------------------------------------------ a discrete-time design in the engine
 
 def _discrete_runs(T: float, friction: object, freqs: tuple[float, ...], step: float = 1e-3) -> list[Run]:
-    from nestedctl.discrete import discrete_nested_design, discrete_standard_design
-
     std, nested = discrete_standard_design(T=T), discrete_nested_design(T=T)
     return [Run(s, std if s == "standard" else nested, 1.3, 1.3, friction, f, 0.05, step,  # type: ignore[arg-type]
                 default_duration(f, 1.0, step), 3.0, (), Hardware(sample_period=T))
@@ -449,8 +441,6 @@ def test_bad_discrete_design_keys(doc: dict[str, object], line: str) -> None:
 
 
 def test_a_discrete_design_spec_sweeps() -> None:
-    from nestedctl.spec import build_runs
-
     doc = {"design": {"domain": "discrete", "sample_period": 0.002}, "reference": {"freqs": [0.5]},
            "plant": {"friction": {"model": "stribeck"}}}
     runs = build_runs(parse_spec(doc))

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from nestedctl import __version__
 from nestedctl.spec import load_spec
 from tests.conftest import run_cli
 
@@ -325,7 +326,5 @@ def test_bad_option_types_keep_clicks_exit_2_with_usage() -> None:
 
 
 def test_version() -> None:
-    from nestedctl import __version__
-
     code, out, _ = run_cli("--version")
     assert code == 0 and out.strip() == f"nestedctl {__version__}"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -18,7 +19,9 @@ from pathlib import Path
 
 import pytest
 
+import nestedctl.batch
 from nestedctl import parallel
+from nestedctl.spec import build_runs, parse_spec
 from tests.conftest import LONG_SPEC, live_processes, run_cli, wait_until_writing
 
 #: Two runs of 10^9 steps, for two worker processes.
@@ -108,8 +111,6 @@ def test_sigterm_to_the_main_process_stops_its_workers(earlier: Path) -> None:
 
 
 def test_an_interrupt_in_process_exits_130_with_one_line(earlier: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import nestedctl.batch
-
     def stop(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
@@ -132,8 +133,6 @@ def test_jobs_beyond_the_cores_are_capped_with_a_note(earlier: Path, monkeypatch
 
 
 def test_no_more_workers_than_batches(monkeypatch: pytest.MonkeyPatch) -> None:
-    from nestedctl.spec import build_runs, parse_spec
-
     started: list[int] = []
 
     class Pool:
@@ -191,7 +190,6 @@ except NestedCtlError as exc:
 def test_a_failed_connection_gives_one_line_and_nothing_from_the_client(address: str) -> None:
     # the client that failed to connect is collected at exit: it must print nothing then
     pytest.importorskip("distributed")
-    import socket
 
     if address == "unreachable":
         with socket.socket() as s:  # a loopback port that nothing listens on

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import importlib
 import json
 import os
 import stat
@@ -21,6 +22,10 @@ from pathlib import Path
 
 import pytest
 
+import nestedctl.fit
+import nestedctl.outputs as outputs
+import nestedctl.parallel
+from nestedctl.errors import OutputError
 from nestedctl.folders import FILES, MARKER, marker_text, reserve
 from tests.conftest import run_cli
 
@@ -147,11 +152,6 @@ CATALOGUE = [
 @pytest.fixture
 def no_computation(monkeypatch: pytest.MonkeyPatch) -> None:
     """Make every simulation entry point fail: a refusal must come before any computation."""
-    import importlib
-
-    import nestedctl.fit
-    import nestedctl.parallel
-
     def computed(*args: object, **kwargs: object) -> None:
         raise AssertionError("the computation ran before the output target was checked")
 
@@ -224,8 +224,6 @@ def test_the_lock_is_free_again_after_the_other_run(work: Path, locked: subproce
 
 def test_a_nul_byte_in_the_out_path(work: Path) -> None:
     # Click refuses it first on the command line (exit 2, its usage block); the library says it in one line
-    from nestedctl.errors import OutputError
-
     with pytest.raises(OutputError) as info, reserve(Path("a\0b"), "sweep", "--out"):
         pass
     assert str(info.value) == "--out: 'a\\x00b' holds a NUL byte"
@@ -233,11 +231,9 @@ def test_a_nul_byte_in_the_out_path(work: Path) -> None:
 
 
 def test_the_same_process_cannot_reserve_a_target_twice(work: Path) -> None:
-    with reserve(work / "res", "sweep", "--out"):
-        from nestedctl.errors import OutputError
-
-        with pytest.raises(OutputError, match="another nestedctl run is writing"), reserve(work / "res", "sweep"):
-            pass
+    with (reserve(work / "res", "sweep", "--out"),
+          pytest.raises(OutputError, match="another nestedctl run is writing"), reserve(work / "res", "sweep")):
+        pass
     assert not (work / ".res.lock").exists()
 
 
@@ -427,8 +423,6 @@ def test_a_rerun_is_byte_identical_but_for_run_json(work: Path) -> None:
 
 
 def test_the_dirty_flag(monkeypatch: pytest.MonkeyPatch) -> None:
-    import nestedctl.outputs as outputs
-
     answers = {("rev-parse", "HEAD"): "abc123\n", ("status", "--porcelain"): " M nestedctl/cli.py\n"}
     monkeypatch.setattr(outputs, "_git", lambda *args: answers[args])
     assert outputs._git_state() == {"commit": "abc123", "dirty": True}

@@ -8,7 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nestedctl.design import nested_design, standard_design
+from nestedctl.design import (
+    MAX_ALPHA_TS,
+    MAX_LOOP_POLE,
+    MAX_OBSERVER_POLE,
+    MAX_SETTLING_TIME,
+    nested_design,
+    standard_design,
+)
+from nestedctl.errors import DesignError
+from nestedctl.poles import bessel_poles
 from tests.conftest import run_cli
 
 
@@ -115,10 +124,6 @@ def test_help_shows_bracketed_text_literally() -> None:
 def test_the_design_range_is_placed_accurately(source: str) -> None:
     """At the edges of the range design_range_problems allows, every pole is placed (the designs
     check their achieved poles against the requested ones); just beyond them, a clear refusal."""
-    from nestedctl.design import MAX_ALPHA_TS, MAX_LOOP_POLE, MAX_OBSERVER_POLE, MAX_SETTLING_TIME
-    from nestedctl.errors import DesignError
-    from nestedctl.poles import bessel_poles
-
     def fastest(order: int) -> float:
         return float(np.max(np.abs(bessel_poles(order, 1.0, source))))  # type: ignore[arg-type]
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+import nestedctl.analyses.paper as paper
 from tests.conftest import run_cli
 
 SMALL = """
@@ -99,8 +100,6 @@ def test_a_failed_sweep_leaves_earlier_results_untouched(small: Path, tmp_path: 
     out = tmp_path / "keep"
     assert run_cli("sweep", str(small), "--out", str(out), "-q")[0] == 0
     before = (out / "runs.csv").read_bytes()
-
-    import nestedctl.analyses.paper as paper
 
     def broken(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+import nestedctl.discrete as discrete
 from nestedctl.catalog import METHODS
 from nestedctl.design import nested_design, sorted_poles, standard_design
 from nestedctl.discrete import (
@@ -327,8 +328,6 @@ def test_a_sample_period_too_short_for_double_precision_is_refused() -> None:
 
 
 def test_a_placement_the_sample_period_does_not_allow_names_it(monkeypatch: pytest.MonkeyPatch) -> None:
-    import nestedctl.discrete as discrete
-
     def refuse(*args: object) -> None:
         raise DesignError("inner velocity loop: the design model is not controllable, so its poles cannot be placed")
 

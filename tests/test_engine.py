@@ -2,20 +2,27 @@
 
 from __future__ import annotations
 
+import importlib.util
 import itertools
+import subprocess
+import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import linalg
 
 import nestedctl.batch as simulate_module
 from nestedctl import controllers, engine
+from nestedctl._expm import expm
 from nestedctl.batch import Run, RunResult, default_duration, simulate
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, standard_design
 from nestedctl.engine import _bump, bump_table
 from nestedctl.errors import SimulationError
 from nestedctl.friction import LuGre, Stribeck, Table, Viscous
+from nestedctl.loops import closed_loop
 
 BUMP_TOL = 1e-10
 
@@ -113,8 +120,6 @@ def test_progress_moves_during_a_long_chunk_and_never_back(monkeypatch: pytest.M
 
 def test_a_run_gives_the_same_figures_alone_in_any_block_and_on_any_number_of_threads(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    from dataclasses import replace
-
     # groups of 21 runs (a full block of 16, a narrow one of 4, one alone) and runs alone
     groups = [replace(r, plant_beta=1.2 + 0.01 * i) for r in _mixed_runs() if r.step == 1e-3 for i in range(21)]
     runs = _mixed_runs() + groups
@@ -135,7 +140,6 @@ def test_blocks_hold_runs_of_one_step_count_model_and_pattern() -> None:
     fcode = np.array([r.friction.kernel(1.3)[0] for r in runs], dtype=np.int64)
     fpar = np.stack([r.friction.kernel(1.3)[1] for r in runs])
     nsteps = np.array([round(r.duration / r.step) for r in runs], dtype=np.int64)
-    from nestedctl.loops import closed_loop
 
     loops = [closed_loop(r.system, r.design, r.plant_beta) for r in runs]
     M = np.stack([lp.M for lp in loops])
@@ -158,8 +162,6 @@ def test_blocks_hold_runs_of_one_step_count_model_and_pattern() -> None:
 # --- a missing kernel ----------------------------------------------------------------------------
 
 def test_a_missing_kernel_is_one_line_saying_to_reinstall(monkeypatch: pytest.MonkeyPatch) -> None:
-    import importlib.util
-
     monkeypatch.setattr(engine, "_lib", [])
     monkeypatch.setattr(importlib.util, "find_spec", lambda name: None)
     with pytest.raises(engine.KernelMissingError,
@@ -168,9 +170,6 @@ def test_a_missing_kernel_is_one_line_saying_to_reinstall(monkeypatch: pytest.Mo
 
 
 def test_the_cli_says_to_reinstall_when_the_kernel_is_missing(tmp_path: Path) -> None:
-    import subprocess
-    import sys
-
     code = ("import importlib.util, sys; real = importlib.util.find_spec; "
             "importlib.util.find_spec = lambda n, *a: None if n == 'nestedctl._engine' else real(n, *a); "
             "from nestedctl.cli import main; sys.argv = ['nestedctl', 'simulate', 'configs/table2.yaml', '--out', "
@@ -188,11 +187,6 @@ def test_the_cli_says_to_reinstall_when_the_kernel_is_missing(tmp_path: Path) ->
 # --- the matrix exponential of the run path (numpy alone) --------------------------------------
 
 def test_expm_agrees_with_scipy_on_the_engines_matrices_and_on_random_ones() -> None:
-    from scipy import linalg
-
-    from nestedctl._expm import expm
-    from nestedctl.loops import closed_loop
-
     design = nested_design()
     loop = closed_loop("nested-observer", design, 1.3)
     mats = [simulate_module._reference_generator(loop, 2 * np.pi * f, 0.05, h)
@@ -233,7 +227,5 @@ def _expm_extended(a: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize(("a", "message"), [(np.zeros((2, 3)), r"square matrix .* shape \(2, 3\)"),
                                              (np.array([[np.nan]]), "non-finite entries")])
 def test_expm_refuses_what_it_cannot_take(a: np.ndarray, message: str) -> None:
-    from nestedctl._expm import expm
-
     with pytest.raises(ValueError, match=message):
         expm(a)

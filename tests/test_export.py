@@ -16,6 +16,8 @@ import control
 import numpy as np
 import pytest
 
+from nestedctl import schema
+from nestedctl.api import spec_u_max as _spec_u_max
 from nestedctl.catalog import ARCHITECTURES as SYSTEMS
 from nestedctl.design import nested_design
 from nestedctl.discrete import discrete_nested_design, discrete_standard_design, sampled_controller
@@ -200,8 +202,6 @@ def test_export_takes_the_design_from_a_config(tmp_path: Path) -> None:
 
 
 def test_the_spec_saturation_limit_is_read_when_the_spec_has_one() -> None:
-    from nestedctl.api import spec_u_max as _spec_u_max
-
     assert _spec_u_max(SimpleNamespace(values={"actuator.u_max": (7.5,)})) == 7.5
     assert _spec_u_max(SimpleNamespace(values={}, actuator=SimpleNamespace(u_max=3))) == 3.0
     assert _spec_u_max(SimpleNamespace(values={})) is None
@@ -273,8 +273,6 @@ def test_export_help_says_what_it_writes() -> None:
 
 
 def test_the_specs_actuator_u_max_is_the_default_limit(tmp_path: Path) -> None:
-    from nestedctl import schema
-
     if not hasattr(schema, "Actuator"):
         pytest.skip("the spec has no actuator.u_max before the engine work (issue 11) is merged")
     cfg = tmp_path / "spec.yaml"

@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
+import yaml
 
 from nestedctl.batch import simulate
 from nestedctl.experiment import paper_layout, results_frame
+from nestedctl.fit import fittable
+from nestedctl.schema import Spec
 from nestedctl.spec import build_runs, parse_spec
 from tests.conftest import run_cli
 
@@ -24,7 +31,7 @@ TRUE_FS = 0.55
 
 def test_fit_recovers_a_known_static_level(tmp_path: Path) -> None:
     # the target table is our own simulation with Fs = 0.55; the fit starts from 0.4
-    truth = parse_spec(__import__("yaml").safe_load(SPEC % TRUE_FS))
+    truth = parse_spec(yaml.safe_load(SPEC % TRUE_FS))
     table = paper_layout(results_frame(simulate(build_runs(truth))))
     table.to_csv(tmp_path / "target.csv", index=False)
     (tmp_path / "start.yaml").write_text(SPEC % 0.4)
@@ -94,7 +101,7 @@ def test_a_spec_with_nothing_to_fit_by_default_gets_one_line(tmp_path: Path) -> 
 
 
 def _table_target(tmp_path: Path, forces: str) -> Path:
-    truth = parse_spec(__import__("yaml").safe_load(TABLE_SPEC % forces))
+    truth = parse_spec(yaml.safe_load(TABLE_SPEC % forces))
     paper_layout(results_frame(simulate(build_runs(truth)))).to_csv(tmp_path / "target.csv", index=False)
     return tmp_path / "target.csv"
 
@@ -187,7 +194,7 @@ RECOVERED = 2e-3
 
 
 def _target_of(tmp_path: Path, text: str) -> Path:
-    truth = parse_spec(__import__("yaml").safe_load(text))
+    truth = parse_spec(yaml.safe_load(text))
     paper_layout(results_frame(simulate(build_runs(truth)))).to_csv(tmp_path / "target.csv", index=False)
     return tmp_path / "target.csv"
 
@@ -270,12 +277,9 @@ def test_the_spec_compare_table_is_the_default(tmp_path: Path) -> None:
 
 
 def test_every_number_key_of_the_schema_is_fittable_and_nothing_else() -> None:
-    from nestedctl.fit import fittable
-    from nestedctl.schema import Spec
-
-    spec = parse_spec(__import__("yaml").safe_load(GENERAL % (1.3, 0.5)))
+    spec = parse_spec(yaml.safe_load(GENERAL % (1.3, 0.5)))
     paths = fittable(spec)
-    doc = Spec.validate_document(__import__("yaml").safe_load(GENERAL % (1.3, 0.5)))
+    doc = Spec.validate_document(yaml.safe_load(GENERAL % (1.3, 0.5)))
     # every sweepable number (another walk over the same models); choices, whole numbers, a file and a
     # window are sweepable or plain keys but no continuous parameter
     discrete = {"reference.file", "reference.signal", "controller.method", "sensors.velocity", "controller.delay",
@@ -375,11 +379,6 @@ def test_nothing_to_compare_with_is_one_line(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_stops_a_fit_at_once_and_writes_nothing(tmp_path: Path) -> None:
-    import signal
-    import subprocess
-    import sys
-    import time
-
     # one run of 10^9 steps: only the interrupt ends it (the engine checks for it between slices)
     (tmp_path / "long.yaml").write_text("plant: {friction: {model: stribeck}}\nreference: {freqs: [0.5]}\n"
                                         "systems: [nested-observer]\nsimulation: {duration: 1.0e+6}\n")

@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nestedctl import friction as friction_module
 from nestedctl.batch import Run, default_duration, simulate
 from nestedctl.design import nested_design, standard_design
+from nestedctl.engine import _friction, bump_table
 from nestedctl.errors import ConfigError, SimulationError
 from nestedctl.friction import CoulombViscous, LuGre, Stribeck, Table, Viscous, make_model, stiffness
 
@@ -61,8 +63,6 @@ def _cart_at_rest(friction: Stribeck, force: float, duration: float = 1.0, step:
     Integrates ``v' = force - F(v)`` with the engine's own friction kernel (explicit Euler;
     the property is the kernel's, not the integrator's).
     """
-    from nestedctl.engine import _friction, bump_table
-
     code, p = friction.kernel(1.3)
     tv = np.zeros(2)
     bt, bm = bump_table(friction.delta)
@@ -99,8 +99,6 @@ def test_sat_sign_is_a_linear_ramp_through_zero() -> None:
 
 @pytest.mark.parametrize("sign", ["tanh", "sat", "exact"])
 def test_engine_kernel_is_the_python_curve(sign: str) -> None:
-    from nestedctl.engine import _friction, bump_table
-
     m = Stribeck(Fc=0.2, Fs=0.55, vs=0.1, delta=3.0, sigma=1.2, sign=sign, v_eps=2e-3, dv=8e-3)  # type: ignore[arg-type]
     code, p = m.kernel(1.3)
     tv = np.zeros(2)
@@ -200,12 +198,8 @@ def test_bad_friction_parameters(name: str, params: dict[str, object], message: 
 def test_every_model_carries_its_compiled_force() -> None:
     """A model is added in friction.py only: its CODE and C_FORCE, which setup.py compiles into the kernel
     (nestedctl/_friction_models.h); the code is the one its kernel() hands the engine."""
-    from pathlib import Path
-
-    from nestedctl import friction
-
-    header = (Path(friction.__file__).parent / "_friction_models.h").read_text()
-    for name, cls in friction.MODELS.items():
+    header = (Path(friction_module.__file__).parent / "_friction_models.h").read_text()
+    for name, cls in friction_module.MODELS.items():
         model = cls() if name != "table" else cls(v=(-1.0, 1.0), F=(-1.0, 1.0))  # type: ignore[call-arg]
         code, _ = model.kernel(1.3)
         assert code == cls.CODE, name
@@ -213,24 +207,20 @@ def test_every_model_carries_its_compiled_force() -> None:
 
 
 def _each_model() -> list[object]:
-    from nestedctl import friction
-
     return [cls() if name != "table" else cls(v=(-1.0, 0.0, 1.0), F=(-2.0, 0.0, 1.0))  # type: ignore[call-arg]
-            for name, cls in friction.MODELS.items()]
+            for name, cls in friction_module.MODELS.items()]
 
 
 @pytest.mark.parametrize("model", _each_model(), ids=lambda m: type(m).__name__)
 def test_capabilities_agree_with_the_compiled_force_and_the_parameter_row(model: object) -> None:
     """What a model says of itself (the batch reads only that) agrees with its kernel force and row."""
-    from nestedctl import friction
-
-    assert isinstance(model, friction.FrictionBase)
+    assert isinstance(model, friction_module.FrictionBase)
     _, p = model.kernel(1.3)
     body = type(model).C_FORCE
     assert model.uses_bump == ("bump(" in body)
     assert model.has_state == ("*dz" in body)
     if model.uses_bump:
-        assert model.bump_exponent == p[friction.P_DELTA]
+        assert model.bump_exponent == p[friction_module.P_DELTA]
     else:
         assert model.bump_exponent is None
     assert (model.points is not None) == ("table_force" in body)
@@ -239,7 +229,7 @@ def test_capabilities_agree_with_the_compiled_force_and_the_parameter_row(model:
         assert model.points is not None  # the table gives the whole curve
     else:
         assert model.viscous_param in names
-        assert model.viscous(1.3) == p[friction.P_SIGMA] == model.viscous_slope(1.3)
+        assert model.viscous(1.3) == p[friction_module.P_SIGMA] == model.viscous_slope(1.3)
 
 
 def test_viscous_parameter_or_the_plant_alpha() -> None:

@@ -11,10 +11,18 @@ import subprocess
 import warnings
 from pathlib import Path
 
+import control
 import numpy as np
 import pytest
+import yaml
 
+import nestedctl
+from nestedctl import tables
+from nestedctl.batch import simulate
 from nestedctl.errors import ConfigError, OutputError, SimulationError
+from nestedctl.export import _c_number, c_sources, controller_export, load_controller
+from nestedctl.fit import fit_budget_errors, fit_spec, fit_sweeps
+from nestedctl.spec import RUN_STEP_BUDGET, parse_spec
 from tests.conftest import run_cli
 
 SMALL = """
@@ -64,7 +72,6 @@ def test_export_records_the_closed_loops_largest_z(tmp_path: Path) -> None:
     data = json.loads((tmp_path / "o" / "nestedctl_nested_reduced.json").read_text())
     loop = data["closed_loop"]
     assert 0.9 < loop["max_abs_z"] < 1.0 and loop["plant"]["beta"] == 1.3
-    from nestedctl.export import load_controller
 
     assert load_controller(tmp_path / "o" / "nestedctl_nested_reduced.json").closed_loop == loop
 
@@ -98,15 +105,12 @@ def test_a_limit_within_double_but_not_float_is_fine_without_float(tmp_path: Pat
 
 
 def test_no_c_literal_is_inf_or_nan() -> None:
-    from nestedctl.export import _c_number, c_sources, controller_export
-
     with pytest.raises(ConfigError, match=r"the controller's B: 1e\+39 is beyond the range of C float"):
         _c_number(1e39, True, "the controller's B")
     with pytest.raises(ConfigError, match="is not finite"):
         _c_number(float("inf"), False, "u_max")
     assert _c_number(1e-45, True) == "1.401298464324817e-45f"  # a subnormal gain is still a C literal
     assert _c_number(3.0, False) == "3.0" and _c_number(-0.0, True) == "0.0f"
-    import control
 
     ctrl = control.ss(np.eye(1) * 0.5, [[1e39, 0.0, 0.0]], [[1.0]], [[0.0, 0.0, 0.0]], dt=0.001)
     exp = controller_export(ctrl, "standard", {}, None)
@@ -131,8 +135,6 @@ def test_the_float_c_with_a_large_limit_compiles(tmp_path: Path) -> None:
 # --- 3. load_controller checks its file (L25d) ---------------------------------------------------
 
 def test_load_controller_refuses_a_fifo_without_blocking(tmp_path: Path) -> None:
-    from nestedctl.export import load_controller
-
     fifo = tmp_path / "fifo.json"
     os.mkfifo(fifo)
     with pytest.raises(ConfigError, match=r"fifo.json: is a FIFO, not a regular file; give a file"):
@@ -165,10 +167,7 @@ def test_a_fit_beyond_the_budget_is_refused_before_it_runs(tmp_path: Path) -> No
 
 
 def test_the_fit_budget_counts_what_the_fit_does() -> None:
-    from nestedctl.fit import fit_budget_errors, fit_sweeps
-    from nestedctl.spec import RUN_STEP_BUDGET, parse_spec
-
-    spec = parse_spec(__import__("yaml").safe_load(BIG))
+    spec = parse_spec(yaml.safe_load(BIG))
     assert fit_sweeps(1, 60) == 122 and fit_sweeps(3, 5) == 22
     per = spec.run_steps()
     assert per <= RUN_STEP_BUDGET
@@ -177,11 +176,9 @@ def test_the_fit_budget_counts_what_the_fit_does() -> None:
     within = (fits - 2) // (n + 1)
     assert fit_budget_errors(spec, n, within) == []
     assert fit_budget_errors(spec, n, within + 1) != []
-    from nestedctl.fit import fit_spec
 
     with pytest.raises(ConfigError, match="the fit may take"):  # the library refuses as well (force=False)
-        fit_spec(spec, __import__("nestedctl.tables").tables.load_paper_table("table2"),
-                 ["plant.friction.Fs"])
+        fit_spec(spec, tables.load_paper_table("table2"), ["plant.friction.Fs"])
 
 
 # --- 5. --compare tables (F15e, F15f, F15g) ------------------------------------------------------
@@ -216,8 +213,6 @@ def test_friction_refuses_an_absurd_vmax(work: Path, vmax: str) -> None:
 # --- 7. the Python API's arguments (L15b, L29b, L10, L11) ----------------------------------------
 
 def test_api_simulate_refuses_record_every_0() -> None:
-    import nestedctl
-
     spec = {"systems": ["standard"], "reference": {"freqs": [1.0]}}
     for bad in (0, -1, 1.5, True):
         with pytest.raises(SimulationError, match=r"record_every: .* must be a whole number of steps >= 1"):
@@ -225,8 +220,6 @@ def test_api_simulate_refuses_record_every_0() -> None:
 
 
 def test_low_level_simulate_names_a_bad_run() -> None:
-    from nestedctl.batch import simulate
-
     with pytest.raises(TypeError, match=r"runs\[0\]: NoneType is not a Run"):
         simulate([None])  # type: ignore[list-item]
     with pytest.raises(TypeError, match="runs: str is not a sequence of Run"):
@@ -234,8 +227,6 @@ def test_low_level_simulate_names_a_bad_run() -> None:
 
 
 def test_api_sweep_names_out_not_outputs_dir(tmp_path: Path) -> None:
-    import nestedctl
-
     (tmp_path / "decoy").mkdir()
     (tmp_path / "decoy" / "notes.txt").write_text("mine")
     spec = {"systems": ["standard"], "reference": {"freqs": [1.0]}}

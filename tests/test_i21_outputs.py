@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from PIL import Image
 
 from nestedctl.errors import OutputError
 from nestedctl.folders import FILES, MARKER, file_written_by, marker_text, reserve, staged_dir, written_by
@@ -292,8 +293,6 @@ def test_friction_keeps_a_png_it_did_not_write_unless_forced(work: Path, tmp_pat
 
 
 def test_the_stamp_is_a_valid_png_text_chunk(work: Path) -> None:
-    from PIL import Image
-
     assert run_cli("friction", "small.yaml", "--out", "f.png")[0] == 0
     with Image.open(work / "f.png") as im:
         im.load()  # every chunk's CRC checked

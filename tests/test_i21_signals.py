@@ -24,6 +24,7 @@ import pytest
 
 from nestedctl import _signals, parallel
 from nestedctl.errors import NestedCtlError
+from nestedctl.spec import build_runs, parse_spec
 from tests.conftest import LONG_SPEC, live_processes, wait_until_writing
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -376,7 +377,6 @@ def test_a_connection_that_fails_at_once_names_its_error(monkeypatch: pytest.Mon
         raise error
 
     monkeypatch.setattr(distributed.Client, "__init__", refuse)
-    from nestedctl.spec import build_runs, parse_spec
 
     runs = build_runs(parse_spec({"reference": {"freqs": [0.5]}, "systems": ["standard"]}))
     with pytest.raises(NestedCtlError) as caught:

@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from scipy import linalg
 from scipy.integrate import solve_ivp
 
+import nestedctl.references as references
+from nestedctl.batch import simulate
 from nestedctl.design import nested_design, standard_design
 from nestedctl.errors import ConfigError
 from nestedctl.references import (
@@ -127,7 +131,6 @@ def test_sine_equals_steady_state_plus_transient() -> None:
 
 def test_sine_equals_the_engine_reference_model() -> None:
     spec = parse_spec({"reference": {"freqs": [1.5]}, "systems": ["standard", "nested-reduced"]})
-    from nestedctl.batch import simulate
 
     for res in simulate(build_runs(spec), record_every=1):
         assert res.series is not None
@@ -182,8 +185,6 @@ def test_default_windows() -> None:
 def test_exact_output_is_fast_enough_for_table2_runs() -> None:
     """10,000 points (irregular) in one call: the work is vectorized, not a Python loop per point.
     Bounded generously (no timing assertion beyond a sanity bound)."""
-    import time
-
     t = np.sort(np.random.default_rng(0).uniform(0, 10, 10_000))
     start = time.perf_counter()
     y = exact_output(*MODELS["nested"], Samples(t, 0.05 * np.sin(t)), t)  # type: ignore[arg-type]
@@ -252,13 +253,11 @@ def test_bad_reference_keys_get_one_line(tmp_path: Path, ref: str) -> None:
     assert code == 1 and len(lines) == 1 and lines[0].startswith("error: reference.")
     assert BAD_REFERENCES[ref].replace("'ramp'", "ramp") in lines[0]
     with pytest.raises(ConfigError):
-        parse_spec(__import__("yaml").safe_load(path.read_text()), base=tmp_path)  # the resolver reads the files
+        parse_spec(yaml.safe_load(path.read_text()), base=tmp_path)  # the resolver reads the files
 
 
 @pytest.mark.parametrize("name", ["sine", "trajectory"], ids=str)
 def test_long_grids_are_propagated_in_blocks(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    import nestedctl.references as references
-
     t = np.sort(np.random.default_rng(2).uniform(0, 4, 1000))
     whole = exact_output(*MODELS["nested"], SIGNALS[name], t)  # type: ignore[arg-type]
     monkeypatch.setattr(references, "BLOCK", 97)

@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
-from nestedctl.batch import RunResult
+from nestedctl import experiment, parallel
+from nestedctl.batch import RunResult, simulate
 from nestedctl.experiment import DECIMALS, results_frame
+from nestedctl.outputs import FLOAT_FORMAT, _csv_columns, write_csv
 from nestedctl.spec import build_runs, parse_spec
+
+# the module nestedctl.study (`from nestedctl import study` is the API function nestedctl.study())
+study = importlib.import_module("nestedctl.study")
 
 
 def _results() -> list[RunResult]:
@@ -53,10 +60,6 @@ def test_no_results_no_rows() -> None:
 def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.MonkeyPatch) -> None:
     """The sweep builds and simulates an ideal-loop spec a block at a time (memory flat but for the
     table); blocks of 5 runs give the very table of all runs at once."""
-    from nestedctl import experiment, study
-    from nestedctl.batch import simulate
-    from nestedctl.spec import build_runs, parse_spec
-
     spec = parse_spec({"samples": 7, "plant": {"beta": {"distribution": "uniform", "low": 1.0, "high": 1.6},
                                                 "friction": {"model": "stribeck"}},
                        "model": {"beta": 1.3}, "systems": ["standard", "nested-reduced"],
@@ -73,10 +76,6 @@ def test_a_streamed_sweep_in_local_processes_tables_the_runs_as_one_batch_and_dr
         monkeypatch: pytest.MonkeyPatch) -> None:
     """With --jobs the blocks go to one pool of processes, one block ahead of the one awaited: the same
     table as all runs at once here, and never more than AHEAD + 1 blocks of runs drawn unanswered."""
-    from nestedctl import experiment, parallel, study
-    from nestedctl.batch import simulate
-    from nestedctl.spec import build_runs, parse_spec
-
     spec = parse_spec({"samples": 7, "plant": {"beta": {"distribution": "uniform", "low": 1.0, "high": 1.6},
                                                 "friction": {"model": "stribeck"}},
                        "model": {"beta": 1.3}, "systems": ["standard", "nested-reduced"],
@@ -109,11 +108,6 @@ def test_a_streamed_sweep_in_local_processes_tables_the_runs_as_one_batch_and_dr
 def test_write_csv_writes_what_pandas_writes(tmp_path: Path) -> None:
     """The fast CSV writer against pandas' own to_csv, byte for byte: floats (NaN, -0, inf, tiny, big),
     strings that need quoting, booleans, integers; and a column it does not handle goes to pandas."""
-    import numpy as np
-    import pandas as pd
-
-    from nestedctl.outputs import FLOAT_FORMAT, _csv_columns, write_csv
-
     tricky = pd.DataFrame({"a,b": [1.0, np.nan, -0.0, np.inf, -np.inf, 1e-300, 123456789012.5],
                            "s": ["x,y", 'q"t', "plain", "", "é", "a\nb", "z"],
                            "ok": [True, False, True, True, False, False, True], "n": np.arange(7),

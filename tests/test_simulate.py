@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import importlib
 import math
+import re
 from pathlib import Path
 
+import control
 import numpy as np
 import pytest
+from scipy import linalg
 from scipy.integrate import solve_ivp
 
+from nestedctl import batch
+from nestedctl._expm import expm
 from nestedctl.batch import Run, RunResult, default_duration, simulate
 from nestedctl.catalog import ARCHITECTURES, DEFAULT_STEP
 from nestedctl.design import nested_design, standard_design
 from nestedctl.errors import SimulationError
 from nestedctl.friction import Stribeck, Viscous
-from nestedctl.loops import closed_loop
+from nestedctl.loops import closed_loop, plant_rows
 from nestedctl.spec import build_runs, load_spec
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
@@ -112,8 +118,6 @@ def test_engine_agrees_with_solve_ivp_on_a_smooth_friction_run(system: str) -> N
 
 def test_reference_model_output_is_exact() -> None:
     """yr from the engine equals python-control's response of the reference model (eq. 11)."""
-    import control
-
     run = _run("nested-reduced", Viscous(), freq=1.0, step=1e-3, duration=8.0)
     (res,) = simulate([run], record_every=1)
     s = res.series
@@ -166,8 +170,6 @@ def test_an_unstable_loop_is_refused_naming_the_run() -> None:
 def test_divergence_during_the_run_names_the_run(monkeypatch: pytest.MonkeyPatch) -> None:
     # the engine's own detector, for what the linearization cannot foresee: switch the
     # a-priori check off and let an unstable loop explode
-    import importlib
-
     monkeypatch.setattr(importlib.import_module("nestedctl.batch"), "UNSTABLE_TOL", np.inf)
     run = _run("standard", Viscous(), 0.5, beta=-1.3)
     with pytest.raises(SimulationError, match=r"run 0 \(standard, f = 0.5 Hz\): the simulation diverged at t = "):
@@ -187,8 +189,6 @@ def test_divergence_during_the_run_names_the_run(monkeypatch: pytest.MonkeyPatch
     ids=lambda x: str(x) if isinstance(x, dict) else "",
 )
 def test_bad_run_parameters(kwargs: dict[str, float], message: str) -> None:
-    import re
-
     args = {"freq": 0.5, "step": DEFAULT_STEP, "duration": None} | kwargs
     run = _run("standard", Stribeck(), args["freq"], args["step"], args["duration"])
     with pytest.raises(SimulationError, match=re.escape(message)):
@@ -206,8 +206,6 @@ def test_bad_run_parameters(kwargs: dict[str, float], message: str) -> None:
 )
 def test_the_first_bad_run_of_a_batch_is_named(bad: dict[str, float], message: str) -> None:
     # the checks run on the whole batch at once: the message must still name the first bad run
-    import re
-
     good = [_run("standard", Stribeck(), 0.5, beta=b) for b in (1.1, 1.2)]
     first = _run("standard", Stribeck(), 1.0, **bad)
     later = _run("standard", Stribeck(), 0.5, beta=-2.0)  # unstable too, but after the first
@@ -216,8 +214,6 @@ def test_the_first_bad_run_of_a_batch_is_named(bad: dict[str, float], message: s
 
 
 def test_loops_for_many_betas_equal_the_loops_one_by_one() -> None:
-    from nestedctl.loops import plant_rows
-
     betas = np.array([0.7, 1.3, 1.69, -0.2])
     for system in ARCHITECTURES:
         design = standard_design() if system == "standard" else nested_design()
@@ -229,26 +225,22 @@ def test_loops_for_many_betas_equal_the_loops_one_by_one() -> None:
 def test_the_bounded_step_check_decides_as_the_exact_one() -> None:
     # the fastest dynamics are only bounded where the bound already passes the step check:
     # the check's verdict must be the exact one's, on either side of the limit
-    from nestedctl import batch as sim
-
     runs = build_runs(load_spec(CONFIGS / "table2.yaml"))
     loops = [closed_loop(r.system, r.design, r.plant_beta) for r in runs]
     m = np.stack([lp.M[:6, :6] for lp in loops])
     visc = np.full(len(runs), 1.3)
     steep = np.linspace(10.0, 800.0, len(runs))
-    _, exact = sim._linear_checks(m, visc, steep)
+    _, exact = batch._linear_checks(m, visc, steep)
     for h in (1e-4, 1e-3, 3e-3, 5e-3, 2e-2):
         steps = np.full(len(runs), h)
-        _, bounded = sim._linear_checks(m, visc, steep, steps)
-        assert np.array_equal(h * bounded > sim.MAX_H_LAMBDA, h * exact > sim.MAX_H_LAMBDA)
+        _, bounded = batch._linear_checks(m, visc, steep, steps)
+        assert np.array_equal(h * bounded > batch.MAX_H_LAMBDA, h * exact > batch.MAX_H_LAMBDA)
         assert np.all(bounded <= exact)
-    _, bounded = sim._linear_checks(m, visc, steep, np.full(len(runs), 5e-3))
-    assert np.any(bounded == exact) and np.any(5e-3 * exact > sim.MAX_H_LAMBDA)
+    _, bounded = batch._linear_checks(m, visc, steep, np.full(len(runs), 5e-3))
+    assert np.any(bounded == exact) and np.any(5e-3 * exact > batch.MAX_H_LAMBDA)
 
 
 def test_a_bad_run_in_a_later_chunk_is_named_by_its_index_in_the_batch(monkeypatch: pytest.MonkeyPatch) -> None:
-    import importlib
-
     monkeypatch.setattr(importlib.import_module("nestedctl.batch"), "CHUNK", 2)
     runs = [_run("standard", Stribeck(), 0.5, beta=b) for b in (1.1, 1.2, 1.3, -1.3, 1.2)]
     with pytest.raises(SimulationError, match=r"^run 3 \(standard, f = 0.5 Hz\): the closed loop is unstable"):
@@ -258,15 +250,10 @@ def test_a_bad_run_in_a_later_chunk_is_named_by_its_index_in_the_batch(monkeypat
 def test_the_reference_steps_of_a_stack_equal_those_one_by_one() -> None:
     # one expm call for a chunk's reference models: it must give each matrix's own figures, bit for
     # bit, and scipy's to rounding
-    from scipy import linalg
-
-    from nestedctl import batch as sim
-    from nestedctl._expm import expm
-
     runs = build_runs(load_spec(CONFIGS / "table2.yaml"))
-    gens = np.stack([sim._reference_generator(closed_loop(r.system, r.design, r.plant_beta), 2 * math.pi * r.freq,
-                                              r.amplitude, r.step) for r in runs])
-    many = sim._reference_steps(gens)
+    gens = np.stack([batch._reference_generator(closed_loop(r.system, r.design, r.plant_beta), 2 * math.pi * r.freq,
+                                                r.amplitude, r.step) for r in runs])
+    many = batch._reference_steps(gens)
     for g, m in zip(gens, many, strict=True):
         assert np.array_equal(m, expm(g))
         assert np.max(np.abs(m - linalg.expm(g))) <= 1e-14

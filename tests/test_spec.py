@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from nestedctl.batch import simulate
 from nestedctl.catalog import PAPER_FREQS
 from nestedctl.errors import ConfigError
 from nestedctl.spec import build_runs, load_spec, parse_spec
@@ -142,10 +144,6 @@ def test_exponent_numbers_are_numbers(tmp_path: Path) -> None:
 
 
 def test_robustness_study_varies_the_viscous_coefficient_it_claims_to() -> None:
-    from dataclasses import replace
-
-    from nestedctl.batch import simulate
-
     shipped = load_spec(CONFIGS / "robustness.yaml")
     assert "plant.friction.sigma" in shipped.random and "plant.alpha" not in shipped.varied
     data = {**shipped.raw, "samples": 2, "systems": ["nested-observer"], "reference": {"freqs": [1.0]}}

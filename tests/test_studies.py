@@ -7,13 +7,23 @@ their printed digits.
 
 from __future__ import annotations
 
+import importlib
 import math
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from nestedctl import experiment, parallel, studies
+from nestedctl.analyses.base import Options, Sweep
+from nestedctl.analyses.belt_modes import BeltModes
+from nestedctl.analyses.sampling import Sampling
+from nestedctl.batch import simulate
+from nestedctl.spec import build_runs, parse_spec
 from tests.conftest import run_cli
+
+# the module nestedctl.study (`from nestedctl import study` is the API function nestedctl.study())
+study = importlib.import_module("nestedctl.study")
 
 ROOT = Path(__file__).resolve().parent.parent
 PRINTED = 1e-4
@@ -146,13 +156,6 @@ def test_a_streamed_rig_sweep_gives_the_same_tables_in_blocks_and_in_processes(
     """The rig's keys streamed block by block (each block's continuous twins simulated with it, its belt
     modes made with it), here in blocks of 5 and in two local processes: the very tables of the whole
     sweep at once, and a progress in runs."""
-    from nestedctl import experiment, parallel, studies, study
-    from nestedctl.analyses.base import Options, Sweep
-    from nestedctl.analyses.belt_modes import BeltModes
-    from nestedctl.analyses.sampling import Sampling
-    from nestedctl.batch import simulate
-    from nestedctl.spec import build_runs, parse_spec
-
     spec = parse_spec({"plant": {"friction": {"model": "stribeck"},
                                  "belt": {"f_res": 40.0, "zeta": 0.1, "mass_ratio": 1.0, "measure": "cart"}},
                        "controller": {"sample_period": [1e-3, 5e-3]}, "design": {"tsv": [0.25, 0.3]},

@@ -9,10 +9,12 @@ the committed results/table2/runs.csv, and that halving the step changes nothing
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
 import pytest
+import yaml
 
 from tests.conftest import run_cli
 
@@ -117,8 +119,6 @@ def test_fresh_run_equals_the_committed_results(sweep: Path) -> None:
 
 
 def test_table_is_converged_in_the_step(table: pd.DataFrame, tmp_path: Path) -> None:
-    import yaml
-
     spec = yaml.safe_load(CONFIG.read_text())
     spec["simulation"]["step"] /= 2
     spec["outputs"] = {"compare": None}
@@ -146,10 +146,6 @@ def test_the_sharp_crossing_curve_misses_the_standard_system_above_1_hz(tmp_path
 
 def test_the_readme_fit_command_converges_back_to_the_config(tmp_path: Path) -> None:
     # docs/studies/friction-curve.md: the fit command as written, started from the shipped values
-    import json
-
-    import yaml
-
     code, _, err = run_cli("fit-friction", str(CONFIG), "--compare", "table2", "--params", "Fs,vs,sigma,delta,dv",
                            "--out", str(tmp_path / "fit"), "-q")
     assert code == 0, err
