@@ -5,6 +5,7 @@ the data."""
 
 from __future__ import annotations
 
+import importlib
 import re
 from pathlib import Path
 
@@ -12,16 +13,21 @@ import control
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 import nestedctl
-from nestedctl import experiment, study
+import nestedctl.figures as figures
+from nestedctl import experiment
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.charts import plottable
 from nestedctl.design import nested_design, plant_matrices, standard_design
 from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, draw, layered
 from nestedctl.outputs import F_FLOOR, chart_per_system, chart_versus_frequency, chart_versus_parameter, param_label
-from nestedctl.spec import load_spec, parse_spec
+from nestedctl.spec import build_runs, load_spec, parse_spec
 from tests.conftest import assert_same_poles
+
+# the module nestedctl.study (`from nestedctl import study` is the API function nestedctl.study())
+study = importlib.import_module("nestedctl.study")
 
 ROOT = Path(__file__).resolve().parent.parent
 #: Two StateSpace objects built from the same numbers by different code compare to this.
@@ -117,7 +123,6 @@ def test_a_trapezoid_and_a_file_are_named_too() -> None:
             "systems": ["nested-reduced"]}
     trap = parse_spec({**base, "reference": {"signal": "trapezoid", "distance": 0.03, "speed": 0.1,
                                              "acceleration": 0.5}})
-    from nestedctl.spec import build_runs
 
     run = build_runs(trap)[0]
     assert experiment.reference_text(run) == "trapezoid 30 mm (100 mm/s, 500 mm/s²) at 0 s"
@@ -224,9 +229,6 @@ def test_the_legend_is_outside_the_axes(tmp_path: Path) -> None:
                        "freq_hz": [0.5, 1.0, 0.5, 1.0], "F": [99.0, 90.0, 99.5, 97.0]})
     chart = chart_versus_frequency(df, "F", "F (%)", "t", threshold=95.0)
     assert chart.legend_loc == "outside"
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    import nestedctl.figures as figures
 
     boxes: dict[str, object] = {}
     real = figures.save_figure

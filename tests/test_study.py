@@ -3,16 +3,19 @@ nothing and names no analysis; the writers write exactly the artifacts it return
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import re
 from pathlib import Path
 
 import pytest
 
-from nestedctl import study
 from nestedctl.analyses.base import Options
 from nestedctl.outputs import write_study
 from nestedctl.spec import parse_spec
+
+# the module nestedctl.study (`from nestedctl import study` is the API function nestedctl.study())
+study = importlib.import_module("nestedctl.study")
 
 SUFFIX = {"table": ".csv", "text": ".md", "figure": ".png", "record": ".json"}
 
