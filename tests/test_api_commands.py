@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import os
+import pkgutil
 import pydoc
 from pathlib import Path
 
@@ -151,3 +152,10 @@ def test_the_api_says_out_for_a_bad_target(empty: Path) -> None:
         api.export(system="standard", sample_period=0.001, out="")
     with pytest.raises(ConfigError, match=r"must be a \.png file"):
         api.friction(QUICK, out=empty / "f.txt")
+
+
+def test_no_package_level_name_shadows_a_module() -> None:
+    """``from nestedctl import X`` must give the module ``nestedctl.X`` where one exists (the API function
+    ``study`` once hid the runner's module): the API names at the package level are not module names."""
+    modules = {m.name for m in pkgutil.iter_modules(nestedctl.__path__)}
+    assert sorted(set(nestedctl.__all__) & modules) == []
