@@ -158,4 +158,5 @@ def test_no_package_level_name_shadows_a_module() -> None:
     """``from nestedctl import X`` must give the module ``nestedctl.X`` where one exists (the API function
     ``study`` once hid the runner's module): the API names at the package level are not module names."""
     modules = {m.name for m in pkgutil.iter_modules(nestedctl.__path__)}
-    assert sorted(set(nestedctl.__all__) & modules) == []
+    shadowing = [n for n in set(nestedctl.__all__) & modules if not inspect.ismodule(getattr(nestedctl, n))]
+    assert shadowing == []
