@@ -32,7 +32,6 @@ from typing import Any, Literal, cast
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
 
 from nestedctl import _signals
 from nestedctl.catalog import ARCHITECTURES
@@ -305,6 +304,8 @@ def fit_sine(t: Array, r: Array) -> tuple[float, bool, float] | None:
         basis = np.column_stack([np.sin(w * tc), np.cos(w * tc), np.ones_like(tc)])
         coef, *_ = np.linalg.lstsq(basis, r, rcond=None)
         return float(np.sum((basis @ coef - r) ** 2)), coef
+
+    from scipy.optimize import minimize_scalar  # noqa: PLC0415 - scipy.optimize (with the scipy.linalg it loads) is 0.5 s of every command's start-up, measured with -X importtime; only fits and log scoring use it
 
     df = 1.0 / span
     best = minimize_scalar(lambda f: lsq(f)[0], bounds=(max(f0 - df, 0.5 * f0), f0 + df), method="bounded",

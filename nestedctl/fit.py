@@ -62,7 +62,6 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 import numpy as np
 import pandas as pd
 from pydantic import BaseModel
-from scipy import optimize
 
 from nestedctl.batch import Run, simulate
 from nestedctl.errors import ConfigError, DesignError, SimulationError
@@ -710,6 +709,8 @@ def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter],
     dead: list[str] = []
     both = _residuals(prob, len(cells), target, scale, values, ub, progress, evals, dead)
     x0 = np.array([p.to_x(p.start) for p in parameters])
+    from scipy import optimize  # noqa: PLC0415 - scipy.optimize (with the scipy.linalg it loads) is 0.5 s of every command's start-up, measured with -X importtime; only fits and log scoring use it
+
     sol = optimize.least_squares(lambda x: both(x)[0], x0, jac=lambda x: both(x)[1], loss="soft_l1",
                                  method="trf", max_nfev=max_evals, x_scale=1.0, bounds=(lb, ub))
     fitted = prob.value_of(sol.x)
