@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from nestedctl.cli import app
@@ -76,3 +77,25 @@ def wait_until_writing(target: Path, proc: subprocess.Popen[str], timeout: float
         time.sleep(0.05)
     assert lock.exists(), f"{lock} never appeared (exit {proc.poll()})"
     time.sleep(INTO_THE_WORK)
+
+
+#: A small spec (two systems, one frequency) the output tests write as small.yaml.
+SMALL = """
+name: small
+plant: {friction: {model: stribeck}}
+reference: {freqs: [1.0]}
+systems: [standard, nested-reduced]
+simulation: {step: 5.0e-4, record_every: 20}
+"""
+
+
+@pytest.fixture
+def work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The current folder (tmp_path/work, holding small.yaml); HOME is tmp_path/home."""
+    (tmp_path / "home").mkdir()
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    w = tmp_path / "work"
+    w.mkdir()
+    (w / "small.yaml").write_text(SMALL)
+    monkeypatch.chdir(w)
+    return w

@@ -27,15 +27,8 @@ import nestedctl.outputs as outputs
 import nestedctl.parallel
 from nestedctl.errors import OutputError
 from nestedctl.folders import FILES, MARKER, marker_text, reserve
-from tests.conftest import run_cli
+from tests.conftest import SMALL, run_cli
 
-SMALL = """
-name: small
-plant: {friction: {model: stribeck}}
-reference: {freqs: [1.0]}
-systems: [standard, nested-reduced]
-simulation: {step: 5.0e-4, record_every: 20}
-"""
 STAGING_EXTRA = 29  # ".NAME.partial-PID-XXXXXXXX" is this many bytes longer than NAME (pid up to 10 digits)
 
 
@@ -53,18 +46,6 @@ def snapshot(root: Path, skip: Path | None = None) -> dict[str, tuple[int, int, 
             digest = hashlib.sha256(p.read_bytes()).hexdigest() if stat.S_ISREG(st.st_mode) else None
             seen[str(p.relative_to(root))] = (stat.S_IFMT(st.st_mode), stat.S_IMODE(st.st_mode), digest)
     return seen
-
-
-@pytest.fixture
-def work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """The current folder (tmp_path/work, holding small.yaml); HOME is tmp_path/home."""
-    (tmp_path / "home").mkdir()
-    monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    w = tmp_path / "work"
-    w.mkdir()
-    (w / "small.yaml").write_text(SMALL)
-    monkeypatch.chdir(w)
-    return w
 
 
 def _ours(folder: Path, command: str) -> None:

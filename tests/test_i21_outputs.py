@@ -19,22 +19,10 @@ from PIL import Image
 
 from nestedctl.errors import OutputError
 from nestedctl.folders import FILES, MARKER, file_written_by, marker_text, reserve, staged_dir, written_by
-from tests.conftest import run_cli
-from tests.test_catalogue_outputs import SMALL, _disk_full, snapshot
+from tests.conftest import SMALL, run_cli
+from tests.test_catalogue_outputs import _disk_full, snapshot
 
 FOREIGN_PNG = b"\x89PNG\r\n\x1a\n the user's own picture"
-
-
-@pytest.fixture
-def work(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """The current folder (tmp_path/work, holding small.yaml); HOME is tmp_path/home."""
-    (tmp_path / "home").mkdir()
-    monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    w = tmp_path / "work"
-    w.mkdir()
-    (w / "small.yaml").write_text(SMALL)
-    monkeypatch.chdir(w)
-    return w
 
 
 @pytest.fixture
