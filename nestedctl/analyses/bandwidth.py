@@ -37,10 +37,7 @@ def bandwidth_frame(runs: pd.DataFrame, params: Sequence[str]) -> pd.DataFrame:
 
 def frame_of(sweep: Sweep) -> pd.DataFrame:
     """:func:`bandwidth_frame` of the sweep at its varied parameters (computed once)."""
-    if "bandwidth" not in sweep.memo:
-        sweep.memo["bandwidth"] = bandwidth_frame(sweep.runs, sweep.spec.varied)
-    bw: pd.DataFrame = sweep.memo["bandwidth"]
-    return bw
+    return sweep.shared("bandwidth", lambda: bandwidth_frame(sweep.runs, sweep.spec.varied))
 
 
 class Bandwidth(Base):

@@ -62,13 +62,21 @@ class Block:
 @dataclass
 class Sweep:
     """Every block simulated: the plan, the runs' table (:func:`nestedctl.analyses.runs.results_frame`, one
-    row per run) and a place for what one analysis computes and a later one reuses (``memo``)."""
+    row per run) and a place for what one analysis computes and a later one reuses (``memo``, through
+    :meth:`shared`)."""
 
     spec: Experiment
     runs: pd.DataFrame
     n_runs: int
     options: Options
     memo: dict[str, Any] = field(default_factory=dict)
+
+    def shared(self, name: str, compute: Callable[[], pd.DataFrame]) -> pd.DataFrame:
+        """The table ``name`` that more than one analysis reads, computed by the first that asks."""
+        if name not in self.memo:
+            self.memo[name] = compute()
+        table: pd.DataFrame = self.memo[name]
+        return table
 
 
 @dataclass

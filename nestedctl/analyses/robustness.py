@@ -45,10 +45,7 @@ def medians(sweep: Sweep) -> pd.DataFrame:
 
 def summary(sweep: Sweep) -> pd.DataFrame:
     """:func:`robustness_frame` of the sweep (computed once)."""
-    if "robustness" not in sweep.memo:
-        sweep.memo["robustness"] = robustness_frame(sweep.runs, sweep.spec.swept)
-    robust: pd.DataFrame = sweep.memo["robustness"]
-    return robust
+    return sweep.shared("robustness", lambda: robustness_frame(sweep.runs, sweep.spec.swept))
 
 
 class Robustness(Base):
