@@ -8,7 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from nestedctl import catalog
+from nestedctl import catalog, fit
+from nestedctl.charts import PARAM_UNITS
+from nestedctl.schema import Spec
+from nestedctl.spec import KINDS
 
 PACKAGE = Path(catalog.__file__).parent
 
@@ -45,3 +48,13 @@ def test_the_records_agree_with_the_derived_tables() -> None:
     assert all(catalog.CONTROLLER_STATES[a][0] == "xa" for a in catalog.ARCHITECTURES)
     assert catalog.MAX_CONTROLLER_STATES == 4
     assert len({a.colour for a in catalog.ARCHITECTURE_RECORDS}) == len(catalog.ARCHITECTURES)
+
+
+def test_the_units_and_the_kinds_name_the_same_spec_keys() -> None:
+    """charts.PARAM_UNITS (the unit on a swept key's axis) and spec.KINDS (the check of a drawn value) are
+    keyed by spec keys: each names a key the spec has, and every key with a kind has a unit, so that a
+    swept key's axis never loses its unit to a stale name."""
+    keys = set(fit.spec_keys(Spec()))
+    assert sorted(set(PARAM_UNITS) - keys) == []
+    assert sorted(set(KINDS) - keys) == []
+    assert sorted(set(KINDS) - set(PARAM_UNITS)) == []
