@@ -34,6 +34,8 @@ import pandas as pd
 from nestedctl import _signals, batch, outputs
 from nestedctl import export as controller_files
 from nestedctl import spec as resolver
+from nestedctl.analyses.runs import results_frame
+from nestedctl.analyses.timeseries import MAX_TIMESERIES_RUNS, run_name, series_frame
 from nestedctl.batch import Run, RunResult
 from nestedctl.catalog import ARCHITECTURES, METHODS, VERSION
 from nestedctl.design import nested_design, standard_design
@@ -49,14 +51,7 @@ from nestedctl.evaluate import (
     setting_from_spec,
     write_evaluation,
 )
-from nestedctl.experiment import (
-    MAX_TIMESERIES_RUNS,
-    SweepOutcome,
-    results_frame,
-    run_name,
-    run_sweep,
-    write_series,
-)
+from nestedctl.experiment import SweepOutcome, run_sweep
 from nestedctl.export import (
     FORMATS,
     ControllerExport,
@@ -79,7 +74,7 @@ from nestedctl.fit import (
 from nestedctl.fit import fit_friction as _fit_friction
 from nestedctl.folders import reserve, staged_dir, staged_file
 from nestedctl.friction import make_model
-from nestedctl.outputs import series_frame
+from nestedctl.outputs import write_series
 from nestedctl.parallel import check_address, execute
 from nestedctl.poles import PoleSource
 from nestedctl.report import design_dict, discrete_design_dict, sampled_design_dict

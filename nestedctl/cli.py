@@ -17,10 +17,11 @@ from typing import Annotated, Any, TypeVar
 import typer
 
 from nestedctl import _signals, api, parallel
+from nestedctl.analyses.paper import claims_skipped
 from nestedctl.catalog import VERSION
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
 from nestedctl.evaluate import Evaluated
-from nestedctl.experiment import SweepOutcome, claims_skipped
+from nestedctl.experiment import SweepOutcome
 from nestedctl.figures import Plotter
 from nestedctl.folders import NO_WORKING_FOLDER
 from nestedctl.report import design_table, discrete_design_table

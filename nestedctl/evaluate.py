@@ -34,10 +34,10 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from nestedctl import _signals
+from nestedctl.analyses.paper import comparison, comparison_markdown, paper_layout, table_markdown
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import NestedDesign, TrackingDesign, nested_design, standard_design
 from nestedctl.errors import ConfigError, NestedCtlError
-from nestedctl.experiment import comparison, comparison_markdown, paper_layout, table_markdown
 from nestedctl.files import Kind, read_text
 from nestedctl.metrics import STEADY_TOL, merit_from_integrals
 from nestedctl.outputs import plot_three_panels, write_csv

@@ -1,8 +1,7 @@
 """A sweep: a spec's plan run by the study runner (:mod:`nestedctl.study`), its artifacts written by the
 writers (:mod:`nestedctl.outputs`) into a results folder (:mod:`nestedctl.folders`).
 
-:func:`run_sweep` is what the CLI and the API call; the names the callers used from here before the
-analyses had modules of their own are kept (re-exported from :mod:`nestedctl.analyses`).
+:func:`run_sweep` is what the API calls.
 """
 
 from __future__ import annotations
@@ -15,24 +14,11 @@ import pandas as pd
 
 from nestedctl import study as _study
 from nestedctl.analyses.base import Options
-from nestedctl.analyses.paper import (
-    Claim,
-    claims_skipped,
-    comparison,
-    comparison_markdown,
-    paper_layout,
-    table_markdown,
-)
-from nestedctl.analyses.runs import DECIMALS, reference_text, results_frame
-from nestedctl.analyses.timeseries import MAX_TIMESERIES_RUNS, run_name
+from nestedctl.analyses.paper import Claim
 from nestedctl.figures import Plotter
 from nestedctl.folders import reserve, staged_dir
-from nestedctl.outputs import write_series, write_study
+from nestedctl.outputs import write_study
 from nestedctl.spec import Experiment
-
-__all__ = ["DECIMALS", "MAX_TIMESERIES_RUNS", "Claim", "Plotter", "SweepOutcome", "claims_skipped", "comparison",
-           "comparison_markdown", "paper_layout", "reference_text", "results_frame", "run_name", "run_sweep",
-           "table_markdown", "write_series"]
 
 
 @dataclass(frozen=True)

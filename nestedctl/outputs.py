@@ -24,51 +24,16 @@ import numpy as np
 import pandas as pd
 
 from nestedctl.analyses.base import Artifact
-from nestedctl.analyses.timeseries import series_artifacts, series_frame
+from nestedctl.analyses.timeseries import series_artifacts
 from nestedctl.batch import RunResult
 from nestedctl.catalog import VERSION
 from nestedctl.charts import (
-    F_FLOOR,
-    PARAM_UNITS,
     _pyplot,
     _three_panels,
-    chart_per_system,
-    chart_versus_frequency,
-    chart_versus_parameter,
-    panels_versus_frequency,
-    param_label,
-    param_value,
-    plot_robustness,
-    plot_timeseries,
 )
 from nestedctl.figures import Chart, Charts, Plotter, draw, save_figure
 from nestedctl.spec import Experiment
 from nestedctl.study import Study
-
-__all__ = [
-    "FLOAT_FORMAT",
-    "F_FLOOR",
-    "PARAM_UNITS",
-    "WRITERS",
-    "chart_per_system",
-    "chart_versus_frequency",
-    "chart_versus_parameter",
-    "manifest",
-    "panels_versus_frequency",
-    "param_label",
-    "param_value",
-    "plot_fit",
-    "plot_friction",
-    "plot_robustness",
-    "plot_three_panels",
-    "plot_timeseries",
-    "run_record",
-    "series_frame",
-    "write_artifacts",
-    "write_csv",
-    "write_series",
-    "write_study",
-]
 
 FLOAT_FORMAT = "%.10g"  # CSV number format (deterministic, full enough for the figures)
 

@@ -13,8 +13,9 @@ import yaml
 from nestedctl.analyses.actuator_limit import DROP, KEY, ActuatorLimit
 from nestedctl.analyses.base import Options
 from nestedctl.analyses.registry import REGISTRY
+from nestedctl.analyses.runs import results_frame
 from nestedctl.batch import simulate
-from nestedctl.experiment import results_frame, run_sweep
+from nestedctl.experiment import run_sweep
 from nestedctl.spec import build_runs, load_spec, parse_spec
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "actuator-limit.yaml"

@@ -13,9 +13,10 @@ import pytest
 
 import nestedctl
 from nestedctl import api
+from nestedctl.analyses.paper import paper_layout
 from nestedctl.errors import ConfigError, OutputError
 from nestedctl.evaluate import Evaluated
-from nestedctl.experiment import SweepOutcome, paper_layout
+from nestedctl.experiment import SweepOutcome
 from nestedctl.export import ControllerExport
 from nestedctl.fit import FitResult
 

@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from nestedctl.analyses.timeseries import run_name, series_frame
 from nestedctl.batch import RunResult, simulate
 from nestedctl.evaluate import Columns, LogError, evaluate_log, read_log, recover_frequency, setting_from_spec
-from nestedctl.experiment import run_name
-from nestedctl.outputs import series_frame, write_csv
+from nestedctl.outputs import write_csv
 from nestedctl.references import Sine, Step, Trapezoid, exact_output
 from nestedctl.spec import build_runs, load_spec
 from tests.conftest import run_cli
@@ -38,7 +38,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[int, tuple[Path, list
     for every in (1, 10):
         folder = tmp_path_factory.mktemp(f"every{every}")
         results = _simulated(every)
-        for res in results:  # the CSVs of simulate (experiment.write_series), without its plots
+        for res in results:  # the CSVs of simulate (outputs.write_series), without its plots
             assert res.series is not None
             write_csv(series_frame(res.series), folder / f"{run_name(res.run)}.csv")
         out[every] = (folder, results)

@@ -14,8 +14,9 @@ import pandas as pd
 import pytest
 import yaml
 
+from nestedctl.analyses.paper import paper_layout
+from nestedctl.analyses.runs import results_frame
 from nestedctl.batch import simulate
-from nestedctl.experiment import paper_layout, results_frame
 from nestedctl.fit import fittable
 from nestedctl.schema import Spec
 from nestedctl.spec import build_runs, parse_spec

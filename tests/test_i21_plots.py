@@ -17,11 +17,18 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 import nestedctl
 import nestedctl.figures as figures
 from nestedctl import experiment, study
+from nestedctl.analyses.runs import reference_text
 from nestedctl.catalog import ARCHITECTURES
-from nestedctl.charts import plottable
+from nestedctl.charts import (
+    F_FLOOR,
+    chart_per_system,
+    chart_versus_frequency,
+    chart_versus_parameter,
+    param_label,
+    plottable,
+)
 from nestedctl.design import nested_design, plant_matrices, standard_design
-from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, draw, layered
-from nestedctl.outputs import F_FLOOR, chart_per_system, chart_versus_frequency, chart_versus_parameter, param_label
+from nestedctl.figures import SYSTEM_STYLES, Chart, Charts, Plotter, draw, layered
 from nestedctl.spec import build_runs, load_spec, parse_spec
 from tests.conftest import assert_same_poles
 
@@ -121,7 +128,7 @@ def test_a_trapezoid_and_a_file_are_named_too() -> None:
                                              "acceleration": 0.5}})
 
     run = build_runs(trap)[0]
-    assert experiment.reference_text(run) == "trapezoid 30 mm (100 mm/s, 500 mm/s²) at 0 s"
+    assert reference_text(run) == "trapezoid 30 mm (100 mm/s, 500 mm/s²) at 0 s"
 
 
 def test_sine_tables_have_no_reference_column(tmp_path: Path) -> None:
@@ -138,7 +145,7 @@ def _artists(chart: Chart, method: str) -> list[tuple[tuple[object, ...], dict[s
 def test_a_step_sweep_draws_a_bar_per_system_not_a_point_at_0_hz(tmp_path: Path) -> None:
     sent: list[tuple[object, str]] = []
 
-    class Keep(experiment.Plotter):
+    class Keep(Plotter):
         def draw(self, chart: Chart | Charts, path: Path) -> None:
             sent.append((chart, path.name))
             super().draw(chart, path)
@@ -159,7 +166,7 @@ def test_a_step_sweep_with_a_parameter_draws_f_against_it(tmp_path: Path) -> Non
     text = STEP + "design: {tsv: [0.2, 0.3]}\n"
     sent: list[tuple[object, str]] = []
 
-    class Keep(experiment.Plotter):
+    class Keep(Plotter):
         def draw(self, chart: Chart | Charts, path: Path) -> None:
             sent.append((chart, path.name))
             super().draw(chart, path)
@@ -271,7 +278,7 @@ def test_a_tsv_sweep_shows_every_tsv_in_a_panel_per_system(tmp_path: Path) -> No
                        "systems": ["standard", "nested-reduced"]})
     sent: list[tuple[object, str]] = []
 
-    class Keep(experiment.Plotter):
+    class Keep(Plotter):
         def draw(self, chart: Chart | Charts, path: Path) -> None:
             sent.append((chart, path.name))
             super().draw(chart, path)

@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from nestedctl import experiment, parallel, study
+from nestedctl import parallel, study
+from nestedctl.analyses.runs import DECIMALS, results_frame
 from nestedctl.batch import RunResult, simulate
-from nestedctl.experiment import DECIMALS, results_frame
 from nestedctl.outputs import FLOAT_FORMAT, _csv_columns, write_csv
 from nestedctl.spec import build_runs, parse_spec
 
@@ -63,7 +63,7 @@ def test_a_streamed_sweep_tables_the_runs_as_one_batch(monkeypatch: pytest.Monke
     seen: list[int] = []
     monkeypatch.setattr(study, "STREAM_BLOCK", 5)
     df, n = study.stream(spec, [], seen.append)
-    whole = experiment.results_frame(simulate(build_runs(spec)))
+    whole = results_frame(simulate(build_runs(spec)))
     assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
     pd.testing.assert_frame_equal(df, whole)
 
@@ -80,7 +80,7 @@ def test_a_streamed_sweep_in_local_processes_tables_the_runs_as_one_batch_and_dr
     monkeypatch.setattr(study, "STREAM_BLOCK", 5)
     seen: list[int] = []
     df, n = study.stream(spec, [], seen.append, jobs=2)
-    whole = experiment.results_frame(simulate(build_runs(spec)))
+    whole = results_frame(simulate(build_runs(spec)))
     assert n == 28 and seen[-1] == 28 and seen == sorted(seen)
     pd.testing.assert_frame_equal(df, whole)
 

@@ -13,9 +13,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from nestedctl import experiment, parallel, studies, study
+from nestedctl import parallel, studies, study
 from nestedctl.analyses.base import Options, Sweep
 from nestedctl.analyses.belt_modes import BeltModes
+from nestedctl.analyses.runs import results_frame
 from nestedctl.analyses.sampling import Sampling
 from nestedctl.batch import simulate
 from nestedctl.spec import build_runs, parse_spec
@@ -158,7 +159,7 @@ def test_a_streamed_rig_sweep_gives_the_same_tables_in_blocks_and_in_processes(
                        "systems": ["standard", "nested-reduced"], "reference": {"freqs": [0.5, 1.0]},
                        "simulation": {"duration": 8.0, "step": 5e-4}})
     runs = build_runs(spec)
-    whole = studies.with_continuous(experiment.results_frame(simulate(runs)),
+    whole = studies.with_continuous(results_frame(simulate(runs)),
                                     simulate(studies.continuous_twins(runs)[0]), studies.continuous_twins(runs)[1])
     modes = studies.belt_modes(runs, whole, spec.varied)
     monkeypatch.setattr(study, "STREAM_BLOCK", 5)
