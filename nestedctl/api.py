@@ -42,9 +42,7 @@ from nestedctl.design import nested_design, standard_design
 from nestedctl.discrete import discrete_nested_design, discrete_standard_design, discretized_controller
 from nestedctl.errors import ConfigError, DesignError, OutputError
 from nestedctl.evaluate import (
-    Columns,
     Evaluated,
-    check_units,
     compared_table,
     parse_window,
     score_logs,
@@ -74,6 +72,7 @@ from nestedctl.fit import (
 from nestedctl.fit import fit_friction as _fit_friction
 from nestedctl.folders import reserve, staged_dir, staged_file
 from nestedctl.friction import make_model
+from nestedctl.logs import Columns, check_units
 from nestedctl.outputs import write_series
 from nestedctl.parallel import check_address, execute
 from nestedctl.poles import PoleSource

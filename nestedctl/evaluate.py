@@ -22,7 +22,6 @@ wrong scores but one line naming the unit that fits it (the tolerances below).
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,8 +36,18 @@ from nestedctl import _signals
 from nestedctl.analyses.paper import comparison, comparison_markdown, paper_layout, table_markdown
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import NestedDesign, TrackingDesign, nested_design, standard_design
-from nestedctl.errors import ConfigError, NestedCtlError
-from nestedctl.files import Kind, read_text
+from nestedctl.errors import ConfigError
+from nestedctl.logs import (
+    POSITION_UNITS,
+    Columns,
+    Log,
+    LogError,
+    check_cells,
+    check_time_axis,
+    read_log,
+    time_hint,
+    unit_hint,
+)
 from nestedctl.metrics import STEADY_TOL, merit_from_integrals
 from nestedctl.outputs import plot_three_panels, write_csv
 from nestedctl.poles import PoleSource
@@ -48,10 +57,6 @@ from nestedctl.tables import load_paper_table
 
 Array = NDArray[np.float64]
 
-#: The columns ``simulate`` writes, and the plain names tried after them.
-DEFAULT_COLUMNS = {"t": ("t_s", "t"), "r": ("r_m", "r"), "y": ("y_m", "y"), "u": ("u_V", "u")}
-#: Largest log file (bytes).
-MAX_LOG_BYTES = 500_000_000
 #: A logged r is the spec's signal when they differ by at most this share of r's peak (plus half
 #: the resolution of a log in counts).
 MATCH_TOL = 1e-6
@@ -66,12 +71,6 @@ MAX_FFT = 1 << 23
 FIT_SAMPLES = 50_000
 FIT_SAMPLES_PER_PERIOD = 64
 
-#: Time units of a log (--time-unit) and their length in s.
-TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
-#: Position units of a log (--units) and their length in m; ``counts`` are ``resolution`` m each.
-POSITION_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
-UNITS = (*POSITION_UNITS, "counts")
-
 # The checks of a log against its spec, before and after scoring (:func:`check_log`). A rig's
 # log is jittery (a median spacing, not the first), may start before the reference does (r held
 # at 0), may be decimated, quantized (counts) or offset in time; the tolerances leave room for
@@ -84,178 +83,14 @@ FREQ_TOL = 0.05
 AMP_TOL = 0.05
 #: Fewest samples per period of a sine, and per settling time of the design for a step or a move.
 MIN_SAMPLES_PER_PERIOD = 8
-#: The log's median sample spacing is at least this share of the controller's sample period (a
-#: logger faster than the controller) and at most this many times it (a decimated log). A log in
-#: ms read as s is at least 1000 times it; one in s read as ms at most 1/1000 of its decimation.
-SAMPLE_RATIO_MIN = 0.01
-SAMPLE_RATIO_MAX = 300.0
-#: A median sample spacing below this (s) is a degenerate time axis, not a logger.
-MIN_SAMPLE_SPACING = 1e-9
 #: Fewest samples inside the metric window.
 MIN_WINDOW_SAMPLES = 2
-#: A cell of r, y or u beyond this many times its column's 99th percentile of |x| (and the
-#: reference's peak, or 1 V / actuator.u_max for u) is a glitch, refused with its line.
-OUTLIER_FACTOR = 1000.0
 #: y anywhere beyond this many times the reference's peak is not a run of that reference.
 POSITION_RANGE = 100.0
 #: y further than this share of the reference's peak from r at the log's first time is named as a
 #: possible offset (an encoder not zeroed) when F or P is refused.
 OFFSET_SHARE = 0.1
-#: Longest column list quoted in a message (characters).
-MAX_COLUMNS_TEXT = 200
-
 Hold = Literal["auto", "foh"]
-
-
-class LogError(NestedCtlError, ValueError):
-    """A log cannot be scored (unreadable, a missing or bad column, too short, ...)."""
-
-
-#: How a log is read (:func:`nestedctl.files.read_text`) and named in its messages.
-LOG_FILE = Kind(error=LogError, max_bytes=MAX_LOG_BYTES, size_digits=0, called="a log", folder="a log file",
-                give="a CSV log", kinds=False, text="a UTF-8 CSV file", nul="a text CSV file")
-
-
-@dataclass(frozen=True)
-class Columns:
-    """Which CSV column holds time (s), r and y (m, or counts) and u (V); None: the defaults."""
-
-    t: str | None = None
-    r: str | None = None
-    y: str | None = None
-    u: str | None = None
-
-    @classmethod
-    def parse(cls, text: str | None, option: str = "--columns") -> Columns:
-        """``t=time,r=ref,y=pos,u=volt`` (any subset)."""
-        if not text:
-            return cls()
-        given: dict[str, str] = {}
-        for part in text.split(","):
-            key, sep, name = (s.strip() for s in part.partition("="))
-            if not sep or key not in DEFAULT_COLUMNS or not name:
-                raise LogError(f"{option}: {part.strip()!r} must be KEY=COLUMN with KEY one of t, r, y, u "
-                               "(e.g. t=time,r=ref,y=pos,u=volt)")
-            if key in given:
-                raise LogError(f"{option}: {key} is given twice")
-            given[key] = name
-        return cls(**given)
-
-
-@dataclass(frozen=True)
-class Log:
-    """One logged run: times (s), r and y (m), u (V) or None, and where it came from; the log's
-    own units (``time_unit``, ``units``, ``resolution``: what the file holds, converted here)."""
-
-    path: Path
-    t: Array
-    r: Array
-    y: Array
-    u: Array | None
-    columns: tuple[str, str, str, str | None]
-    time_unit: str = "s"
-    units: str = "m"
-    resolution: float | None = None
-
-    @property
-    def t_scale(self) -> float:
-        """s per unit of the log's time column."""
-        return TIME_UNITS[self.time_unit]
-
-    @property
-    def pos_scale(self) -> float:
-        """m per unit of the log's r and y columns."""
-        return self.resolution if self.units == "counts" and self.resolution else POSITION_UNITS.get(self.units, 1.0)
-
-
-def check_units(units: str, resolution: float | None, time_unit: str = "s", cli: bool = True) -> None:
-    """Refuse a unit that is none of :data:`UNITS` / :data:`TIME_UNITS`, or a bad resolution (the
-    messages name the CLI's options, or the Python arguments with ``cli=False``)."""
-    u, res, tu = ("--units", "--resolution", "--time-unit") if cli else ("units", "resolution", "time_unit")
-    if time_unit not in TIME_UNITS:
-        raise LogError(f"{tu}: {time_unit!r} is not a time unit; give one of {', '.join(TIME_UNITS)}")
-    if units not in UNITS:
-        raise LogError(f"{u}: {units!r} is not a position unit; give one of {', '.join(UNITS)} (counts with "
-                       f"{res}, m per count)")
-    if units == "counts" and resolution is None:
-        raise LogError(f"{res}: required with {u} counts (the encoder's m per count)")
-    if units != "counts" and resolution is not None:
-        raise LogError(f"{res}: only with {u} counts")
-    if resolution is not None and not (isinstance(resolution, (int, float)) and 0 < resolution < math.inf):
-        raise LogError(f"{res}: {resolution!r} must be > 0 m per count" if not isinstance(resolution, (int, float))
-                       else f"{res}: {resolution:g} must be > 0 m per count")
-
-
-def _column_list(columns: Sequence[str]) -> str:
-    """The log's columns for a message, cut to :data:`MAX_COLUMNS_TEXT` characters."""
-    parts: list[str] = []
-    size = 0
-    for i, c in enumerate(columns):
-        name = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in (c if len(c) <= 40 else f"{c[:37]}..."))
-        if size + len(name) > MAX_COLUMNS_TEXT:
-            parts.append(f"... ({len(columns) - i} more)")
-            break
-        parts.append(name)
-        size += len(name) + 2
-    return ", ".join(parts) + (f" ({len(columns)} columns)" if len(columns) > 10 else "")
-
-
-def read_log(path: Path, columns: Columns = Columns(), units: str = "m", resolution: float | None = None,
-             time_unit: str = "s") -> Log:
-    """Read a CSV log; time in ``time_unit`` (s, ms, us), r and y in ``units`` (m, mm, um, or
-    encoder counts of ``resolution`` m each); the :class:`Log` holds s and m.
-
-    Raises :class:`LogError` naming the file (and the line and column of a bad value), or the
-    argument of a unit that is none of these.
-    """
-    check_units(units, resolution, time_unit, cli=False)
-    label = str(path)
-    text = read_text(path, label, LOG_FILE)
-    try:
-        df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, skipinitialspace=True)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise LogError(f"{label}: is not a readable CSV file ({str(exc).strip().splitlines()[0]})") from None
-    df.columns = [str(c).strip() for c in df.columns]
-    names: dict[str, str | None] = {}
-    for key, defaults in DEFAULT_COLUMNS.items():
-        want = getattr(columns, key)
-        if want is not None:
-            if want not in df.columns:
-                raise LogError(f"{label}: no column {want!r} (--columns {key}={want}); its columns: "
-                               f"{_column_list(list(df.columns))}")
-            names[key] = want
-            continue
-        found = next((c for c in defaults if c in df.columns), None)
-        if found is None and key != "u":
-            raise LogError(f"{label}: no {key} column ({' or '.join(defaults)}; map another with --columns "
-                           f"{key}=NAME); its columns: {_column_list(list(df.columns))}")
-        names[key] = found
-    values: dict[str, Array] = {}
-    for key, name in names.items():
-        if name is None:
-            continue
-        raw = df[name].str.strip()
-        num = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
-        bad = np.flatnonzero(~np.isfinite(num))
-        if bad.size:
-            i = int(bad[0])
-            cell = raw.iloc[i]
-            what = "is empty" if cell == "" else "is NaN" if cell.lower().lstrip("+-") == "nan" else \
-                "is not finite" if np.isinf(num[i]) else "is not a number"
-            raise LogError(f"{label}: line {i + 2}, column {name}: {cell!r} {what}")
-        values[key] = num
-    t = values["t"]
-    if len(t) < 2:
-        raise LogError(f"{label}: has {len(t)} row(s); a log needs two or more samples")
-    back = np.flatnonzero(np.diff(t) <= 0)
-    if back.size:
-        i = int(back[0]) + 1
-        raise LogError(f"{label}: line {i + 2}, column {names['t']}: time {t[i]:g} {time_unit} does not increase "
-                       f"(after {t[i - 1]:g} {time_unit})")
-    scale = resolution if units == "counts" and resolution is not None else POSITION_UNITS[units]
-    ts = TIME_UNITS[time_unit]
-    return Log(path, t * ts if ts != 1.0 else t, values["r"] * scale, values["y"] * scale, values.get("u"),
-               (str(names["t"]), str(names["r"]), str(names["y"]), names["u"]), time_unit, units, resolution)
 
 
 def recover_frequency(t: Array, r: Array) -> float | None:
@@ -374,7 +209,7 @@ class Evaluation:
         return np.asarray(self.yr - self.log.y)
 
     def series(self) -> pd.DataFrame:
-        cols: dict[str, Any] = {"t_s": self.log.t, "r_m": self.log.r, "y_m": self.log.y, "yr_m": self.yr,
+        cols: dict[str, Any] = {"t_s": self.log.t, "r_m": self.log.ref, "y_m": self.log.y, "yr_m": self.yr,
                                 "e_m": self.e}
         if self.log.u is not None:
             cols["u_V"] = self.log.u
@@ -464,68 +299,6 @@ def _near(x: float, targets: Sequence[float], tol: float, slack: float = 0.0) ->
     return any(abs(x - t) <= tol * abs(t) + slack for t in targets)
 
 
-def _hint(current: str, scales: dict[str, float], fits: Any) -> str | None:
-    """The unit of ``scales`` other than ``current``, nearest first, for which ``fits(k)`` holds;
-    ``k``: how many times longer the log's unit would be."""
-    mine = scales.get(current)
-    if mine is None:
-        return None
-    for unit, k in sorted(scales.items(), key=lambda kv: abs(math.log(kv[1] / mine))):
-        if unit != current and fits(k / mine):
-            return unit
-    return None
-
-
-def _time_hint(log: Log, fits: Any) -> str | None:
-    return _hint(log.time_unit, TIME_UNITS, fits)
-
-
-def _check_time_axis(log: Log, tau: Array, setting: Setting) -> float:
-    """The log's median sample spacing (s), after refusing a degenerate axis or one that does not
-    fit the spec's controller."""
-    label, tu = str(log.path), log.time_unit
-    dt = float(np.median(np.diff(tau)))
-    raw = dt / log.t_scale
-    if not dt >= MIN_SAMPLE_SPACING:
-        raise LogError(f"{label}: column {log.columns[0]}: the samples are {raw:g} {tu} apart (median), less than "
-                       f"{MIN_SAMPLE_SPACING:g} s: a degenerate time axis, not a logger's; check --columns t= and "
-                       "--time-unit")
-
-    def fits(x: float) -> bool:
-        return any(SAMPLE_RATIO_MIN <= x / T <= SAMPLE_RATIO_MAX for T in setting.sample_periods)
-
-    if setting.sample_periods and not fits(dt):
-        T = min(setting.sample_periods, key=lambda v: abs(math.log(dt / v)))
-        what = (f"the samples are {raw:g} apart in the log's time unit (read as {tu}) against the controller's "
-                f"sample period {T:g} s (controller.sample_period)")
-        hint = _time_hint(log, lambda k: fits(dt * k))
-        if hint is not None:
-            raise LogError(f"{label}: time looks like {hint}: {what}; give --time-unit {hint}")
-        raise LogError(f"{label}: {what}, {dt / T:.3g} times it, not within {SAMPLE_RATIO_MIN:g} to "
-                       f"{SAMPLE_RATIO_MAX:g} times as a log of this controller is; check --time-unit and "
-                       "--columns t=, or give the --config the rig ran")
-    return dt
-
-
-def _check_cells(log: Log, setting: Setting, peak: float) -> None:
-    """Refuse a glitch: a cell far beyond its column's other values and the reference's peak."""
-    label = str(log.path)
-    for name, values, floor, scale, what in (
-            (log.columns[1], log.r, peak, log.pos_scale, "a reference"),
-            (log.columns[2], log.y, peak, log.pos_scale, "a position"),
-            (log.columns[3], log.u, setting.u_max or 1.0, 1.0, "a plant input")):
-        if values is None:
-            continue
-        mag = np.abs(values)
-        limit = OUTLIER_FACTOR * max(float(np.quantile(mag, 0.99)), floor)
-        bad = np.flatnonzero(mag > limit)
-        if bad.size:
-            i = int(bad[0])
-            raise LogError(f"{label}: line {i + 2}, column {name}: {values[i] / scale:g} is more than "
-                           f"{OUTLIER_FACTOR:g} times the column's other values and the reference's peak, not "
-                           f"{what}: a glitch? fix or drop that line")
-
-
 def _frequency(log: Log, tau: Array, dt: float, setting: Setting,
                fit: tuple[float, bool, float] | None) -> tuple[float | None, str]:
     """The frequency to score a sine at and where it comes from, after checking the logged r against
@@ -538,7 +311,7 @@ def _frequency(log: Log, tau: Array, dt: float, setting: Setting,
     windowed = setting.window is not None or setting.spec_window is not None
     if known is not None and duration < 1.0 / known - 1e-9 * max(1.0, duration):
         if not windowed:
-            hint = _time_hint(log, lambda k: duration * k >= 1.0 / known)
+            hint = time_hint(log, lambda k: duration * k >= 1.0 / known)
             if hint is not None:
                 raise LogError(f"{label}: time looks like {hint}: the log spans {duration / log.t_scale:g} in its "
                                f"time unit (read as {tu}), shorter than one period ({1.0 / known:g} s at "
@@ -550,7 +323,7 @@ def _frequency(log: Log, tau: Array, dt: float, setting: Setting,
         if not _near(f_log, targets, FREQ_TOL):
             against = f"the {given:g} Hz of --freq ({1.0 / given:g} s)" if given is not None else \
                 f"{_some([1.0 / f for f in targets], 's')} in the spec"
-            hint = _time_hint(log, lambda k: _near(f_log / k, targets, FREQ_TOL))
+            hint = time_hint(log, lambda k: _near(f_log / k, targets, FREQ_TOL))
             if hint is not None:
                 raise LogError(f"{label}: time looks like {hint}: the reference's period is "
                                f"{1.0 / f_log / log.t_scale:.4g} in the log's time unit (read as {tu}) against "
@@ -583,7 +356,7 @@ def _check_amplitude(log: Log, tau: Array, setting: Setting, freq: float | None,
     """The spec's amplitude the logged r has (m), after refusing one that has none of them (with
     the position unit that would give it one); None when the log does not reach the reference."""
     label, rcol = str(log.path), log.columns[1]
-    got = float(np.max(np.abs(log.r)))
+    got = float(np.max(np.abs(log.ref)))
     if setting.signal_kind == "sine":
         expected = [abs(a) for a in setting.amplitudes]
         got = max(got, fit[2] if fit is not None and fit[1] and math.isfinite(fit[2]) else 0.0)
@@ -597,14 +370,14 @@ def _check_amplitude(log: Log, tau: Array, setting: Setting, freq: float | None,
     raw = got / log.pos_scale
     what = (f"the reference peaks at {raw:.4g} in the log's position unit (read as {log.units}) against the "
             f"spec's amplitude {_some(expected, 'm')}")
-    hint = _hint(log.units, POSITION_UNITS, lambda k: _near(got * k, expected, AMP_TOL))
+    hint = unit_hint(log.units, POSITION_UNITS, lambda k: _near(got * k, expected, AMP_TOL))
     if hint is not None:
         raise LogError(f"{label}: positions look like {hint}: {what}; give --units {hint}")
     near = min(expected, key=lambda e: abs(math.log(e / got)) if got > 0 else 0.0)
     if got > 0 and log.units == "counts":
         raise LogError(f"{label}: {what} with --resolution {log.resolution:g} m per count; is the encoder's "
                        f"resolution {near / raw:.2g} (give --resolution {near / raw:.2g})? or check --columns r=")
-    counts = log.r / log.pos_scale
+    counts = log.ref / log.pos_scale
     if raw > 1 and bool(np.all(np.abs(counts - np.round(counts)) <= 1e-6)):
         raise LogError(f"{label}: positions look like encoder counts: {what} (whole numbers); give --units counts "
                        f"--resolution {near / raw:.2g} (the encoder's m per count)")
@@ -625,10 +398,10 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
     tau = log.t - log.t[0]
     duration = float(tau[-1])
     periodic = setting.signal_kind == "sine"
-    dt = _check_time_axis(log, tau, setting)
+    dt = check_time_axis(log, tau, setting.sample_periods)
     peak = reference_peak(setting)
-    _check_cells(log, setting, peak)
-    fit = fit_sine(tau, log.r) if periodic else None
+    check_cells(log, peak, setting.u_max)
+    fit = fit_sine(tau, log.ref) if periodic else None
     freq, source = _checked_frequency(log, tau, dt, setting, fit)
     amplitude = _check_amplitude(log, tau, setting, freq, fit, slack)
     top = amplitude if amplitude is not None else peak
@@ -654,8 +427,8 @@ def _checked_frequency(log: Log, tau: Array, dt: float, setting: Setting,
     samples; for another signal, (None, "") once the samples are dense enough for the settling time."""
     label = str(log.path)
     periodic = setting.signal_kind == "sine"
-    if periodic and fit is None and not np.any(log.r != log.r[0]):
-        raise LogError(f"{label}: column {log.columns[1]} is constant ({log.r[0] / log.pos_scale:g}): no reference "
+    if periodic and fit is None and not np.any(log.ref != log.ref[0]):
+        raise LogError(f"{label}: column {log.columns[1]} is constant ({log.ref[0] / log.pos_scale:g}): no reference "
                        "was logged (the spec's is a sine); check --columns r=")
     freq, source = _frequency(log, tau, dt, setting, fit) if periodic else (None, "")
     if periodic and freq is None and setting.window is None and setting.spec_window is None:
@@ -666,7 +439,7 @@ def _checked_frequency(log: Log, tau: Array, dt: float, setting: Setting,
                        f"{1.0 / (freq * dt):.3g} per period of the {freq:g} Hz reference; scoring needs "
                        f"{MIN_SAMPLES_PER_PERIOD} or more (a denser log)")
     if not periodic and dt > setting.settling / MIN_SAMPLES_PER_PERIOD:
-        hint = _time_hint(log, lambda k: dt * k <= setting.settling / MIN_SAMPLES_PER_PERIOD)
+        hint = time_hint(log, lambda k: dt * k <= setting.settling / MIN_SAMPLES_PER_PERIOD)
         what = (f"the samples are {dt / log.t_scale:g} apart in the log's time unit (read as {log.time_unit}) "
                 f"against the design's settling time {setting.settling:g} s (design.ts)")
         if hint is not None:
@@ -695,7 +468,7 @@ def _window_of(log: Log, setting: Setting, duration: float, freq: float | None) 
     if setting.signal_kind != "sine":
         signal = signal_of(setting.point, None, setting.base)
         if duration <= signal.start:
-            hint = _time_hint(log, lambda k: duration * k > signal.start)
+            hint = time_hint(log, lambda k: duration * k > signal.start)
             tail = f"; time looks like {hint}: give --time-unit {hint}" if hint is not None else \
                 "; give a --window, or the --config the rig ran"
             raise LogError(f"{label}: the log spans {duration:g} s and ends before the reference starts "
@@ -724,9 +497,9 @@ def _drive(log: Log, setting: Setting, tau: Array, freq: float | None, slack: fl
     """The signal that drove the run: the spec's, if the logged r is it; else r held linearly."""
     if setting.hold == "auto":
         for cand in _candidates(setting, freq):
-            if _matches(cand, tau, log.r, slack):
+            if _matches(cand, tau, log.ref, slack):
                 return cand, "the spec's signal"
-    return Samples(tau, log.r, str(log.path)), "r (first-order hold)"
+    return Samples(tau, log.ref, str(log.path)), "r (first-order hold)"
 
 
 def _check_scores(log: Log, setting: Setting, F: float, P: float, window: tuple[float, float], span: str,
@@ -739,7 +512,7 @@ def _check_scores(log: Log, setting: Setting, F: float, P: float, window: tuple[
         raise LogError(f"{label}: F is undefined over {span}: the reference model's output is 0 there{start}; give "
                        "a --window where the reference moves")
     # a run starts from rest where r starts: y away from it there is a position not zeroed
-    offset = float(log.y[0] - log.r[0])
+    offset = float(log.y[0] - log.ref[0])
     zero = f" (y starts {offset / log.pos_scale:g} away from r: an encoder not zeroed?)" \
         if abs(offset) > OFFSET_SHARE * top else ""
     if F < 0:

@@ -12,7 +12,8 @@ import pytest
 
 from nestedctl.analyses.timeseries import run_name, series_frame
 from nestedctl.batch import RunResult, simulate
-from nestedctl.evaluate import Columns, LogError, evaluate_log, read_log, recover_frequency, setting_from_spec
+from nestedctl.evaluate import evaluate_log, recover_frequency, setting_from_spec
+from nestedctl.logs import Columns, LogError, read_log
 from nestedctl.outputs import write_csv
 from nestedctl.references import Sine, Step, Trapezoid, exact_output
 from nestedctl.spec import build_runs, load_spec

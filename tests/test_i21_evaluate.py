@@ -18,7 +18,8 @@ import pandas as pd
 import pytest
 
 from nestedctl.errors import NestedCtlError
-from nestedctl.evaluate import Columns, LogError, Setting, evaluate_log, read_log, setting_from_spec, unique_names
+from nestedctl.evaluate import Setting, evaluate_log, setting_from_spec, unique_names
+from nestedctl.logs import Columns, LogError, read_log
 from nestedctl.references import Samples, Sine, Step, exact_output
 from nestedctl.spec import load_spec
 from tests.conftest import run_cli
