@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from nestedctl._expm import expm
 from nestedctl.catalog import CONTROLLER_STATES, MAX_CONTROLLER_STATES
-from nestedctl.controllers import ControllerBlock, controller_block, sampled_controller
+from nestedctl.controllers import ControllerBlock, controller_block, pass_through, sampled_controller
 from nestedctl.discrete import controller_matrices
 
 Array = NDArray[np.float64]
@@ -36,10 +36,15 @@ def is_discrete(design: Any) -> bool:
     return getattr(design, "T", None) is not None
 
 
-def run_controller(system: str, design: Any, sample_period: float | None, method: str = "zoh") -> ControllerBlock:
+def run_controller(system: str, design: Any, sample_period: float | None, method: str = "zoh",
+                   open_loop: bool = False) -> ControllerBlock:
     """The controller a run executes: a discrete design's own difference equations (at its ``T``), or
     the architecture's continuous controller, sampled at ``sample_period`` by ``method`` (``None``:
-    continuous)."""
+    continuous); with ``open_loop``, none: the reference is the plant's input, held at ``sample_period``."""
+    if open_loop:
+        if sample_period is None:
+            raise ValueError("an open-loop run needs the sample period its input is held at")
+        return pass_through(system, sample_period)
     if is_discrete(design):
         A, B, C, D = controller_matrices(design, system)
         return ControllerBlock(system, A, B, C, D, CONTROLLER_STATES[system], tuple(range(len(A))),
@@ -82,6 +87,9 @@ class Hardware:
     noise_position, noise_velocity : standard deviations of Gaussian noise on the measured
         position (m; added before the encoder's rounding) and, with ``ideal`` velocity, the
         measured velocity (m/s); ``seed`` seeds it.
+    open_loop : no controller: the reference is the plant's input ``u`` (V), sampled at
+        ``sample_period`` and held, through the actuator (``u_max``, ``dac``, ``delay``): a logged
+        input replayed on the plant alone (``nestedctl identify``).
     """
 
     belt: Belt | None = None
@@ -96,6 +104,7 @@ class Hardware:
     noise_position: float = 0.0
     noise_velocity: float = 0.0
     seed: int = 0
+    open_loop: bool = False
 
     @property
     def sampled(self) -> bool:

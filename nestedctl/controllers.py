@@ -58,6 +58,7 @@ class ControllerBlock:
     slots: tuple[int, ...]
     dt: float = 0.0
     method: str | None = None
+    closes_loop: bool = True  # False: the plant alone, driven by r (:func:`pass_through`); no loop to check
 
     def statespace(self) -> control.StateSpace:
         """The controller as a python-control ``StateSpace`` from (r, y, v) to u."""
@@ -180,6 +181,13 @@ def sampled_controller(block: ControllerBlock, T: float, method: str = "zoh") ->
     Ad, Bd, Cd, Dd = discretize(block.A, block.B, block.C, block.D, T, method)
     return ControllerBlock(block.system, np.asarray(Ad, float), np.asarray(Bd, float), np.asarray(Cd, float),
                            np.asarray(Dd, float), block.states, block.slots, float(T), method)
+
+
+def pass_through(system: str, T: float) -> ControllerBlock:
+    """The plant alone, driven by the reference as its input: ``u = r``, sampled at ``T`` and held (a
+    logged input replayed through the actuator; no state, no feedback, so no closed loop to check)."""
+    return ControllerBlock(system, np.zeros((0, 0)), np.zeros((0, 3)), np.zeros((3, 0)),
+                           np.diag([1.0, 0.0, 0.0]), (), (), float(T), "pass-through", closes_loop=False)
 
 
 def _unit(i: int) -> Array:

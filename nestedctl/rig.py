@@ -119,10 +119,11 @@ class RigArrays:
 
     def controller(self, run: Run) -> ControllerBlock:
         hw = run.hardware
-        key = (id(run.design), run.system, hw.sample_period, hw.method)
+        key = (id(run.design), run.system, hw.sample_period, hw.method, hw.open_loop)
         got = self._ctrl.get(key)
         if got is None:
-            got = self._ctrl[key] = blocks.run_controller(run.system, run.design, hw.sample_period, hw.method)
+            got = self._ctrl[key] = blocks.run_controller(run.system, run.design, hw.sample_period, hw.method,
+                                                          hw.open_loop)
         return got
 
     def build(self, i: int, offset: int, run: Run, M: Array, nvec: Array, urow: Array, x3row: Array, fbrow: Array,
@@ -244,7 +245,7 @@ class RigArrays:
         problem = run_problems(run, "belt")
         if ctrl.dt:
             big = float(np.max(np.abs(eig[(j, "z")])))
-            if problem is None:
+            if problem is None and ctrl.closes_loop:  # the plant alone (a replayed input) closes no loop
                 problem = sampled_loop_problem(big, ctrl.dt, ctrl.method, hw.delay)
             fastest = stiff_radius(plant.A.tobytes(), plant.n, plant.sites, steepest)
             return (0j, max(fastest, steepest)), problem
