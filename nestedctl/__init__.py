@@ -88,11 +88,11 @@ if _is_the_command():
 
 # the API, imported after the handlers above
 from nestedctl import api  # noqa: E402
-from nestedctl.api import fit_friction, simulate, simulate_to, sweep, sweep_to, validate  # noqa: E402
+from nestedctl.api import fit_friction, identify, simulate, simulate_to, sweep, sweep_to, validate  # noqa: E402
 from nestedctl.design import NestedDesign, TrackingDesign, nested_design, standard_design  # noqa: E402
 from nestedctl.errors import ConfigError, DesignError, NestedCtlError, SimulationError  # noqa: E402
 from nestedctl.schema import Spec  # noqa: E402
 
 __all__ = ["ConfigError", "DesignError", "NestedCtlError", "NestedDesign", "SimulationError", "Spec",
-           "TrackingDesign", "__version__", "api", "fit_friction", "nested_design", "simulate", "simulate_to",
+           "TrackingDesign", "__version__", "api", "fit_friction", "identify", "nested_design", "simulate", "simulate_to",
            "standard_design", "sweep", "sweep_to", "validate"]

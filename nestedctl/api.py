@@ -70,9 +70,13 @@ from nestedctl.fit import (
     write_fit_friction,
 )
 from nestedctl.fit import fit_friction as _fit_friction
+from nestedctl.fitting import check_method
 from nestedctl.folders import reserve, staged_dir, staged_file
 from nestedctl.friction import make_model
-from nestedctl.logs import Columns, check_units
+from nestedctl.identification import RESERVED_STEMS as IDENTIFY_STEMS
+from nestedctl.identification import Identified, write_identify
+from nestedctl.identification import identify as identify_model
+from nestedctl.logs import Columns, check_units, read_log, unique_names
 from nestedctl.outputs import write_series
 from nestedctl.parallel import check_address, execute
 from nestedctl.poles import PoleSource
@@ -696,6 +700,49 @@ def fit_friction(spec: SpecLike, *, compare: str, params: str | Sequence[str] | 
             with staged_dir(folder, command="fit-friction") as tmp:
                 write_fit_friction(result, tmp, exp, compare, dataclasses.asdict(options))
     return Fitted(result, list(result.params), compare, folder, exp.friction_model)
+
+
+def identify(logs: Sequence[str | Path], *, config: SpecLike, params: str | Sequence[str],
+             bounds: str | Mapping[str, tuple[float, float]] | None = None, method: str = "local",
+             seed: int | None = 0, max_evals: int = 60, system: str | None = None, columns: str | None = None,
+             units: str = "m", resolution: float | None = None, time_unit: str = "s", force: bool = False,
+             out: Out = None, progress: Callable[[int, float], None] | None = None,
+             note: Callable[[str], None] | None = None, names: Names = OUT_NAMES) -> Identification:
+    """Identify a rig's model from its logs, as ``nestedctl identify``: fit the spec's numeric keys
+    ``params`` (dotted paths: plant.alpha, plant.beta, plant.friction.Fs, plant.belt.f_res, ...) so
+    that the model, driven by each log's input (a closed-loop log's r under the spec's controller, an
+    open-loop log's u on the plant alone), reproduces each log's position. Given ``out`` (a folder),
+    identified.yaml (the spec with the identified values, for ``sweep``), identify.json,
+    parameters.csv, logs.csv, a plot per log and friction.png.
+    """
+    cols = Columns.parse(columns)
+    check_units(units, resolution, time_unit)
+    check_method(method, "linear", max_evals)
+    chosen = [p.strip() for p in params.split(",") if p.strip()] if isinstance(params, str) else list(params)
+    limits = parse_bounds(bounds) if isinstance(bounds, str) else bounds
+    exp = experiment(config, force=True)  # the identification's own budget is checked below
+    paths = [Path(p) for p in logs]
+    if not paths:
+        raise ConfigError("LOG: give one or more logs to identify the model from")
+    read = [read_log(p, cols, units, resolution, time_unit, open_loop=True) for p in paths]
+    folder, names = _target(exp, out, "identify", names)
+    with _reserved(folder, "identify", names):
+        result = identify_model(exp, read, unique_names(paths, IDENTIFY_STEMS), chosen, limits, method=method,
+                                seed=seed, max_evals=max_evals, system=system, force=force, progress=progress)
+        for text in result.notes:
+            (note or (lambda _: None))(text)
+        if folder is not None:
+            with staged_dir(folder, command="identify") as tmp:
+                write_identify(result, tmp, exp)
+    return Identification(result, folder)
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What :func:`identify` found (:class:`nestedctl.identification.Identified`) and the folder written."""
+
+    result: Identified
+    folder: Path | None = None
 
 
 def schema(*, markdown: bool = False) -> str:

@@ -711,6 +711,96 @@ def fit_friction_cmd(
         typer.echo(f"wrote {done.folder}/")
 
 
+class FitMethod(StrEnum):
+    local = "local"
+    global_ = "global"
+
+
+@app.command()
+@handles_errors
+def identify(
+    logs: Annotated[list[Path], typer.Argument(metavar="LOG", help="Logged runs (CSV), one run each: closed loop "
+                                                                   "(time, reference r, position y, optionally "
+                                                                   "u) or open loop (time, plant input u, y).")],
+    config: Annotated[Path, typer.Option(help="Experiment spec (YAML): the rig's model with starting values, "
+                                              "the controller that ran (its design model, sample period, "
+                                              "sensors, actuator).")],
+    params: Annotated[str, typer.Option(help="Comma-separated dotted paths of the numeric spec keys to "
+                                             "identify, e.g. plant.alpha,plant.beta,plant.friction.Fs (each with "
+                                             "a single value in the spec, its start).")],
+    bounds: Annotated[str | None, typer.Option(help="Bounds per parameter, PATH=LOW:HIGH,... (an empty side is "
+                                                    "unbounded). [default: x0/10 to 10 x0 around the start "
+                                                    "x0]")] = None,
+    method: Annotated[FitMethod, typer.Option(help="local (least squares from the spec's values) or global "
+                                                   "(differential evolution over the bounds, then least "
+                                                   "squares).")] = FitMethod.local,
+    seed: Annotated[int, typer.Option(help="Seed of the global method's random draws (the same seed, the "
+                                           "same result).")] = 0,
+    max_evals: Annotated[int, typer.Option(help="Most least-squares evaluations (and, global, generations), "
+                                                "each one batch of candidate models.")] = 60,
+    system: Annotated[str | None, typer.Option(help="The system that ran the closed-loop logs. [default: from "
+                                                    "each log's name, or the spec's single system]")] = None,
+    columns: Annotated[str | None, typer.Option(help="The logs' column names, e.g. t=time,r=ref,y=pos,u=volt. "
+                                                     "[default: t_s, r_m, y_m, u_V; then t, r, y, u]")] = None,
+    units: Annotated[Units, typer.Option(help="Unit of r and y in the logs: m, mm, um, or encoder counts (give "
+                                              "--resolution).")] = Units.m,
+    resolution: Annotated[float | None, typer.Option(help="Encoder resolution (m per count) of logs in "
+                                                          "counts.")] = None,
+    time_unit: Annotated[TimeUnit, typer.Option(help="Unit of the logs' time column: s, ms or us.")] = TimeUnit.s,
+    out: Annotated[Path | None, typer.Option(help="Output folder: new, empty or one that identify wrote "
+                                                  "before. [default: <outputs.dir>/<name>-identify]")] = None,
+    quiet: FitQuietOption = False,
+    force: ForceOption = False,
+) -> None:
+    """Identify a rig's model from its logs: fit spec parameters so that the model, driven by each
+    log's input, reproduces each log's position (output error).
+
+    A closed-loop log is replayed under the spec's controller (sampled where the spec says so),
+    driven by its logged r; an open-loop log drives the plant alone with its logged u, held between
+    samples, through the actuator. The controller's design model stays at the spec's values (the
+    controller that ran). Prints the identified values with standard errors and correlations and
+    the residual RMS per log; writes identified.yaml (the spec with the identified values: give it
+    to sweep to predict F and P), identify.json, parameters.csv, logs.csv, a plot per log (logged
+    against simulated position, and the residual) and friction.png.
+    """
+    done = api.identify(logs, config=config, params=params, bounds=bounds, method=method.value, seed=seed,
+                        max_evals=max_evals, system=system, columns=columns, units=units.value,
+                        resolution=resolution, time_unit=time_unit.value, force=force, out=_out(out),
+                        progress=_identify_progress(quiet), note=_note, names=CLI_NAMES)
+    res = done.result
+    typer.echo("identified: " + ", ".join(f"{k} = {v:.6g} +- {e:.2g}" for (k, v), e in
+                                          zip(res.values.items(), res.solution.stderr, strict=True)))
+    if quiet:
+        return
+    for line in _identify_lines(done):
+        typer.echo(line)
+
+
+def _identify_progress(quiet: bool) -> Callable[[int, float], None]:
+    def report(i: int, cost: float) -> None:
+        if not quiet:
+            typer.echo(f"batch {i}: cost {cost:.6g} (0.5 sum r^2, r in mm)", err=True)
+
+    return report
+
+
+def _identify_lines(done: api.Identification) -> list[str]:
+    res, s = done.result, done.result.solution
+    names = list(res.values)
+    lines = ["correlations: " + ("; ".join(f"{names[i]} ~ {names[j]} {s.correlation[i, j]:+.2f}"
+                                           for i in range(len(names)) for j in range(i + 1, len(names)))
+                                 or "(one parameter)")]
+    lines.append(res.logs().to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    lines.append(f"cost {s.cost:.6g} ({s.start_cost:.6g} at the start), {s.evaluations} candidate models in "
+                 f"{s.batches} batches, {s.wall_s:.1f} s, method {s.method}" + (f", seed {s.seed}" if
+                                                                                 s.method == "global" else ""))
+    lines.append(s.message)
+    if done.folder is not None:
+        lines.append(f"wrote {done.folder}/ (identified.yaml: nestedctl sweep {done.folder}/identified.yaml "
+                     "predicts F and P on the identified model)")
+    return lines
+
+
 @app.command()
 @handles_errors
 def schema(

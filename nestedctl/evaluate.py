@@ -45,7 +45,9 @@ from nestedctl.logs import (
     check_cells,
     check_time_axis,
     read_log,
+    system_of,
     time_hint,
+    unique_names,
     unit_hint,
 )
 from nestedctl.metrics import STEADY_TOL, merit_from_integrals
@@ -251,19 +253,6 @@ def reference_model(system: str, standard: TrackingDesign, nested: NestedDesign)
     return d.Ar, d.br, d.cr
 
 
-def _system_of(log: Log, setting: Setting) -> str:
-    if setting.system is not None:
-        return setting.system
-    stem = log.path.stem
-    for s in sorted(ARCHITECTURES, key=len, reverse=True):
-        if stem == s or stem.startswith((f"{s}_", f"{s}-")):
-            return s
-    if len(setting.systems) == 1:
-        return setting.systems[0]
-    raise LogError(f"--system: give the system of {str(log.path)!r} (its name does not begin with one, and the "
-                   f"spec has {', '.join(setting.systems)})")
-
-
 def _matches(signal: Signal, tau: Array, r: Array, slack: float) -> bool:
     expected = signal(tau)
     scale = max(float(np.max(np.abs(expected))), float(np.max(np.abs(r))), 1e-12)
@@ -394,7 +383,7 @@ def evaluate_log(log: Log, setting: Setting, name: str, slack: float = 0.0) -> E
     time), glitches, the logged r's frequency and amplitude against the spec's (naming the time
     or position unit that would fit), the window's samples, F defined and >= 0, P within the
     reference's peak. A log that fails is refused with one line (:class:`LogError`)."""
-    system = _system_of(log, setting)
+    system = system_of(log, setting.systems, setting.system)
     tau = log.t - log.t[0]
     duration = float(tau[-1])
     periodic = setting.signal_kind == "sine"
@@ -529,23 +518,6 @@ def _check_scores(log: Log, setting: Setting, F: float, P: float, window: tuple[
 RESERVED_STEMS = ("scores", "table", "comparison")
 
 
-def unique_names(paths: Sequence[Path]) -> list[str]:
-    """A file stem per log, made unique with -2, -3, ... (two logs of the same name, or one named
-    like a file evaluate writes: table.csv, comparison.csv, scores.csv), ignoring case (a file
-    system may)."""
-    out: list[str] = []
-    taken = set(RESERVED_STEMS)
-    for p in paths:
-        stem, k = p.stem or "log", 2
-        name = stem
-        while name.casefold() in taken:
-            name = f"{stem}-{k}"
-            k += 1
-        out.append(name)
-        taken.add(name.casefold())
-    return out
-
-
 def scores_frame(evals: Sequence[Evaluation]) -> pd.DataFrame:
     return pd.DataFrame([e.row() for e in evals]).round({"F": 4, "P_mm": 4, "F_prev": 4, "P_prev_mm": 4,
                                                            "u_peak_V": 4})
@@ -657,7 +629,7 @@ def score_logs(paths: Sequence[Path], setting: Setting, columns: Columns, units:
     """Read and score every log; the table (one log per system and frequency) and its comparison."""
     slack = 0.5 * resolution * (1 + 1e-9) if resolution is not None else 0.0
     evals = []
-    for path, name in zip(paths, unique_names(paths), strict=True):
+    for path, name in zip(paths, unique_names(paths, RESERVED_STEMS), strict=True):
         _signals.check()
         log = read_log(path, columns, units, resolution, time_unit)
         evals.append(evaluate_log(log, setting, name, slack))

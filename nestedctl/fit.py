@@ -174,7 +174,7 @@ def spec_keys(doc: Spec) -> dict[str, Key]:
     return keys
 
 
-def _document(spec: Experiment) -> dict[str, Any]:
+def spec_document(spec: Experiment) -> dict[str, Any]:
     """The spec's document as the fit rewrites it: without outputs (nothing to compare or write
     per evaluation), a friction table's file replaced by its points (so no file is read again)."""
     raw = copy.deepcopy(spec.raw)
@@ -188,7 +188,7 @@ def _document(spec: Experiment) -> dict[str, Any]:
 
 
 def _validated(spec: Experiment) -> Spec:
-    return Spec.validate_document(_document(spec))
+    return Spec.validate_document(spec_document(spec))
 
 
 def fittable(spec: Experiment) -> list[str]:
@@ -567,7 +567,7 @@ def _problem(spec: Experiment, parameters: Sequence[Parameter]) -> _Problem:
     table_forces: tuple[float, ...] = ()
     if any(p.index >= 0 for p in parameters):
         table_forces = tuple(float(x) for x in spec.values["plant.friction.F"][0])
-    return _Problem(spec, parameters, _document(spec), table_forces)
+    return _Problem(spec, parameters, spec_document(spec), table_forces)
 
 
 def _residuals(prob: _Problem, n_cells: int, target: np.ndarray, scale: np.ndarray,

@@ -360,3 +360,11 @@ def solve(parameters: Sequence[Parameter], residuals: ResidualBatch, *, method: 
                     stderr, correlation, jac_x / dvdx if n else jac_x, ev.evaluations, ev.batches,
                     time.perf_counter() - t0, _at_bounds(parameters, x, lb, ub), dead, success,
                     "; ".join(messages), method, seed)
+
+
+def evaluation_bound(n: int, method: str, max_evals: int, popsize: int = POPSIZE) -> int:
+    """The most candidates :func:`solve` evaluates for ``n`` parameters: the start and its steps, then
+    ``max_evals`` least-squares evaluations of ``n + 1`` candidates each (the global method first
+    ``max_evals`` generations of ``popsize x n``), then the optimum's Jacobian."""
+    searched = max_evals * popsize * n if method == "global" else 0
+    return (n + 1) * (max_evals + 2) + searched

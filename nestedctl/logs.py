@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from nestedctl.catalog import ARCHITECTURES
 from nestedctl.errors import NestedCtlError
 from nestedctl.files import Kind, read_text
 
@@ -279,3 +280,34 @@ def check_cells(log: Log, peak: float, u_max: float | None) -> None:
                            f"{what}: a glitch? fix or drop that line")
 
 
+
+
+def system_of(log: Log, systems: Sequence[str], given: str | None = None) -> str:
+    """The architecture a closed-loop log ran: ``given`` (--system), else the one its file name begins
+    with, else the spec's only one."""
+    if given is not None:
+        return given
+    stem = log.path.stem
+    for s in sorted(ARCHITECTURES, key=len, reverse=True):
+        if stem == s or stem.startswith((f"{s}_", f"{s}-")):
+            return s
+    if len(systems) == 1:
+        return systems[0]
+    raise LogError(f"--system: give the system of {str(log.path)!r} (its name does not begin with one, and the "
+                   f"spec has {', '.join(systems)})")
+
+
+def unique_names(paths: Sequence[Path], reserved: Sequence[str] = ()) -> list[str]:
+    """A file stem per log, made unique with -2, -3, ... (two logs of the same name, or one named like a
+    file the command writes beside the logs', ``reserved``), ignoring case (a file system may)."""
+    out: list[str] = []
+    taken = {r.casefold() for r in reserved}
+    for p in paths:
+        stem, k = p.stem or "log", 2
+        name = stem
+        while name.casefold() in taken:
+            name = f"{stem}-{k}"
+            k += 1
+        out.append(name)
+        taken.add(name.casefold())
+    return out

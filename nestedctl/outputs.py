@@ -146,6 +146,26 @@ def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def plot_replay(t: np.ndarray, logged: np.ndarray, model: np.ndarray, path: Path, title: str) -> None:
+    """A log against the model's replay of it: the logged and the simulated position (mm), and the
+    residual (model - log, mm), over the log's time."""
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(7.5, 5.2), height_ratios=(2, 1))
+    top.plot(t, 1e3 * logged, "-", color="k", lw=1.0, label="logged")
+    top.plot(t, 1e3 * model, "--", color="C0", lw=1.3, label="model")
+    top.set_ylabel("Position (mm)")
+    top.legend(fontsize=8, loc="best")
+    bottom.plot(t, 1e3 * (model - logged), "-", color="C3", lw=0.9)
+    bottom.axhline(0, color="k", lw=0.5)
+    bottom.set_ylabel("Residual (mm)")
+    bottom.set_xlabel("Time from the log's start (s)")
+    for ax in (top, bottom):
+        ax.grid(True, lw=0.3)
+    fig.suptitle(title, fontsize=10)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
 def _path(stem: Path, suffix: str) -> Path:
     """``stem`` with ``suffix`` appended (a run's stem may hold dots), its folder made."""
     stem.parent.mkdir(parents=True, exist_ok=True)

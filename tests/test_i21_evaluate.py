@@ -18,8 +18,8 @@ import pandas as pd
 import pytest
 
 from nestedctl.errors import NestedCtlError
-from nestedctl.evaluate import Setting, evaluate_log, setting_from_spec, unique_names
-from nestedctl.logs import Columns, LogError, read_log
+from nestedctl.evaluate import RESERVED_STEMS, Setting, evaluate_log, setting_from_spec
+from nestedctl.logs import Columns, LogError, read_log, unique_names
 from nestedctl.references import Samples, Sine, Step, exact_output
 from nestedctl.spec import load_spec
 from tests.conftest import run_cli
@@ -335,7 +335,7 @@ def test_a_long_header_is_cut_in_the_message(tmp_path: Path) -> None:
 
 def test_unique_names_avoid_every_file_evaluate_writes() -> None:
     assert unique_names([Path("a/table.csv"), Path("b/Table.csv"), Path("comparison.csv"), Path("scores.csv"),
-                         Path("x/run.csv"), Path("y/RUN.csv")]) == \
+                         Path("x/run.csv"), Path("y/RUN.csv")], RESERVED_STEMS) == \
         ["table-2", "Table-3", "comparison-2", "scores-2", "run", "RUN-2"]
 
 
