@@ -94,5 +94,5 @@ from nestedctl.errors import ConfigError, DesignError, NestedCtlError, Simulatio
 from nestedctl.schema import Spec  # noqa: E402
 
 __all__ = ["ConfigError", "DesignError", "NestedCtlError", "NestedDesign", "SimulationError", "Spec",
-           "TrackingDesign", "__version__", "api", "fit_friction", "identify", "nested_design", "simulate", "simulate_to",
-           "standard_design", "sweep", "sweep_to", "validate"]
+           "TrackingDesign", "__version__", "api", "fit_friction", "identify", "nested_design", "simulate",
+           "simulate_to", "standard_design", "sweep", "sweep_to", "validate"]
