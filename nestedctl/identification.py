@@ -73,6 +73,7 @@ class Replay:
     hold: float | None
     duration: float
     keep: NDArray[np.int64]  # the samples that are residuals
+    signal: Samples  # the drive, linear between the samples (one object: the batch computes its tables once)
 
     @property
     def kind(self) -> str:
@@ -106,7 +107,9 @@ def replays(spec: Experiment, logs: Sequence[Log], names: Sequence[str], system:
         keep = np.unique(np.linspace(0, len(tau) - 1, min(len(tau), MAX_SAMPLES)).round().astype(np.int64))
         chosen = None if open_loop else system_of(log, spec.systems, system)
         drive = log.u if open_loop else log.ref
-        out.append(Replay(log, name, chosen, tau, np.asarray(drive, dtype=float), positions, hold, duration, keep))
+        drive = np.asarray(drive, dtype=float)
+        out.append(Replay(log, name, chosen, tau, drive, positions, hold, duration, keep,
+                          Samples(tau, drive, str(log.path))))
     return out
 
 
@@ -149,6 +152,7 @@ class _Model:
     doc: dict[str, Any]
     parameters: Sequence[Parameter]
     replays: Sequence[Replay]
+    designs: dict[str, Any] = dataclasses.field(default_factory=dict)  # system -> the design every candidate runs
 
     def document_at(self, values: Sequence[float]) -> dict[str, Any]:
         d = copy.deepcopy(self.doc)
@@ -162,7 +166,7 @@ class _Model:
                                          force=True))
         except (ConfigError, DesignError) as exc:
             return exc
-        return [_replay_run(runs, rp) for rp in self.replays]
+        return [_replay_run(runs, rp, self.designs) for rp in self.replays]
 
     def positions(self, results: Sequence[RunResult]) -> list[Array]:
         """The model's position at each replay's kept samples."""
@@ -218,13 +222,16 @@ def _set(doc: dict[str, Any], path: str, value: Any) -> None:
     node[leaf] = value
 
 
-def _replay_run(runs: Sequence[Run], rp: Replay) -> Run:
-    """The spec's run of the replay's system (any, open loop) driven by the log, from rest, for the log's length."""
+def _replay_run(runs: Sequence[Run], rp: Replay, designs: Mapping[str, Any]) -> Run:
+    """The spec's run of the replay's system (any, open loop) driven by the log, from rest, for the log's length;
+    its design the one of ``designs`` (the same object for every candidate) where given."""
     template = runs[0] if rp.system is None else next(r for r in runs if r.system == rp.system)
+    if template.system in designs:
+        template = dataclasses.replace(template, design=designs[template.system])
     hw = dataclasses.replace(template.hardware, noise_position=0.0, noise_velocity=0.0)
     if rp.system is None:
         hw = dataclasses.replace(hw, open_loop=True, sample_period=rp.hold)
-    return dataclasses.replace(template, signal=Samples(rp.tau, rp.drive, str(rp.log.path)), freq=0.0,
+    return dataclasses.replace(template, signal=rp.signal, freq=0.0,
                                duration=rp.duration, settling=0.0, window=(0.0, rp.duration), hardware=hw,
                                label=(("log", rp.name),))
 
@@ -305,10 +312,11 @@ def identify(spec: Experiment, logs: Sequence[Log], names: Sequence[str], params
     parameters, notes = spec_parameters(spec, list(params), bounds)
     reps = replays(spec, logs, names, system)
     doc, pinned = pinned_document(spec, params)
-    model = _Model(spec, doc, parameters, reps)
-    start_runs = model.runs_at([p.start for p in parameters])
+    start_runs = _Model(spec, doc, parameters, reps).runs_at([p.start for p in parameters])
     if not isinstance(start_runs, list):
         raise start_runs
+    redesigns = any(p.path.startswith(("model.", "design.")) for p in parameters)
+    model = _Model(spec, doc, parameters, reps, {} if redesigns else {r.system: r.design for r in start_runs})
     problems = [] if force else identify_budget_errors(spec, reps, evaluation_bound(len(parameters), method, max_evals))
     if problems:
         raise ConfigError(problems)

@@ -172,6 +172,9 @@ def read_log(path: Path, columns: Columns = Columns(), units: str = "m", resolut
     names: dict[str, str | None] = {}  # the column of each of t, r, y, u (None: absent)
     for key, defaults in DEFAULT_COLUMNS.items():
         want = getattr(columns, key)
+        if want is not None and key == "r" and open_loop and want not in df.columns:
+            names[key] = None  # an open-loop log among closed-loop ones (it needs u: checked below)
+            continue
         if want is not None:
             if want not in df.columns:
                 raise LogError(f"{label}: no column {want!r} (--columns {key}={want}); its columns: "
@@ -179,7 +182,7 @@ def read_log(path: Path, columns: Columns = Columns(), units: str = "m", resolut
             names[key] = want
             continue
         found = next((c for c in defaults if c in df.columns), None)
-        if found is None and key == "r" and open_loop and columns.r is None:
+        if found is None and key == "r" and open_loop:
             names[key] = None
             continue
         if found is None and key != "u":
@@ -202,7 +205,8 @@ def read_log(path: Path, columns: Columns = Columns(), units: str = "m", resolut
         values[key] = num
     if "r" not in values and "u" not in values:
         raise LogError(f"{label}: has neither an r column (a closed-loop log: t, r, y) nor a u column (an open-loop "
-                       f"log: t, u, y); map one with --columns; its columns: {_column_list(list(df.columns))}")
+                       f"log: t, u, y); map one with --columns r= or u=; its columns: "
+                       f"{_column_list(list(df.columns))}")
     t = values["t"]
     if len(t) < 2:
         raise LogError(f"{label}: has {len(t)} row(s); a log needs two or more samples")
