@@ -18,6 +18,8 @@ nestedctl sweep configs/belt-resonance.yaml -q              # results/belt-reson
 nestedctl sweep configs/table3.yaml -q                      # results/table3/ (committed)
 nestedctl simulate configs/step.yaml --out "$tmp/step" -q
 nestedctl friction configs/table2.yaml --out docs/figures/friction.png
+python docs/examples/make_rig_log.py                         # docs/examples/rig_standard_0.5Hz.csv
+python docs/examples/identify/make_logs.py                   # docs/examples/identify/*.csv (identify.md)
 cp "$tmp/tsv-tradeoff/bandwidth.png" docs/figures/tsv-tradeoff.png
 cp "$tmp/model-mismatch/bandwidth.png" docs/figures/model-mismatch.png
 cp "$tmp/lugre/merit.png" docs/figures/lugre-merit.png

@@ -115,7 +115,8 @@ Out = str | Path | _Default | None
 
 #: Where each command writes by default, under the spec's outputs.dir (each its own place).
 DEFAULT_TARGETS = {"sweep": "{name}", "simulate": "{name}-simulate", "fit": "{name}-fit",
-                   "fit-friction": "{name}-fit-friction", "friction": "{name}-friction.png",
+                   "fit-friction": "{name}-fit-friction", "identify": "{name}-identify",
+                   "friction": "{name}-friction.png",
                    "evaluate": "{name}-evaluate"}
 
 #: The range of friction --vmax (m/s): beyond it the curves' terms overflow (or the plot is a point).
@@ -721,6 +722,7 @@ def identify(logs: Sequence[str | Path], *, config: SpecLike, params: str | Sequ
     chosen = [p.strip() for p in params.split(",") if p.strip()] if isinstance(params, str) else list(params)
     limits = parse_bounds(bounds) if isinstance(bounds, str) else bounds
     exp = experiment(config, force=True)  # the identification's own budget is checked below
+    spec_parameters(exp, chosen, limits)  # every parameter checked before a log is read
     paths = [Path(p) for p in logs]
     if not paths:
         raise ConfigError("LOG: give one or more logs to identify the model from")

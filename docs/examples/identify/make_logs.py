@@ -45,7 +45,8 @@ def rig(reference: dict, duration: float, system: str) -> dict:
     return doc
 
 
-def write(name: str, t: np.ndarray, y: np.ndarray, u: np.ndarray, r: np.ndarray | None, rng: np.random.Generator) -> None:
+def write(name: str, t: np.ndarray, y: np.ndarray, u: np.ndarray, r: np.ndarray | None,
+          rng: np.random.Generator) -> None:
     cols = {"time_ms": np.round(t * 1e3).astype(int)}
     if r is not None:
         cols["ref_counts"] = np.round(r / RESOLUTION, 2)
