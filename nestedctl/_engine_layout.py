@@ -26,7 +26,7 @@ ABI = 6
 LANES = 16
 #: Runs in a narrow block (``NC_NARROW``): a group's last few runs go into these.
 NARROW = 4
-NX = 10  # the longest closed-loop state: belt plant (4), controller slots (4), two friction states
+NX = 11  # the longest closed-loop state: belt plant (4), the actuator lag, controller slots (4), two friction states
 NY = 6  # augmented reference-model state length (4 + sine generator)
 NC = 4  # the most states of a sampled controller
 N_CIN = 3  # the sampled controller's inputs w = [r, y_m, v_m]

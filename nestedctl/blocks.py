@@ -16,6 +16,7 @@ The designs always come from the rigid model; the blocks only change what is sim
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -87,6 +88,8 @@ class Hardware:
     noise_position, noise_velocity : standard deviations of Gaussian noise on the measured
         position (m; added before the encoder's rounding) and, with ``ideal`` velocity, the
         measured velocity (m/s); ``seed`` seeds it.
+    lag : the actuator's time constant (s): the input reaches the plant through a first-order lag
+        (:func:`lagged`); ``None``: at once.
     open_loop : no controller: the reference is the plant's input ``u`` (V), sampled at
         ``sample_period`` and held, through the actuator (``u_max``, ``dac``, ``delay``): a logged
         input replayed on the plant alone (``nestedctl identify``).
@@ -104,6 +107,7 @@ class Hardware:
     noise_position: float = 0.0
     noise_velocity: float = 0.0
     seed: int = 0
+    lag: float | None = None
     open_loop: bool = False
 
     @property
@@ -203,8 +207,24 @@ def _belt_linear(belt: Belt) -> tuple[Array, float, tuple[tuple[int, int, float]
     return A, r_m, tuple(sites)
 
 
-def plant_block(beta: float, belt: Belt | None) -> PlantBlock:
-    return rigid_plant(beta) if belt is None else belt_plant(beta, belt)
+def plant_block(beta: float, belt: Belt | None, lag: float | None = None) -> PlantBlock:
+    """The rig's plant: the rigid cart or the belt drive, behind the actuator's lag when it has one."""
+    plant = rigid_plant(beta) if belt is None else belt_plant(beta, belt)
+    return plant if lag is None else lagged(plant, lag)
+
+
+def lagged(plant: PlantBlock, tau: float) -> PlantBlock:
+    """``plant`` driven through a first-order lag of time constant ``tau`` (s): the actuator (an amplifier
+    or current loop of bandwidth ``1 / (2 pi tau)``, a motor's electrical time constant) as one more state
+    ``ua' = (u - ua) / tau``, appended last, that drives the plant where ``u`` did (``b ua``)."""
+    n = plant.n
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = plant.A
+    A[:n, n] = plant.b
+    A[n, n] = -1.0 / tau
+    b = np.zeros(n + 1)
+    b[n] = 1.0 / tau
+    return dataclasses.replace(plant, A=A, b=b, states=(*plant.states, "ua"))
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,7 @@ PARAM_UNITS: dict[str, str] = {
     "plant.friction.vs": "m/s", "plant.friction.delta": "", "plant.friction.sigma": "N s/m",
     "plant.friction.v_eps": "m/s", "plant.friction.dv": "m/s", "plant.friction.sigma0": "N/m",
     "plant.friction.sigma1": "N s/m", "plant.friction.sigma2": "N s/m", "controller.sample_period": "s",
-    "controller.delay": "samples", "actuator.u_max": "V", "actuator.dac_resolution": "V",
+    "controller.delay": "samples", "actuator.u_max": "V", "actuator.dac_resolution": "V", "actuator.lag": "s",
     "sensors.position_resolution": "m", "sensors.velocity_filter": "s", "sensors.position_noise": "m",
     "sensors.velocity_noise": "m/s", "reference.amplitude": "m", "reference.start": "s",
     "reference.distance": "m", "reference.speed": "m/s", "reference.acceleration": "m/s²",

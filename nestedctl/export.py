@@ -154,7 +154,7 @@ def sampled_loop(exp: ControllerExport, spec: Experiment) -> tuple[dict[str, Any
     friction = make_model(spec.friction_model, {k.split(".")[-1]: v for k, v in point.items()
                                                 if k.startswith("plant.friction.")}, "plant.friction")
     hw = hardware(point | {"controller.sample_period": exp.T})
-    plant = blocks.plant_block(float(point["plant.beta"]), hw.belt)
+    plant = blocks.plant_block(float(point["plant.beta"]), hw.belt, hw.lag)
     slope = float(viscous_slope(friction, float(point["plant.alpha"])))
     method = exp.design.get("method") or "discrete design"
     n = exp.A.shape[0]

@@ -128,7 +128,7 @@ class RigArrays:
 
     def build(self, i: int, offset: int, run: Run, M: Array, nvec: Array, urow: Array, x3row: Array, fbrow: Array,
               viscous: float, steepest: float) -> None:
-        plant = blocks.plant_block(run.plant_beta, run.hardware.belt)
+        plant = blocks.plant_block(run.plant_beta, run.hardware.belt, run.hardware.lag)
         ctrl = self.controller(run)
         kind = (id(run.design), run.system, run.hardware, run.step)
         proto = self._protos.get(kind)

@@ -150,8 +150,12 @@ class Actuator(Strict):
         "Saturation of the plant input, |u| <= u_max (V). Default: none. The integrators have no anti-windup."))
     dac_resolution: SweepableOrNone = Field(None, description=(
         "Step of the DAC (V): u is rounded to it (needs controller.sample_period). Default: none."))
+    lag: SweepableOrNone = Field(None, description=(
+        "Time constant (s) of the actuator's first-order lag: an amplifier or current loop of bandwidth "
+        "1/(2 pi lag), or a motor's electrical time constant; the input reaches the cart through it. "
+        "Default: none (at once)."))
 
-    @field_validator("u_max", "dac_resolution", mode="before")
+    @field_validator("u_max", "dac_resolution", "lag", mode="before")
     @classmethod
     def _positive(cls, v: Any) -> Any:
         return sweepable(v, "pos", nullable=True)

@@ -73,7 +73,7 @@ KINDS: dict[str, str] = {
     "design.ts": "pos", "design.tsv": "pos", "design.tsv_ratio": "ratio", "design.tso": "pos",
     "design.tso_ratio": "ratio", "reference.amplitude": "pos", "simulation.step": "pos",
     "simulation.duration": "pos", "controller.sample_period": "pos", "actuator.u_max": "pos",
-    "actuator.dac_resolution": "pos", "sensors.position_resolution": "pos", "sensors.velocity_filter": "pos",
+    "actuator.dac_resolution": "pos", "actuator.lag": "pos", "sensors.position_resolution": "pos", "sensors.velocity_filter": "pos",
     "sensors.position_noise": "nonneg", "sensors.velocity_noise": "nonneg", "plant.belt.f_res": "pos",
     "plant.belt.zeta": "nonneg", "plant.belt.mass_ratio": "pos", "plant.belt.friction_split": "unit",
 }
@@ -836,7 +836,8 @@ def hardware(point: dict[str, Any], noise_seed: int = 0,
     T = get("controller.sample_period")
     hw = Hardware(belt=belt, sample_period=None if T is None else float(T), method=str(get("controller.method", "zoh")),
                   delay=int(get("controller.delay", 0)), u_max=get("actuator.u_max"),
-                  dac=get("actuator.dac_resolution"), position_resolution=get("sensors.position_resolution"),
+                  dac=get("actuator.dac_resolution"), lag=get("actuator.lag"),
+                  position_resolution=get("sensors.position_resolution"),
                   velocity=str(get("sensors.velocity", "ideal")), velocity_tau=get("sensors.velocity_filter"),
                   noise_position=float(get("sensors.position_noise", 0.0)),
                   noise_velocity=float(get("sensors.velocity_noise", 0.0)), seed=noise_seed)

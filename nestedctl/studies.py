@@ -226,7 +226,7 @@ def belt_modes(runs: Sequence[Run], df: pd.DataFrame, params: Sequence[str],
             continue
         seen.add(key)
         hw = run.hardware
-        plant = blocks.plant_block(run.plant_beta, hw.belt)
+        plant = blocks.plant_block(run.plant_beta, hw.belt, hw.lag)
         ctrl = blocks.run_controller(run.system, run.design, hw.sample_period, hw.method)
         slope = np.full(len(plant.sites), viscous_slope(run.friction, run.plant_alpha))
         out: dict[str, Any] = {p: row[p] for p in params}
