@@ -73,7 +73,8 @@ KINDS: dict[str, str] = {
     "design.ts": "pos", "design.tsv": "pos", "design.tsv_ratio": "ratio", "design.tso": "pos",
     "design.tso_ratio": "ratio", "reference.amplitude": "pos", "simulation.step": "pos",
     "simulation.duration": "pos", "controller.sample_period": "pos", "actuator.u_max": "pos",
-    "actuator.dac_resolution": "pos", "actuator.lag": "pos", "sensors.position_resolution": "pos", "sensors.velocity_filter": "pos",
+    "actuator.dac_resolution": "pos", "actuator.lag": "pos",
+    "sensors.position_resolution": "pos", "sensors.velocity_filter": "pos",
     "sensors.position_noise": "nonneg", "sensors.velocity_noise": "nonneg", "plant.belt.f_res": "pos",
     "plant.belt.zeta": "nonneg", "plant.belt.mass_ratio": "pos", "plant.belt.friction_split": "unit",
 }
