@@ -57,7 +57,7 @@ import types
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union, get_args, get_origin
+from typing import Annotated, Any, Union, get_args, get_origin
 
 import numpy as np
 import pandas as pd
@@ -66,6 +66,7 @@ from pydantic import BaseModel
 from nestedctl.batch import Run, simulate
 from nestedctl.errors import ConfigError, DesignError, SimulationError
 from nestedctl.fields import DISTRIBUTION_TYPES, count_text, show
+from nestedctl.fitting import AT_BOUND, FD_STEP, NO_EFFECT, Parameter
 from nestedctl.friction import CROSSING_PARAMETER, PARAMETERS, Stribeck, Table, make_model
 from nestedctl.outputs import plot_fit, plot_friction, write_csv
 from nestedctl.schema import Spec
@@ -85,77 +86,10 @@ NOT_FITTED = ("sign", "file", "v")
 #: ... and those fitted only when asked for: the shape exponent, the sign's crossing width
 #: and a table's forces.
 NOT_BY_DEFAULT = ("delta", "v_eps", "dv", "F")
-FD_STEP = 1e-3  # forward-difference step, in the fitted coordinates
 #: Start of a parameter given as 0 (a log scale cannot start at 0), in the parameter's units.
 ZERO_START = 1e-3
 #: Default bounds of a parameter starting at x0: [x0 / DEFAULT_RANGE, x0 * DEFAULT_RANGE].
 DEFAULT_RANGE = 10.0
-#: A fitted coordinate this close to a finite bound (in the fitted coordinates) is "at the bound".
-AT_BOUND = 1e-6
-#: A parameter whose step moves no cell by more than this (relative) changes nothing the table shows.
-NO_EFFECT = 1e-9
-#: Largest exponent of a log-scale coordinate (beyond it exp overflows).
-_MAX_EXP = 700.0
-Scale = Literal["log", "-log", "linear"]
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """One fitted coordinate: a numeric key of the spec, or one force of a friction table.
-
-    ``path`` is the dotted key (``plant.alpha``); a table force is ``plant.friction.F[i]`` with
-    ``index`` i, and ``mirror`` the index set to minus it in an odd table. The fit works on
-    ``log(value)`` when the start and the lower bound are >= 0 (``log(-value)`` when the start
-    and the upper bound are <= 0), else on ``value / unit`` (``unit``: given, else ``|start|``,
-    else the bounds' width, else 1).
-    """
-
-    path: str
-    start: float
-    low: float = -math.inf
-    high: float = math.inf
-    index: int = -1
-    mirror: int = -1
-    unit: float = 0.0
-
-    @property
-    def scale(self) -> Scale:
-        if self.index < 0 and self.start > 0 and self.low >= 0:
-            return "log"
-        if self.index < 0 and self.start < 0 and self.high <= 0:
-            return "-log"
-        return "linear"
-
-    @property
-    def linear_unit(self) -> float:
-        if self.unit > 0:
-            return self.unit
-        if self.start != 0:
-            return abs(self.start)
-        width = self.high - self.low
-        return width if math.isfinite(width) and width > 0 else 1.0
-
-    def to_x(self, value: float) -> float:
-        """The fitted coordinate of ``value`` (-inf for 0 on a log scale)."""
-        if self.scale == "log":
-            return math.log(value) if value > 0 else -math.inf
-        if self.scale == "-log":
-            return math.log(-value) if value < 0 else -math.inf
-        return value / self.linear_unit
-
-    def from_x(self, x: float) -> float:
-        """The value at the fitted coordinate ``x``."""
-        if self.scale == "log":
-            return math.exp(min(x, _MAX_EXP))
-        if self.scale == "-log":
-            return -math.exp(min(x, _MAX_EXP))
-        return x * self.linear_unit
-
-    def x_bounds(self) -> tuple[float, float]:
-        """The bounds in the fitted coordinates."""
-        if self.scale == "-log":
-            return self.to_x(self.high), self.to_x(self.low)
-        return self.to_x(self.low), self.to_x(self.high)
 
 
 @dataclass(frozen=True)
