@@ -72,6 +72,7 @@ from nestedctl.fit import (
     write_fit_friction,
 )
 from nestedctl.fit import fit_friction as _fit_friction
+from nestedctl.fitting import check_method, global_bounds_error
 from nestedctl.folders import reserve, staged_dir, staged_file
 from nestedctl.friction import make_model
 from nestedctl.outputs import write_series
@@ -588,7 +589,12 @@ def evaluate(logs: Sequence[str | Path], *, config: SpecLike, system: str | None
 
 @dataclass(frozen=True)
 class FitOptions:
-    """The weights and limits of a fit (the options shared by 'fit' and 'fit-friction')."""
+    """The weights, limits and search of a fit (the options shared by 'fit' and 'fit-friction').
+
+    ``method``: local (least squares from the spec's values) or global (differential evolution
+    over the bounds, every parameter bounded, then a local polish); ``seed``: the global method's
+    random generator (0 by default, so that a fit repeats; None: fresh entropy); ``max_evals``: the
+    most batched evaluations of each stage (:func:`nestedctl.fitting.solve`)."""
 
     f_scale: float = 0.01
     f_rel: float = 0.2
@@ -596,17 +602,24 @@ class FitOptions:
     p_scale: float = 0.2
     min_f: float = 0.0
     max_evals: int = 60
+    method: str = "local"
+    seed: int | None = 0
 
     def check(self) -> None:
-        """One line for the first bad weight or limit."""
+        """One line for the first bad weight, limit or search option."""
         for name, scale in (("--f-scale", self.f_scale), ("--p-scale", self.p_scale), ("--f-rel", self.f_rel),
                             ("--f-max", self.f_max)):
             if not (scale > 0 and np.isfinite(scale)):
                 raise ConfigError(f"{name}: {scale:g} must be > 0")
         if not (np.isfinite(self.min_f) and 0 <= self.min_f <= 100):
             raise ConfigError(f"--min-f: {self.min_f:g} must be between 0 and 100")
-        if self.max_evals < 1:
+        if isinstance(self.max_evals, int) and self.max_evals < 1:
             raise ConfigError(f"--max-evals: {self.max_evals} must be >= 1")
+        check_method(self.method, max_evals=self.max_evals, seed=self.seed)
+
+    def search(self) -> dict[str, Any]:
+        """The keywords of fit_spec / fit_friction for the search."""
+        return {"max_evals": self.max_evals, "method": self.method, "seed": self.seed}
 
 
 def _load_table(name: str, option: str, base: Path | None = None) -> pd.DataFrame:
@@ -620,13 +633,27 @@ def _load_table(name: str, option: str, base: Path | None = None) -> pd.DataFram
 @dataclass(frozen=True)
 class Fitted:
     """A fit's result (:class:`nestedctl.fit.FitResult`), the parameters fitted, the table it was
-    fitted to, and the folder written (None without ``out``)."""
+    fitted to (``compare``), and the folder written (None without ``out``)."""
 
     result: FitResult
     params: list[str]
-    against: str
+    compare: str
     folder: Path | None = None
     friction_model: str = ""
+
+
+def _checked_start(exp: Experiment, chosen: Sequence[Any], options: FitOptions, force: bool) -> None:
+    """Refuse, before anything runs, a fit beyond the work budget or a global one without bounds."""
+    problems = [] if force else fit_budget_errors(exp, len(chosen), options.max_evals, options.method)
+    if problems:
+        raise ConfigError(problems)
+    problem = global_bounds_error(chosen) if options.method == "global" else None
+    if problem is not None:
+        raise ConfigError(problem)
+
+
+def _bounds(bounds: str | Mapping[str, tuple[float, float]] | None) -> Mapping[str, tuple[float, float]] | None:
+    return parse_bounds(bounds) if isinstance(bounds, str) else bounds
 
 
 def fit(spec: SpecLike, *, params: str | Sequence[str], compare: str | None = None,
@@ -636,16 +663,15 @@ def fit(spec: SpecLike, *, params: str | Sequence[str], compare: str | None = No
     """Fit numeric spec parameters (dotted paths, e.g. ``plant.friction.Fs``) so that simulated F and P
     match a table (``compare``: table2, table3 or a CSV; default the spec's outputs.compare), as
     ``nestedctl fit``. ``note`` hears each note (where the starts come from, ...); given ``out``
-    (a folder), fit.json, residuals.csv, fit.png and, with friction parameters, friction.png.
+    (a folder), fit.json, residuals.csv, fit.png, residuals.png and, with friction parameters,
+    friction.png.
     """
     options.check()
     chosen_names = [p.strip() for p in params.split(",") if p.strip()] if isinstance(params, str) else list(params)
-    limits = parse_bounds(bounds) if isinstance(bounds, str) else bounds
+    limits = _bounds(bounds)
     exp = experiment(spec, force=force)
     chosen, said = spec_parameters(exp, chosen_names, limits)  # every parameter checked before anything is run
-    problems = [] if force else fit_budget_errors(exp, len(chosen), options.max_evals)  # max_evals x (n + 1) sweeps
-    if problems:
-        raise ConfigError(problems)
+    _checked_start(exp, chosen, options, force)
     for text in said:  # where the starts come from, before the fit starts
         (note or (lambda _: None))(text)
     if compare is not None:
@@ -659,8 +685,8 @@ def fit(spec: SpecLike, *, params: str | Sequence[str], compare: str | None = No
     folder, names = _target(exp, out, "fit", names)
     with _reserved(folder, "fit", names):
         o = options
-        result = fit_spec(exp, table, chosen_names, limits, o.f_scale, o.p_scale, o.f_rel, o.min_f, o.max_evals,
-                          o.f_max, progress=progress, what=what, force=True)  # the budget: checked above
+        result = fit_spec(exp, table, chosen_names, limits, o.f_scale, o.p_scale, o.f_rel, o.min_f, f_max=o.f_max,
+                          progress=progress, what=what, force=True, **o.search())  # the budget: checked above
         for text in result.notes:
             if text not in said:
                 (note or (lambda _: None))(text)
@@ -671,26 +697,27 @@ def fit(spec: SpecLike, *, params: str | Sequence[str], compare: str | None = No
 
 
 def fit_friction(spec: SpecLike, *, compare: str, params: str | Sequence[str] | None = None,
+                 bounds: str | Mapping[str, tuple[float, float]] | None = None,
                  options: FitOptions = FitOptions(), force: bool = False, out: Out = None,
                  progress: Callable[[int, float], None] | None = None, note: Callable[[str], None] | None = None,
                  names: Names = OUT_NAMES) -> Fitted:
     """Fit the friction curve's parameters (short names, e.g. Fc, Fs, vs; F for a table's forces) so
-    that simulated F and P match the table ``compare``, as ``nestedctl fit-friction``; given ``out``
-    (a folder), fit.json, residuals.csv and friction.png."""
+    that simulated F and P match the table ``compare``, as ``nestedctl fit-friction``; ``bounds`` by
+    short name or path (``Fs=0.1:1``); given ``out`` (a folder), fit.json, residuals.csv,
+    residuals.png and friction.png."""
     options.check()
+    limits = _bounds(bounds)
     exp = experiment(spec, force=force)
     table = _load_table(compare, "--compare")
     chosen_names = [p.strip() for p in params.split(",") if p.strip()] if isinstance(params, str) else \
         (list(params) if params is not None else None)
-    chosen, _ = friction_parameters(exp, chosen_names)  # every parameter checked before anything is run
-    problems = [] if force else fit_budget_errors(exp, len(chosen), options.max_evals)  # max_evals x (n + 1) sweeps
-    if problems:
-        raise ConfigError(problems)
+    chosen, _ = friction_parameters(exp, chosen_names, limits)  # every parameter checked before anything is run
+    _checked_start(exp, chosen, options, force)
     folder, names = _target(exp, out, "fit-friction", names)
     with _reserved(folder, "fit-friction", names):
         o = options
-        result = _fit_friction(exp, table, chosen_names, o.f_scale, o.p_scale, o.f_rel, o.min_f, o.max_evals,
-                               o.f_max, progress=progress, force=True)  # the budget: checked above
+        result = _fit_friction(exp, table, chosen_names, o.f_scale, o.p_scale, o.f_rel, o.min_f, f_max=o.f_max,
+                               progress=progress, force=True, bounds=limits, **o.search())  # the budget: checked above
         for text in result.notes:
             (note or (lambda _: None))(text)
         if folder is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import sys
@@ -580,8 +581,16 @@ FMaxOption = Annotated[float, typer.Option(help="Largest F scale (points), for t
 PScaleOption = Annotated[float, typer.Option(help="P residual scale: a difference of this many mm counts 1.")]
 MinFOption = Annotated[float, typer.Option(help="Leave out the cells (F and P) where the table's F is below this "
                                                 "(%). [default: 0, every cell]", show_default=False)]
-MaxEvalsOption = Annotated[int, typer.Option(help="Most least-squares iterations (each is one batched "
-                                                  "simulation).")]
+MaxEvalsOption = Annotated[int, typer.Option(help="Most batched evaluations of each stage of the search (each one "
+                                                  "simulation of all its candidates' runs together): local, the "
+                                                  "least-squares evaluations (the point and its n Jacobian steps); "
+                                                  "global, the generations of the population (15 x n "
+                                                  "candidates), then as many for the local polish.")]
+FitMethodOption = Annotated[str, typer.Option(help="local: least squares from the spec's values; global: "
+                                                   "differential evolution over the bounds (every parameter needs "
+                                                   "finite ones), then a local polish from its best candidate.")]
+SeedOption = Annotated[int, typer.Option(help="Seed of the global method's random generator (a fit with the same "
+                                              "seed repeats exactly; the local method draws nothing).")]
 FitOutOption = Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>-fit]")]
 FitFrictionOutOption = Annotated[Path | None, typer.Option(help="Output folder. [default: "
                                                                 "<outputs.dir>/<name>-fit-friction]")]
@@ -603,6 +612,31 @@ def _worst_line(worst: Any) -> str:
         f"{r.quantity} {r.system} {r.difference:+.3f} at {r.freq_hz:g} Hz" for r in worst.itertuples())
 
 
+def _fit_report(result: Any, cells: Any, folder: Path | None) -> None:
+    """What every fit prints beyond its values: the cells, the worst ones, the standard errors and
+    correlations, the cost before and after, the search and its work, the parameters at a bound."""
+    typer.echo(cells.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
+    typer.echo(_worst_line(result.worst().drop(columns="start", errors="ignore")))
+    typer.echo("standard errors: " + ", ".join(
+        f"{k} ± {e:.3g}" if math.isfinite(e) else f"{k}: not identifiable from the table" for k, e in
+        result.stderr.items()))
+    if len(result.params) > 1:
+        names = list(result.params)
+        width = max(len(k) for k in names)
+        rows = [" " * width + "".join(f"{i + 1:>7}" for i in range(len(names)))]
+        rows += [f"{k:<{width}}" + "".join(f"{x:>+7.2f}" if math.isfinite(x) else f"{'-':>7}" for x in row)
+                 + f"  ({i + 1})" for i, (k, row) in enumerate(zip(names, result.correlation, strict=True))]
+        typer.echo("correlation:\n" + "\n".join(rows))
+    typer.echo(f"cost {result.cost:.6g} (soft-L1, over {len(result.cells)} cells; as in fit.json; "
+               f"{result.start_cost:.6g} at the start)")
+    seed = f", seed {result.seed}" if result.method == "global" else ""
+    typer.echo(f"{result.method} fit{seed}: {result.evaluations} evaluations in {result.batches} batches, "
+               f"{result.wall_s:.1f} s; {result.message}")
+    if result.at_bound:
+        typer.echo("at a bound: " + ", ".join(f"{p} at its {side} bound {b:.6g}" for p, side, b in result.at_bound))
+    typer.echo(f"wrote {folder}/")
+
+
 @app.command("fit")
 @handles_errors
 def fit_cmd(
@@ -616,6 +650,8 @@ def fit_cmd(
     bounds: Annotated[str | None, typer.Option(help="Bounds per parameter, PATH=LOW:HIGH,... (an empty side is "
                                                     "unbounded), e.g. plant.friction.Fs=0.1:1. [default: x0/10 "
                                                     "to 10 x0 around the start x0]")] = None,
+    method: FitMethodOption = "local",
+    seed: SeedOption = 0,
     f_scale: FScaleOption = 0.01,
     f_rel: FRelOption = 0.2,
     f_max: FMaxOption = 1.0,
@@ -626,19 +662,22 @@ def fit_cmd(
     quiet: FitQuietOption = False,
     force: ForceOption = False,
 ) -> None:
-    """Fit any numeric spec parameters so that simulated F and P match a table (scipy least squares).
+    """Fit any numeric spec parameters so that simulated F and P match a table (scipy least squares,
+    or a global search).
 
     Each evaluation resolves the spec with the parameters' values, as a sweep point is resolved,
-    so parameters of the design model and the settling times re-design the controllers. A
-    positive parameter is fitted on the logarithm of its value. Prints and writes the fitted
-    values with their bounds (fit.json, and a spec snippet), the cells at the start and at the
-    end against the table (residuals.csv, fit.png), the worst cell per column and the soft-L1
-    cost, sum(sqrt(1 + r^2) - 1) over the scaled residuals r; with friction parameters also
-    the fitted against the starting curve (friction.png).
+    so parameters of the design model and the settling times re-design the controllers; the
+    candidates of an evaluation (a Jacobian's steps, a generation) run as one batch. A positive
+    parameter is fitted on the logarithm of its value. Prints and writes the fitted values with
+    their bounds, standard errors and correlations (fit.json, and a spec snippet), the cells at
+    the start and at the end against the table (residuals.csv, fit.png, residuals.png), the
+    worst cell per column, the soft-L1 cost before and after, sum(sqrt(1 + r^2) - 1) over the
+    scaled residuals r, the evaluations and the wall time, and the parameters that end at a
+    bound; with friction parameters also the fitted against the starting curve (friction.png).
     """
     done = api.fit(config, params=params, compare=compare, bounds=bounds,
-                   options=api.FitOptions(f_scale, f_rel, f_max, p_scale, min_f, max_evals), force=force,
-                   out=_out(out), progress=_fit_progress(quiet), note=_note, names=CLI_NAMES)
+                   options=api.FitOptions(f_scale, f_rel, f_max, p_scale, min_f, max_evals, method, seed),
+                   force=force, out=_out(out), progress=_fit_progress(quiet), note=_note, names=CLI_NAMES)
     result = done.result
     typer.echo("fitted: " + ", ".join(f"{k} = {val:.6g}" for k, val in result.params.items()))
     if quiet:
@@ -646,12 +685,7 @@ def fit_cmd(
     typer.echo(f"as a spec: {_flow(_tree(result.params))}")
     bounds_text = ", ".join(f"{k} {lo:g}..{hi:g}" for k, (lo, hi) in result.bounds.items())
     typer.echo(f"bounds: {bounds_text}")
-    typer.echo(result.cells.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
-    typer.echo(_worst_line(result.worst()))
-    typer.echo(f"cost {result.cost:.6g} (soft-L1, over {len(result.cells)} cells; as in fit.json; "
-               f"{result.start_cost:.6g} at the start)")
-    typer.echo(f"{result.message} ({result.evaluations} iterations)")
-    typer.echo(f"wrote {done.folder}/")
+    _fit_report(result, result.cells, done.folder)
 
 
 @app.command("fit-friction")
@@ -661,13 +695,18 @@ def fit_friction_cmd(
                                                 "and the friction model (with starting values) to fit.")],
     compare: Annotated[str | None, typer.Option(help=CompareTableHelp + " [required]",
                                                 show_default=False)] = None,
-    against: Annotated[str | None, typer.Option(hidden=True, help="The old name of --compare (deprecated).")] = None,
     params: Annotated[str | None, typer.Option(help="Comma-separated parameters to fit, e.g. Fc,Fs,vs; also "
                                                     "delta, the sign's crossing width (v_eps for tanh, dv for "
                                                     "sat) and, for table friction, F (the forces on the "
                                                     "table's velocity points). A parameter given as 0 starts "
                                                     "from 0.001. [default: every numeric parameter of the "
                                                     "model but those]")] = None,
+    bounds: Annotated[str | None, typer.Option(help="Bounds per parameter, NAME=LOW:HIGH,... by short name or "
+                                                    "path (an empty side is unbounded), e.g. Fs=0.1:1,vs=0.01:1; "
+                                                    "a table force as F[2]. [default: unbounded, > 0 on a log "
+                                                    "scale; --method global needs both]")] = None,
+    method: FitMethodOption = "local",
+    seed: SeedOption = 0,
     f_scale: FScaleOption = 0.01,
     f_rel: FRelOption = 0.2,
     f_max: FMaxOption = 1.0,
@@ -678,37 +717,29 @@ def fit_friction_cmd(
     quiet: FitQuietOption = False,
     force: ForceOption = False,
 ) -> None:
-    """Fit the friction curve's parameters so that simulated F and P match a table (scipy least squares).
+    """Fit the friction curve's parameters so that simulated F and P match a table (scipy least squares,
+    or a global search).
 
     The special case of 'nestedctl fit' for the friction curve: parameters by their short names,
-    unbounded, and a friction table's forces as well. Prints and writes the fitted parameters
-    (fit.json, and a spec snippet), the residual cell by cell (residuals.csv), the worst cell per
-    column, and the fitted against the starting curve (friction.png). The cost printed while
-    fitting and written to fit.json is the same soft-L1 cost, sum(sqrt(1 + r^2) - 1) over the
-    scaled residuals r.
+    unbounded unless --bounds, and a friction table's forces as well; the same search, reports
+    and options. Prints and writes the fitted parameters with their standard errors and
+    correlations (fit.json, and a spec snippet), the residual cell by cell (residuals.csv,
+    residuals.png), the worst cell per column, the soft-L1 cost before and after, sum(sqrt(1 +
+    r^2) - 1) over the scaled residuals r, the evaluations and the wall time, and the fitted
+    against the starting curve (friction.png).
     """
-    if compare is not None and against is not None and compare != against:
-        raise fail("--against: the old name of --compare; give --compare alone")
-    table_name = compare if compare is not None else against
-    if table_name is None:
+    if compare is None:
         raise fail("--compare: required: the table to fit to (table2, table3 or a CSV file)")
-    if against is not None and compare is None:
-        typer.echo("note: --against is the old name of --compare (as in 'fit'); use --compare", err=True)
-    done = api.fit_friction(config, compare=table_name, params=params,
-                            options=api.FitOptions(f_scale, f_rel, f_max, p_scale, min_f, max_evals), force=force,
-                            out=_out(out), progress=_fit_progress(quiet), note=_note, names=CLI_NAMES)
+    done = api.fit_friction(config, compare=compare, params=params, bounds=bounds,
+                            options=api.FitOptions(f_scale, f_rel, f_max, p_scale, min_f, max_evals, method, seed),
+                            force=force, out=_out(out), progress=_fit_progress(quiet), note=_note, names=CLI_NAMES)
     result, model = done.result, done.friction_model
     typer.echo("fitted: " + ", ".join(f"{k} = {val:.6g}" for k, val in result.params.items()))
     if not quiet:
-        cells = result.cells.drop(columns="start")
         snippet = ", ".join(f"{k}: [{', '.join(f'{x:.4g}' for x in val)}]" if isinstance(val, tuple)
                             else f"{k}: {val:.4g}" for k, val in result.curve.items())
         typer.echo(f"as a spec: plant: {{friction: {{model: {model}, {snippet}}}}}")
-        typer.echo(cells.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
-        typer.echo(_worst_line(result.worst().drop(columns="start")))
-        typer.echo(f"cost {result.cost:.6g} (soft-L1, over {len(cells)} cells; as in fit.json)")
-        typer.echo(f"{result.message} ({result.evaluations} iterations)")
-        typer.echo(f"wrote {done.folder}/")
+        _fit_report(result, result.cells.drop(columns="start"), done.folder)
 
 
 @app.command()

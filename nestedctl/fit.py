@@ -10,11 +10,11 @@ Every cell whose system and frequency the spec simulates is a residual:
 * P: ``(P_ours - P_table) / p_scale``.
 
 By default every cell is used (``min_f = 0``); ``min_f`` leaves out the cells (F and P) where
-the table's F is below it, far from the reference model. The fit is
-``scipy.optimize.least_squares`` (trust-region reflective) with a soft-L1 loss, so that a few
-cells the model cannot reach do not dominate; its cost -- reported by the progress callback
-and in :class:`FitResult` alike -- is ``sum(sqrt(1 + r_i^2) - 1)`` over the residuals
-``r_i`` above (scipy's ``0.5 sum rho(r_i^2)`` with ``rho(z) = 2 (sqrt(1 + z) - 1)``).
+the table's F is below it, far from the reference model. The fit is :func:`nestedctl.fitting.solve`
+with a soft-L1 loss, so that a few cells the model cannot reach do not dominate: local
+(``scipy.optimize.least_squares`` from the spec's values) or global (differential evolution
+over the bounds, then a local polish); its cost -- reported by the progress callback and in
+:class:`FitResult` alike -- is ``sum(sqrt(1 + r_i^2) - 1)`` over the residuals ``r_i`` above.
 
 Two entry points share one fit:
 
@@ -27,7 +27,7 @@ Two entry points share one fit:
   plant's ``alpha``/``beta`` when the model follows the plant) re-designs the controllers.
   Each parameter has bounds, by default ``[x0/10, 10 x0]`` for a start ``x0 > 0``.
 * :func:`fit_friction` is the special case of the friction curve's parameters, by their short
-  names (``Fs``), unbounded, with a table's forces as well.
+  names (``Fs``), unbounded unless given bounds, with a table's forces as well.
 
 What is fitted, and on which scale (:class:`Parameter`):
 
@@ -43,13 +43,14 @@ What is fitted, and on which scale (:class:`Parameter`):
   ``|F|``. A table that starts odd (a grid symmetric about 0, ``F(-v) = -F(v)``) stays odd:
   only the forces at ``v > 0`` are fitted, each mirrored.
 
-Each Jacobian is one batched simulation of all the perturbed parameter sets together
-(forward differences of :data:`FD_STEP`, backward at an upper bound).
+Each evaluation of the search (a Jacobian's steps, a generation) is one batched simulation of
+all its candidates' runs together (:class:`CellResiduals`).
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import difflib
 import json
 import math
@@ -66,9 +67,9 @@ from pydantic import BaseModel
 from nestedctl.batch import Run, simulate
 from nestedctl.errors import ConfigError, DesignError, SimulationError
 from nestedctl.fields import DISTRIBUTION_TYPES, count_text, show
-from nestedctl.fitting import AT_BOUND, FD_STEP, NO_EFFECT, Parameter
+from nestedctl.fitting import POPSIZE, Parameter, Solution, check_method, loss_cost, solve
 from nestedctl.friction import CROSSING_PARAMETER, PARAMETERS, Stribeck, Table, make_model
-from nestedctl.outputs import plot_fit, plot_friction, write_csv
+from nestedctl.outputs import plot_fit, plot_friction, plot_residuals, write_csv
 from nestedctl.schema import Spec
 from nestedctl.spec import (
     ENGINE_RATE,
@@ -98,7 +99,7 @@ class FitResult:
     initial: dict[str, float]
     cells: pd.DataFrame  # quantity, system, freq_hz, start, ours, target, difference, weight_scale
     cost: float  # soft-L1 cost of the final residuals (see the module docstring)
-    evaluations: int
+    evaluations: int  # candidate parameter sets evaluated (each a sweep of the spec's runs)
     success: bool
     message: str
     notes: tuple[str, ...] = field(default=())
@@ -107,6 +108,13 @@ class FitResult:
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)  # per parameter (+-inf: none)
     scales: dict[str, str] = field(default_factory=dict)  # per parameter: log, -log or linear
     start_cost: float = math.nan  # soft-L1 cost at the start
+    stderr: dict[str, float] = field(default_factory=dict)  # per parameter, in its units (NaN: not identifiable)
+    correlation: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # in the order of params
+    batches: int = 0  # batched evaluations (each one simulation of all its candidates' runs)
+    wall_s: float = math.nan  # the search's wall time
+    method: str = "local"
+    seed: int | None = None
+    at_bound: tuple[tuple[str, str, float], ...] = ()  # (parameter, lower/upper, bound)
 
     def worst(self) -> pd.DataFrame:
         """Per quantity and system, the cell with the largest |difference|."""
@@ -115,9 +123,17 @@ class FitResult:
         return self.cells.loc[list(idx)].reset_index(drop=True)
 
 
-def soft_l1_cost(residuals: np.ndarray) -> float:
-    """The fit's cost: ``sum(sqrt(1 + r^2) - 1)`` (scipy's soft-L1 ``cost``)."""
-    return float(np.sum(np.sqrt(1.0 + residuals**2) - 1.0))
+def _result(out: _Outcome, parameters: Sequence[Parameter], label: Callable[[str], str], notes: Sequence[str],
+            curve: dict[str, Any], first: dict[str, Any]) -> FitResult:
+    """The FitResult of a fit's outcome, the parameters named by ``label`` (path -> name)."""
+    sol = out.solution
+    names = [label(p.path) for p in parameters]
+    return FitResult(dict(zip(names, out.values, strict=True)), {label(p.path): p.start for p in parameters},
+                     out.cells, sol.cost, sol.evaluations, sol.success, sol.message, tuple(notes), curve, first,
+                     {label(p.path): (p.low, p.high) for p in parameters}, {label(p.path): p.scale for p in parameters},
+                     sol.start_cost, dict(zip(names, (float(e) for e in sol.stderr), strict=True)), sol.correlation,
+                     sol.batches, sol.wall_s, sol.method, sol.seed,
+                     tuple((label(p), side, b) for p, side, b in sol.at_bound))
 
 
 # ----------------------------------------------------------------------------- the spec's keys
@@ -401,16 +417,40 @@ def _is_odd(v: Sequence[float], f: Sequence[float]) -> bool:
     return all(abs(v[i] + v[n - 1 - i]) <= tol and abs(f[i] + f[n - 1 - i]) <= tol for i in range(n))
 
 
-def friction_parameters(spec: Experiment, params: Sequence[str] | None = None) -> tuple[list[Parameter], list[str]]:
+def friction_parameters(spec: Experiment, params: Sequence[str] | None = None,
+                        bounds: Mapping[str, tuple[float, float]] | None = None) -> tuple[list[Parameter], list[str]]:
     """fit-friction's fitted coordinates (a table force each, its other parameters one each) and notes,
     every name checked."""
     if spec.varied:
         raise ConfigError(f"{spec.varied[0]}: fit-friction needs a spec without swept parameters")
-    return _friction_parameters(spec, fit_parameters(spec, params))
+    return _friction_parameters(spec, fit_parameters(spec, params), bounds)
 
 
-def _friction_parameters(spec: Experiment, names: Sequence[str]) -> tuple[list[Parameter], list[str]]:
-    """fit-friction's parameters: unbounded, log scale (a zero start moved to ZERO_START); a table's forces."""
+def _friction_bounds(parameters: list[Parameter],
+                     bounds: Mapping[str, tuple[float, float]] | None) -> list[Parameter]:
+    """The parameters with the bounds given by short name (Fs, F[2]) or path (plant.friction.Fs)."""
+    given = {k if k.startswith("plant.friction.") else f"plant.friction.{k}": v for k, v in (bounds or {}).items()}
+    paths = {p.path for p in parameters}
+    extra = [k for k in given if k not in paths]
+    if extra:
+        raise ConfigError(f"--bounds: {extra[0].removeprefix('plant.friction.')!r} is not among the fitted "
+                          f"parameters ({', '.join(p.path.removeprefix('plant.friction.') for p in parameters)})")
+    out = []
+    for p in parameters:
+        if p.path in given:
+            low, high = given[p.path]
+            if not low <= p.start <= high:
+                raise ConfigError(f"--bounds: {p.path.removeprefix('plant.friction.')}={low:g}:{high:g} does not "
+                                  f"hold the start {p.start:g}")
+            p = dataclasses.replace(p, low=low, high=high)
+        out.append(p)
+    return out
+
+
+def _friction_parameters(spec: Experiment, names: Sequence[str],
+                         bounds: Mapping[str, tuple[float, float]] | None = None) -> tuple[list[Parameter], list[str]]:
+    """fit-friction's parameters: log scale (a zero start moved to ZERO_START), unbounded but for
+    ``bounds``; a table's forces."""
     point = next(spec.points())
     base = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
     default = make_model(spec.friction_model, base, "plant.friction")
@@ -437,28 +477,38 @@ def _friction_parameters(spec: Experiment, names: Sequence[str]) -> tuple[list[P
                          f"(the fit works on the logarithm of a positive value)")
             start = ZERO_START
         parameters.append(Parameter(f"plant.friction.{n}", start, low=0.0))
-    return parameters, notes
+    return _friction_bounds(parameters, bounds), notes
 
 
 # ----------------------------------------------------------------------------- the fit
 
-def fit_sweeps(n_params: int, max_evals: int) -> int:
+def fit_sweeps(n_params: int, max_evals: int, method: str = "local", popsize: int = POPSIZE) -> int:
     """The most sweeps of the spec's runs a fit does: the start, then at most ``max_evals`` evaluations
     (least_squares' max_nfev) of ``n_params + 1`` sweeps each (the point and one forward step per
-    parameter for the Jacobian, in one batch), then the end."""
-    return max_evals * (n_params + 1) + 2
+    parameter for the Jacobian, in one batch), then the end. The global method adds its first batch
+    (the start and its steps) and ``max_evals`` generations of ``popsize x n_params`` candidates
+    before the local evaluations, its polish."""
+    local = max_evals * (n_params + 1) + 2
+    if method != "global":
+        return local
+    return local + (n_params + 1) + max_evals * popsize * n_params
 
 
-def fit_budget_errors(spec: Experiment, n_params: int, max_evals: int) -> list[str]:
+def fit_budget_errors(spec: Experiment, n_params: int, max_evals: int, method: str = "local") -> list[str]:
     """The work budget of a fit (:data:`nestedctl.spec.RUN_STEP_BUDGET` run-steps in all, as for a sweep):
     refuse (unless ``--force``) a fit whose sweeps, :func:`fit_sweeps`, ask for more, with the estimate."""
     per_sweep = spec.run_steps()
-    sweeps = fit_sweeps(n_params, max_evals)
+    sweeps = fit_sweeps(n_params, max_evals, method)
     work = per_sweep * sweeps
     if work <= RUN_STEP_BUDGET:
         return []
-    return [f"the fit may take {count_text(work)} run-steps: up to {count_text(sweeps)} sweeps (--max-evals "
-            f"{max_evals} x ({n_params} parameter{'' if n_params == 1 else 's'} + 1), the start and the end) of "
+    s = "" if n_params == 1 else "s"
+    what = f"--max-evals {max_evals} x ({n_params} parameter{s} + 1), the start and the end"
+    if method == "global":
+        what = (f"--method global: --max-evals {max_evals} generations x {POPSIZE * n_params} candidates "
+                f"({POPSIZE} x {n_params} parameter{s}), then a polish of --max-evals {max_evals} x "
+                f"({n_params} + 1), the start and the end")
+    return [f"the fit may take {count_text(work)} run-steps: up to {count_text(sweeps)} sweeps ({what}) of "
             f"{count_text(per_sweep)} run-steps ({count_text(spec.n_runs)} run{'' if spec.n_runs == 1 else 's'}), "
             f"about {duration_text(work / ENGINE_RATE)} at the engine's {ENGINE_RATE / 1e6:g} M run-steps/s: beyond "
             f"the budget of {RUN_STEP_BUDGET:.0e} run-steps (about {duration_text(RUN_STEP_BUDGET / ENGINE_RATE)}); "
@@ -520,23 +570,25 @@ class _Outcome:
     forces: tuple[float, ...]  # a friction table's forces at the end (() without a table force)
     start_forces: tuple[float, ...]
     cells: pd.DataFrame
-    cost: float
-    start_cost: float
-    evaluations: int
-    success: bool
-    message: str
-    dead: list[str]  # parameters that change no cell at the start
-    at_bound: list[tuple[str, str, float]]  # (path, lower/upper, bound)
+    solution: Solution
 
 
 @dataclass(frozen=True)
 class _Problem:
-    """The spec's document and the parameters varied in it: the runs at any parameter values."""
+    """The spec's document and the parameters varied in it: the runs at any parameter values.
+
+    When every parameter is one of the friction curve's (``plant.friction.*``) or ``plant.beta``
+    under a design model of its own (``model.beta`` given), the runs differ from the start's only
+    in their friction model and plant gain: ``runs_at`` then builds that model and puts it in the
+    start's runs (``dataclasses.replace``) instead of resolving the whole document again; the
+    runs are the same (tests/test_fit.py checks it)."""
 
     spec: Experiment
     parameters: Sequence[Parameter]
     doc: dict[str, Any]
     table_forces: tuple[float, ...]  # a friction table's forces at the start (() without a table force)
+    start_runs: list[Run] | None = None  # the runs at the start, where only the friction model changes
+    friction: dict[str, Any] = field(default_factory=dict)  # the start's friction parameters, as make_model takes them
 
     def forces_at(self, values: Sequence[float]) -> tuple[float, ...]:
         forces = list(self.table_forces)
@@ -548,6 +600,12 @@ class _Problem:
         return tuple(forces)
 
     def runs_at(self, values: Sequence[float]) -> list[Run] | ConfigError | DesignError:
+        if self.start_runs is not None:
+            return self._friction_runs(values)
+        return self.resolved_runs(values)
+
+    def resolved_runs(self, values: Sequence[float]) -> list[Run] | ConfigError | DesignError:
+        """The runs at ``values``, the document rewritten and resolved as a sweep point is."""
         d = copy.deepcopy(self.doc)
         for p, v in zip(self.parameters, values, strict=True):
             if p.index < 0:
@@ -559,116 +617,115 @@ class _Problem:
         except (ConfigError, DesignError) as exc:
             return exc
 
-    def value_of(self, x: np.ndarray) -> list[float]:
-        return [p.from_x(float(xi)) for p, xi in zip(self.parameters, x, strict=True)]
+    def _friction_runs(self, values: Sequence[float]) -> list[Run] | ConfigError:
+        assert self.start_runs is not None
+        params = dict(self.friction)
+        beta = None
+        for p, v in zip(self.parameters, values, strict=True):
+            if p.path == "plant.beta":
+                beta = float(v)
+            elif p.index < 0:
+                params[p.path.removeprefix("plant.friction.")] = float(v)
+        if self.table_forces:
+            params["F"] = self.forces_at(values)
+        if beta is not None and not beta > 0:  # as the spec checks it
+            return ConfigError(f"plant.beta: {beta:g} must be > 0")
+        try:
+            model = make_model(self.spec.friction_model, params, "plant.friction")
+        except ConfigError as exc:
+            return exc
+        return [dataclasses.replace(r, friction=model, plant_beta=r.plant_beta if beta is None else beta)
+                for r in self.start_runs]
 
 
-def _problem(spec: Experiment, parameters: Sequence[Parameter]) -> _Problem:
+def _problem(spec: Experiment, parameters: Sequence[Parameter], reuse: bool = True) -> _Problem:
+    """The problem of fitting ``parameters``; ``reuse``: the start's runs with only the friction model
+    changed, where every parameter is the friction curve's."""
     table_forces: tuple[float, ...] = ()
     if any(p.index >= 0 for p in parameters):
         table_forces = tuple(float(x) for x in spec.values["plant.friction.F"][0])
-    return _Problem(spec, parameters, _document(spec), table_forces)
+    prob = _Problem(spec, parameters, _document(spec), table_forces)
+    point = next(spec.points())
+    plant_side = [p.path.startswith("plant.friction.") or (p.path == "plant.beta" and point["model.beta"] is not None)
+                  for p in parameters]
+    if not reuse or not parameters or not all(plant_side):
+        return prob
+    start = prob.resolved_runs([p.start for p in parameters])
+    if not isinstance(start, list):
+        return prob  # the start itself is invalid: _fit says why
+    friction = {k.split(".")[-1]: v for k, v in point.items() if k.startswith("plant.friction.")}
+    return dataclasses.replace(prob, start_runs=start, friction=friction)
 
 
-def _residuals(prob: _Problem, n_cells: int, target: np.ndarray, scale: np.ndarray,
-               values: Callable[[Sequence[Any]], np.ndarray], ub: np.ndarray,
-               progress: Callable[[int, float], None] | None, evals: list[int],
-               dead: list[str]) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """The scaled residuals and their forward-difference Jacobian at x, in one batched simulation
-    (the last point cached); counts the evaluations in ``evals``, notes ``dead`` parameters at the first."""
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+@dataclass(frozen=True)
+class CellResiduals:
+    """The scaled residuals of a table's cells (see the module docstring) at candidate parameter values:
+    a :data:`nestedctl.fitting.ResidualBatch`, every candidate's runs simulated in one batch."""
 
-    def both(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = x.tobytes()
-        if key in cache:
-            return cache[key]
-        steps = np.where(x + FD_STEP <= ub, FD_STEP, -FD_STEP)  # backward at an upper bound
-        xs = [x] + [x + steps[i] * np.eye(len(x))[i] for i in range(len(x))]
-        batches = []
-        for xi in xs:
-            runs = prob.runs_at(prob.value_of(xi))
-            batches.append(runs if isinstance(runs, list) else None)
-        vals = _simulate_batches(batches, values, n_cells)
-        r0 = (vals[0] - target) / scale
-        if not np.all(np.isfinite(r0)):
-            r0 = np.full(n_cells, 1e3)
-        jac = np.column_stack([((v - target) / scale - r0) / s if np.all(np.isfinite(v)) else
-                               np.zeros(n_cells) for v, s in zip(vals[1:], steps, strict=True)])
-        evals[0] += 1
-        if evals[0] == 1:  # a parameter that moves no cell (beyond round-off) cannot be fitted from the table
-            dead.extend(p.path for p, v in zip(prob.parameters, vals[1:], strict=True)
-                        if np.all(np.isfinite(v)) and np.allclose(v, vals[0], rtol=NO_EFFECT, atol=0.0))
-        if progress is not None:
-            progress(evals[0], soft_l1_cost(r0))
-        cache.clear()
-        cache[key] = (r0, jac)
-        return r0, jac
+    problem: _Problem
+    cells: list[tuple[str, str, float, float]]  # (quantity, system, freq_hz, table value)
+    target: np.ndarray
+    scale: np.ndarray
+    index: dict[tuple[str, float], int]  # (system, the spec's frequency) -> the run's place in a sweep
+    at_freq: dict[float, float]  # the table's frequency -> the spec's
 
-    return both
+    def values(self, results: Sequence[Any]) -> np.ndarray:
+        """The cells' F and P values from one sweep's results."""
+        return np.array([(lambda r: r.F if qty == "F" else r.P_mm)(results[self.index[(system, self.at_freq[f])]])
+                         for qty, system, f, _ in self.cells])
+
+    def __call__(self, V: np.ndarray) -> np.ndarray:
+        batches = [self.problem.runs_at(list(v)) for v in V]
+        vals = _simulate_batches([b if isinstance(b, list) else None for b in batches], self.values,
+                                 len(self.cells))
+        return np.asarray((np.array(vals).reshape(len(V), len(self.cells)) - self.target) / self.scale)
 
 
-def _at_bounds(parameters: Sequence[Parameter], x: np.ndarray, lb: np.ndarray,
-               ub: np.ndarray) -> list[tuple[str, str, float]]:
-    """The parameters that ended at a bound: (path, lower/upper, bound)."""
-    at_bound = []
-    for p, xi, lo, hi in zip(parameters, x, lb, ub, strict=True):
-        for side, b in (("lower", lo), ("upper", hi)):
-            if math.isfinite(b) and abs(xi - b) <= AT_BOUND * max(1.0, abs(b)):
-                at_bound.append((p.path, side, p.from_x(float(b))))
-    return at_bound
-
-
-def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter], f_scale: float, p_scale: float,
-         f_rel: float, min_f: float, max_evals: int, f_max: float,
-         progress: Callable[[int, float], None] | None, what: str) -> _Outcome:
-    """Least squares over ``parameters``: each evaluation resolves the spec with their values."""
-    prob = _problem(spec, parameters)
-    cells = _targets(spec, table, min_f, what)
-    target = np.array([c[3] for c in cells])
-    scale = np.array([min(f_scale + f_rel * (100.0 - c[3]), f_max) if c[0] == "F" else p_scale for c in cells])
+def cell_residuals(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter],
+                   weights: Mapping[str, float], what: str = "--compare", reuse: bool = True) -> CellResiduals:
+    """The residuals of fitting ``parameters`` to ``table``; ``weights``: f_scale, p_scale, f_rel, f_max
+    and min_f; ``reuse``: the start's runs where only plant-side keys change (:class:`_Problem`).
+    Raises the reason the start cannot be resolved, if it cannot."""
+    w = weights
+    prob = _problem(spec, parameters, reuse)
+    cells = _targets(spec, table, w["min_f"], what)
+    scale = np.array([min(w["f_scale"] + w["f_rel"] * (100.0 - c[3]), w["f_max"]) if c[0] == "F" else w["p_scale"]
+                      for c in cells])
     start_runs = prob.runs_at([p.start for p in parameters])
     if not isinstance(start_runs, list):
         raise start_runs  # the start itself is not a valid spec: say why
     index = {(r.system, r.freq): i for i, r in enumerate(start_runs)}
     at_freq = {c[2]: next(g for g in spec.freqs if math.isclose(g, c[2])) for c in cells}
+    return CellResiduals(prob, cells, np.array([c[3] for c in cells]), scale, index, at_freq)
 
-    def values(results: Sequence[Any]) -> np.ndarray:
-        return np.array([(lambda r: r.F if qty == "F" else r.P_mm)(results[index[(system, at_freq[f])]])
-                         for qty, system, f, _ in cells])
 
-    start_ours = values(simulate(start_runs))  # a start that cannot run (too stiff for the step, say) says why, first
-    lb = np.array([p.x_bounds()[0] for p in parameters])
-    ub = np.array([p.x_bounds()[1] for p in parameters])
-    evals = [0]
-    dead: list[str] = []
-    both = _residuals(prob, len(cells), target, scale, values, ub, progress, evals, dead)
-    x0 = np.array([p.to_x(p.start) for p in parameters])
-    from scipy import optimize  # noqa: PLC0415 - scipy.optimize (with the scipy.linalg it loads) is 0.5 s of every command's start-up, measured with -X importtime; only fits and log scoring use it
-
-    sol = optimize.least_squares(lambda x: both(x)[0], x0, jac=lambda x: both(x)[1], loss="soft_l1",
-                                 method="trf", max_nfev=max_evals, x_scale=1.0, bounds=(lb, ub))
-    fitted = prob.value_of(sol.x)
+def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter], weights: Mapping[str, float],
+         search: Mapping[str, Any], progress: Callable[[int, float], None] | None, what: str) -> _Outcome:
+    """The fit of ``parameters`` (:func:`nestedctl.fitting.solve`) to the cells of ``table``."""
+    res = cell_residuals(spec, table, parameters, weights, what)
+    prob, cells, target, scale = res.problem, res.cells, res.target, res.scale
+    start_runs = prob.runs_at([p.start for p in parameters])
+    assert isinstance(start_runs, list)
+    start_ours = res.values(simulate(start_runs))  # a start that cannot run (too stiff for the step, say) says why
+    sol = solve(parameters, res, progress=progress, **search)
+    fitted = [float(v) for v in sol.values]
     final_runs = prob.runs_at(fitted)
     if not isinstance(final_runs, list):  # pragma: no cover - the optimizer keeps to evaluated, valid points
         raise final_runs
-    ours = values(simulate(final_runs))
+    ours = res.values(simulate(final_runs))
     frame = pd.DataFrame({"quantity": [c[0] for c in cells], "system": [c[1] for c in cells],
                           "freq_hz": [c[2] for c in cells], "start": start_ours, "ours": ours, "target": target,
                           "difference": ours - target, "weight_scale": scale})
-    return _Outcome(fitted, prob.forces_at(fitted) if prob.table_forces else (), prob.table_forces, frame,
-                    soft_l1_cost((ours - target) / scale), soft_l1_cost((start_ours - target) / scale), evals[0],
-                    bool(sol.success), str(sol.message), dead, _at_bounds(parameters, sol.x, lb, ub))
-
-
-def _bounds_of(parameters: Sequence[Parameter], label: Callable[[str], str]) -> dict[str, tuple[float, float]]:
-    return {label(p.path): (p.low, p.high) for p in parameters}
+    sol = dataclasses.replace(sol, cost=loss_cost((ours - target) / scale),
+                              start_cost=loss_cost((start_ours - target) / scale))
+    return _Outcome(fitted, prob.forces_at(fitted) if prob.table_forces else (), prob.table_forces, frame, sol)
 
 
 def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
              bounds: Mapping[str, tuple[float, float]] | None = None, f_scale: float = 0.01, p_scale: float = 0.2,
              f_rel: float = 0.2, min_f: float = 0.0, max_evals: int = 60, f_max: float = 1.0,
              progress: Callable[[int, float], None] | None = None, what: str = "--compare",
-             force: bool = False) -> FitResult:
+             force: bool = False, method: str = "local", seed: int | None = 0) -> FitResult:
     """Fit numeric keys of the spec, by dotted path, so that the simulated F and P match ``table``.
 
     Parameters
@@ -678,10 +735,11 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
     params : dotted paths of numeric keys (:func:`fittable`), e.g. ``plant.friction.Fs``, ``model.beta``.
     bounds : path -> (low, high) in the parameter's units; default ``[x0/10, 10 x0]``.
     f_scale, p_scale, f_rel, min_f, f_max : the residuals' weights and the cells used.
-    max_evals : most least-squares iterations (each one batched simulation).
-    progress : called with (iteration, cost) after each.
+    max_evals : most batched evaluations of each stage (:func:`nestedctl.fitting.solve`).
+    progress : called with (batches, cost) after each.
     what : how messages name the table (``--compare`` or ``outputs.compare``).
-    force : run beyond the work budget (:func:`fit_budget_errors`: ``max_evals x (n + 1)`` sweeps).
+    force : run beyond the work budget (:func:`fit_budget_errors`).
+    method, seed : local or global (:func:`nestedctl.fitting.solve`), and the global method's seed.
 
     Returns
     -------
@@ -690,8 +748,9 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
         by short name (empty when none is fitted); ``notes`` on the starts, on parameters that
         change no cell and on those that end at a bound.
     """
+    check_method(method, max_evals=max_evals, seed=seed)
     parameters, notes = spec_parameters(spec, list(params), bounds)
-    problems = [] if force else fit_budget_errors(spec, len(parameters), max_evals)
+    problems = [] if force else fit_budget_errors(spec, len(parameters), max_evals, method)
     if problems:
         raise ConfigError(problems)
     if "plant.alpha" in params:
@@ -705,39 +764,50 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
                 notes.append(f"plant.alpha: under friction model {spec.friction_model!r} the plant's viscous term "
                              f"is plant.friction.{own} ({viscous:g}), so plant.alpha changes the plant only where "
                              "the design model follows it")
-    out = _fit(spec, table, parameters, f_scale, p_scale, f_rel, min_f, max_evals, f_max, progress, what)
-    notes += [f"{p}: changes no cell of the table at the start, so the table cannot fit it" for p in out.dead]
-    notes += [f"{p}: ended at its {side} bound {b:.6g}; widen --bounds if the optimum may lie beyond"
-              for p, side, b in out.at_bound]
-    fitted = {p.path: v for p, v in zip(parameters, out.values, strict=True)}
+    weights = {"f_scale": f_scale, "p_scale": p_scale, "f_rel": f_rel, "min_f": min_f, "f_max": f_max}
+    out = _fit(spec, table, parameters, weights, {"method": method, "seed": seed, "max_evals": max_evals}, progress,
+               what)
+    notes += _outcome_notes(out, lambda s: s)
     friction = {p.path.removeprefix("plant.friction."): (v, p.start) for p, v in zip(parameters, out.values,
                                                                                       strict=True)
                 if p.path.startswith("plant.friction.")}
-    return FitResult(fitted, {p.path: p.start for p in parameters}, out.cells, out.cost, out.evaluations,
-                     out.success, out.message, tuple(notes), {k: v[0] for k, v in friction.items()},
-                     {k: v[1] for k, v in friction.items()}, _bounds_of(parameters, lambda s: s),
-                     {p.path: p.scale for p in parameters}, out.start_cost)
+    return _result(out, parameters, lambda s: s, notes, {k: v[0] for k, v in friction.items()},
+                   {k: v[1] for k, v in friction.items()})
+
+
+def _outcome_notes(out: _Outcome, label: Callable[[str], str]) -> list[str]:
+    sol = out.solution
+    return [f"{label(p)}: changes no cell of the table at the start, so the table cannot fit it" for p in sol.dead] + \
+        [f"{label(p)}: ended at its {side} bound {b:.6g}; widen --bounds if the optimum may lie beyond"
+         for p, side, b in sol.at_bound]
 
 
 def fit_friction(spec: Experiment, table: pd.DataFrame, params: Sequence[str] | None = None,
                  f_scale: float = 0.01, p_scale: float = 0.2, f_rel: float = 0.2, min_f: float = 0.0,
                  max_evals: int = 60, f_max: float = 1.0,
-                 progress: Callable[[int, float], None] | None = None, force: bool = False) -> FitResult:
+                 progress: Callable[[int, float], None] | None = None, force: bool = False,
+                 bounds: Mapping[str, tuple[float, float]] | None = None, method: str = "local",
+                 seed: int | None = 0) -> FitResult:
     """Fit the spec's friction parameters (short names: ``Fs``, ``F`` for a table's forces) so that
-    the simulated F and P match ``table``: :func:`fit_spec`'s fit, unbounded, on log scales.
+    the simulated F and P match ``table``: :func:`fit_spec`'s fit, on log scales, unbounded but for
+    ``bounds`` (by short name, ``Fs``, or path, ``plant.friction.Fs``; a table force ``F[2]``).
     ``force``: run beyond the work budget (:func:`fit_budget_errors`)."""
+    check_method(method, max_evals=max_evals, seed=seed)
     if spec.varied:
         raise ConfigError(f"{spec.varied[0]}: fit-friction needs a spec without swept parameters")
     names = fit_parameters(spec, params)
-    parameters, notes = _friction_parameters(spec, names)
-    problems = [] if force else fit_budget_errors(spec, len(parameters), max_evals)
+    parameters, notes = _friction_parameters(spec, names, bounds)
+    problems = [] if force else fit_budget_errors(spec, len(parameters), max_evals, method)
     if problems:
         raise ConfigError(problems)
-    out = _fit(spec, table, parameters, f_scale, p_scale, f_rel, min_f, max_evals, f_max, progress, "--compare")
+    weights = {"f_scale": f_scale, "p_scale": p_scale, "f_rel": f_rel, "min_f": min_f, "f_max": f_max}
+    out = _fit(spec, table, parameters, weights, {"method": method, "seed": seed, "max_evals": max_evals}, progress,
+               "--compare")
 
     def label(path: str) -> str:
         return path.removeprefix("plant.friction.")
 
+    notes += _outcome_notes(out, label)
     fitted = {label(p.path): v for p, v in zip(parameters, out.values, strict=True)}
     curve: dict[str, Any] = {}
     first: dict[str, Any] = {}
@@ -746,9 +816,7 @@ def fit_friction(spec: Experiment, table: pd.DataFrame, params: Sequence[str] | 
             curve["F"], first["F"] = out.forces, out.start_forces
         else:
             curve[n], first[n] = fitted[n], next(p.start for p in parameters if label(p.path) == n)
-    return FitResult(fitted, {label(p.path): p.start for p in parameters}, out.cells, out.cost, out.evaluations,
-                     out.success, out.message, tuple(notes), curve, first, _bounds_of(parameters, label),
-                     {label(p.path): p.scale for p in parameters}, out.start_cost)
+    return _result(out, parameters, label, notes, curve, first)
 
 
 # -- the files 'fit' and 'fit-friction' write -----------------------------------------------------------
@@ -775,45 +843,67 @@ def _friction_curves(spec: Experiment, result: FitResult, alphas: tuple[float, f
     return [("start", v, start.force(v, alphas[0])), ("fitted", v, fitted.force(v, alphas[1]))]
 
 
-def write_fit(result: FitResult, folder: Path, spec: Experiment, params: Sequence[str], against: str,
-              options: Mapping[str, float]) -> None:
-    """What 'fit' writes: residuals.csv, fit.json, fit.png and, with friction parameters, friction.png.
-    ``options``: the weights and limits (f_scale, f_rel, f_max, p_scale, min_f)."""
+def fit_summary(result: FitResult) -> dict[str, Any]:
+    """What every fit reports, in fit.json: the search, the cost before and after, the standard errors
+    and correlations at the optimum, the parameters at a bound, the work and the wall time."""
+    names = list(result.params)
+    return {
+        "method": result.method, "seed": result.seed,
+        "cost": result.cost, "start_cost": result.start_cost, "cost_definition": COST_DEFINITION,
+        "stderr": {k: _json_bound(v) for k, v in result.stderr.items()},
+        "correlation": {"params": names, "matrix": [[_json_bound(float(x)) for x in row]
+                                                    for row in result.correlation]},
+        "at_bound": [{"param": p, "side": side, "bound": b} for p, side, b in result.at_bound],
+        "evaluations": result.evaluations, "batches": result.batches, "wall_s": result.wall_s,
+        "success": result.success, "message": result.message,
+    }
+
+
+def _residual_plot(result: FitResult, folder: Path, spec: Experiment, what: str) -> None:
+    plot_residuals(result.cells, folder / "residuals.png",
+                   f"{spec.name}: scaled residual of each cell, {what} ({result.method} fit)\n"
+                   f"soft-L1 cost {result.start_cost:.4g} at the start, {result.cost:.4g} fitted")
+
+
+def write_fit(result: FitResult, folder: Path, spec: Experiment, params: Sequence[str], compare: str,
+              options: Mapping[str, Any]) -> None:
+    """What 'fit' writes: residuals.csv, fit.json, fit.png, residuals.png and, with friction parameters,
+    friction.png. ``options``: the weights and limits (f_scale, f_rel, f_max, p_scale, min_f)."""
     o = options
     write_csv(result.cells, folder / "residuals.csv")
     (folder / "fit.json").write_text(json.dumps({
         "params": list(params), "fitted": result.params, "initial": result.initial,
         "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
-        "scale": result.scales, "compare": against, "f_scale": o["f_scale"], "f_rel": o["f_rel"],
-        "f_max": o["f_max"], "p_scale": o["p_scale"], "min_f": o["min_f"], "cells": len(result.cells),
-        "cost": result.cost, "start_cost": result.start_cost, "cost_definition": COST_DEFINITION,
+        "scale": result.scales, "compare": compare, "f_scale": o["f_scale"], "f_rel": o["f_rel"],
+        "f_max": o["f_max"], "p_scale": o["p_scale"], "min_f": o["min_f"], "max_evals": o["max_evals"],
+        "cells": len(result.cells), **fit_summary(result),
         "worst": _worst_rows(result.worst()), "residuals": result.cells.to_dict(orient="records"),
-        "iterations": result.evaluations, "success": result.success, "message": result.message,
         "notes": list(result.notes),
     }, indent=2) + "\n")
-    plot_fit(result.cells, folder / "fit.png", f"{spec.name}: fit of {', '.join(params)} to {against}\n"
+    plot_fit(result.cells, folder / "fit.png", f"{spec.name}: fit of {', '.join(params)} to {compare}\n"
              f"soft-L1 cost {result.start_cost:.4g} at the start, {result.cost:.4g} fitted")
+    _residual_plot(result, folder, spec, f"fit to {compare}")
     if result.curve:
         alpha = next(spec.points())["plant.alpha"]
         curves = _friction_curves(spec, result, (alpha, result.params.get("plant.alpha", alpha)))
         plot_friction(curves, folder / "friction.png", f"{spec.name}: fitted friction curve ({spec.friction_model})")
 
 
-def write_fit_friction(result: FitResult, folder: Path, spec: Experiment, against: str,
-                       options: Mapping[str, float]) -> None:
-    """What 'fit-friction' writes: residuals.csv, fit.json and friction.png."""
+def write_fit_friction(result: FitResult, folder: Path, spec: Experiment, compare: str,
+                       options: Mapping[str, Any]) -> None:
+    """What 'fit-friction' writes: residuals.csv, fit.json, residuals.png and friction.png."""
     o = options
     cells = result.cells.drop(columns="start")
     write_csv(cells, folder / "residuals.csv")
     (folder / "fit.json").write_text(json.dumps({
         "model": spec.friction_model, "fitted": result.params, "initial": result.initial,
-        "compare": against, "against": against, "f_scale": o["f_scale"], "f_rel": o["f_rel"], "f_max": o["f_max"],
-        "p_scale": o["p_scale"], "min_f": o["min_f"], "cells": len(cells),
-        "cost": result.cost, "cost_definition": COST_DEFINITION,
-        "worst": _worst_rows(result.worst().drop(columns="start")),
-        "iterations": result.evaluations, "success": result.success, "message": result.message,
+        "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
+        "compare": compare, "f_scale": o["f_scale"], "f_rel": o["f_rel"], "f_max": o["f_max"],
+        "p_scale": o["p_scale"], "min_f": o["min_f"], "max_evals": o["max_evals"], "cells": len(cells),
+        **fit_summary(result), "worst": _worst_rows(result.worst().drop(columns="start")),
         "notes": list(result.notes),
     }, indent=2) + "\n")
+    _residual_plot(result, folder, spec, f"friction fit to {compare}")
     alpha = next(spec.points())["plant.alpha"]
     plot_friction(_friction_curves(spec, result, (alpha, alpha)), folder / "friction.png",
                   f"{spec.name}: fitted friction curve ({spec.friction_model})")

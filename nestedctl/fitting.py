@@ -163,14 +163,16 @@ def global_bounds_error(parameters: Sequence[Parameter]) -> str | None:
     return None
 
 
-def check_method(method: str, loss: str = "soft_l1", max_evals: int = 1) -> None:
-    """One line saying what is wrong with the method, the loss or the budget, else nothing."""
+def check_method(method: str, loss: str = "soft_l1", max_evals: int = 1, seed: int | None = None) -> None:
+    """One line saying what is wrong with the method, the loss, the budget or the seed, else nothing."""
     if method not in METHODS:
         raise ConfigError(f"--method: {method!r} is not a fit method; choose local or global")
     if loss not in LOSSES:
         raise ConfigError(f"loss: {loss!r} is not a loss; choose {' or '.join(LOSSES)}")
     if isinstance(max_evals, bool) or not isinstance(max_evals, int) or max_evals < 1:
         raise ConfigError(f"--max-evals: {max_evals!r} must be a whole number >= 1")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32):
+        raise ConfigError(f"--seed: {seed!r} must be a whole number from 0 to {2**32 - 1}")
 
 
 class _Evaluator:
@@ -184,6 +186,7 @@ class _Evaluator:
         self.m = -1
         self.cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.first: np.ndarray | None = None  # the first batch's residual rows (the start and its steps)
+        self.best = math.inf  # the global search's best cost so far
 
     def values(self, xs: np.ndarray) -> np.ndarray:
         return np.array([[p.from_x(float(xi)) for p, xi in zip(self.parameters, x, strict=True)] for x in xs])
@@ -227,8 +230,9 @@ class _Evaluator:
         rows = self.rows(np.atleast_2d(xt.T))
         costs = _costs(np.where(np.isfinite(rows), rows, FALLBACK), self.loss)
         costs[~np.all(np.isfinite(rows), axis=1)] = _costs(np.full((1, self.m), FALLBACK), self.loss)[0]
+        self.best = min(self.best, float(np.min(costs)))
         if self.progress is not None:
-            self.progress(self.batches, float(np.min(costs)))
+            self.progress(self.batches, self.best)
         return costs
 
 
@@ -315,13 +319,13 @@ def solve(parameters: Sequence[Parameter], residuals: ResidualBatch, *, method: 
     optimum's Jacobian is one more batch unless the search evaluated it.
     ``seed``: the global method's random generator (None: fresh entropy, not reproducible).
     ``progress(batches, cost)``: after each least-squares evaluation (its cost) and each generation
-    (the population's best).
+    (the best cost so far).
 
     The standard errors (:func:`uncertainty`) are those of ordinary least squares linearised at the
     optimum: with the soft-L1 loss they ignore its down-weighting of large residuals, so a cell the
     model cannot reach inflates ``s^2`` and every error with it (conservative, not tighter).
     """
-    check_method(method, loss, max_evals)
+    check_method(method, loss, max_evals, seed)
     t0 = time.perf_counter()
     n = len(parameters)
     lb = np.array([p.x_bounds()[0] for p in parameters], dtype=float)
@@ -359,4 +363,4 @@ def solve(parameters: Sequence[Parameter], residuals: ResidualBatch, *, method: 
     return Solution(values, start_residuals, final, loss_cost(final, loss), loss_cost(start_residuals, loss),
                     stderr, correlation, jac_x / dvdx if n else jac_x, ev.evaluations, ev.batches,
                     time.perf_counter() - t0, _at_bounds(parameters, x, lb, ub), dead, success,
-                    "; ".join(messages), method, seed)
+                    "; ".join(m.rstrip(".") for m in messages), method, seed)

@@ -146,6 +146,37 @@ def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def plot_residuals(cells: pd.DataFrame, path: Path, title: str) -> None:
+    """The scaled residual ``difference / weight_scale`` of each fitted cell against frequency, one panel
+    per quantity, one colour per system: at the start (hollow, dotted) and fitted (filled, solid). A
+    residual of 1 is one weight scale off (see nestedctl.fit); the axis is symmetric-log beyond 1 so
+    that both a cell at 0.1 and one at 50 are readable."""
+    plt = _pyplot()
+    quantities = [q for q in ("F", "P_mm") if q in set(cells["quantity"])]
+    systems = list(dict.fromkeys(cells["system"]))
+    colour = {s: f"C{i % 10}" for i, s in enumerate(systems)}
+    fig, axes = plt.subplots(1, len(quantities), figsize=(5.4 * len(quantities) + 0.4, 4.6), squeeze=False)
+    for ax, q in zip(axes[0], quantities, strict=True):
+        sub = cells[cells["quantity"] == q]
+        for s in systems:
+            c = sub[sub["system"] == s].sort_values("freq_hz")
+            if c.empty:
+                continue
+            scale = c["weight_scale"].to_numpy(dtype=float)
+            ax.plot(c["freq_hz"], (c["start"] - c["target"]) / scale, "o:", color=colour[s], mfc="none", lw=1.0,
+                    ms=4)
+            ax.plot(c["freq_hz"], c["difference"] / scale, "o-", color=colour[s], lw=1.4, ms=4, label=s)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_xlabel("Reference frequency (Hz)")
+        ax.set_ylabel(f"Scaled residual of {'F' if q == 'F' else 'P'} (weight scales)")
+        ax.grid(True, lw=0.3)
+    axes[0][0].legend(fontsize=8, loc="best", title="fitted (solid), start (dotted)", title_fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    save_figure(fig, path)
+    plt.close(fig)
+
+
 def _path(stem: Path, suffix: str) -> Path:
     """``stem`` with ``suffix`` appended (a run's stem may hold dots), its folder made."""
     stem.parent.mkdir(parents=True, exist_ok=True)

@@ -156,7 +156,7 @@ def test_a_zero_start_is_fitted_from_a_small_value_and_the_costs_agree(tmp_path:
     assert fit["cells"] == 6  # every cell of the 2 systems x 2 frequencies (F and P) by default
     progress = [float(line.split("cost ")[1].split()[0]) for line in err.splitlines() if line.startswith("evaluation")]
     assert progress and min(progress) == pytest.approx(fit["cost"], rel=1e-5)
-    assert f"cost {fit['cost']:.6g} (soft-L1, over 6 cells; as in fit.json)" in stdout
+    assert f"cost {fit['cost']:.6g} (soft-L1, over 6 cells; as in fit.json; {fit['start_cost']:.6g} at the start)" in stdout
     assert "worst cell per column: F standard" in stdout
     assert [w["quantity"] for w in fit["worst"]] == ["F", "F", "P_mm"]
 

@@ -259,11 +259,13 @@ def test_a_refused_default_folder_names_out(work: Path) -> None:
 
 # --- 9. names and help ---------------------------------------------------------------------------
 
-def test_fit_friction_takes_compare_and_still_the_old_against(work: Path) -> None:
+def test_fit_friction_takes_compare_as_fit_does_and_no_against(work: Path) -> None:
+    # issue 23: one name for the table in 'fit' and 'fit-friction'; the old hidden --against is gone
     code, _, err = run_cli("fit-friction", "small.yaml", "--against", "missing.csv")
-    assert code == 1
-    assert err.splitlines() == ["note: --against is the old name of --compare (as in 'fit'); use --compare",
-                                "error: --compare: 'missing.csv' is neither table2, table3 nor an existing CSV file"]
+    assert code == 2 and err.strip().splitlines()[-1] == "Error: No such option: --against"
+    code, _, err = run_cli("fit-friction", "small.yaml", "--compare", "missing.csv")
+    assert (code, err.strip()) == (1, "error: --compare: 'missing.csv' is neither table2, table3 nor an existing "
+                                      "CSV file")
     code, _, err = run_cli("fit-friction", "small.yaml")
     assert (code, err.strip()) == (1, "error: --compare: required: the table to fit to (table2, table3 or a CSV file)")
     code, stdout, _ = run_cli("fit-friction", "--help")
