@@ -520,12 +520,16 @@ def _simulate_batches(batches: Sequence[list[Run] | None], values: Callable[[Seq
                       n: int) -> list[np.ndarray]:
     """The cell values of each batch of runs, in one simulation; NaN for a batch that cannot run.
 
-    A parameter set may be invalid (None), or its closed loop unstable or too stiff for the
-    step (a SimulationError): then each batch is simulated alone to find which.
+    A parameter set may be invalid (None), or its closed loop unstable or diverging: its runs are
+    simulated with ``on_unstable: skip``, so that the others in the simulation go on, and a batch
+    with a run skipped that its spec would have stopped at has NaN values. A run too stiff for the
+    step stops any simulation (a SimulationError): then each batch is simulated alone to find which.
     """
     flat = [r for b in batches if b is not None for r in b]
+    strict = [r.on_unstable != "skip" for r in flat]
     try:
-        results = simulate(flat)
+        results = simulate([dataclasses.replace(r, on_unstable="skip") if s else r
+                            for r, s in zip(flat, strict, strict=True)])
     except SimulationError:
         out = []
         for b in batches:
@@ -536,11 +540,13 @@ def _simulate_batches(batches: Sequence[list[Run] | None], values: Callable[[Seq
         return out
     out, k = [], 0
     for b in batches:
-        if b is None:
+        stopped = b is not None and any(s and r.status != "ok" for r, s in zip(results[k:k + len(b)],
+                                                                                  strict[k:k + len(b)], strict=True))
+        if b is None or stopped:
             out.append(np.full(n, np.nan))
         else:
             out.append(values(results[k:k + len(b)]))
-            k += len(b)
+        k += 0 if b is None else len(b)
     return out
 
 

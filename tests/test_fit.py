@@ -1,7 +1,9 @@
-"""fit-friction recovers known parameters and refuses bad input."""
+"""fit and fit-friction recover known parameters, refuse bad input, and (issue 23) search locally or
+globally on the fitting core, reporting errors, correlations, costs and work."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -9,7 +11,9 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -17,9 +21,19 @@ import yaml
 from nestedctl.analyses.paper import paper_layout
 from nestedctl.analyses.runs import results_frame
 from nestedctl.batch import simulate
-from nestedctl.fit import fittable
+from nestedctl.fit import (
+    _problem,
+    cell_residuals,
+    fit_budget_errors,
+    fit_spec,
+    fit_sweeps,
+    fittable,
+    spec_parameters,
+)
+from nestedctl.fitting import POPSIZE
 from nestedctl.schema import Spec
-from nestedctl.spec import build_runs, parse_spec
+from nestedctl.spec import RUN_STEP_BUDGET, build_runs, load_spec, parse_spec
+from nestedctl.tables import load_paper_table
 from tests.conftest import run_cli
 
 SPEC = """
@@ -28,6 +42,7 @@ reference: {freqs: [0.5, 1.0]}
 systems: [standard, nested-measured]
 """
 TRUE_FS = 0.55
+REPO = Path(__file__).resolve().parent.parent
 
 
 def test_fit_recovers_a_known_static_level(tmp_path: Path) -> None:
@@ -156,7 +171,8 @@ def test_a_zero_start_is_fitted_from_a_small_value_and_the_costs_agree(tmp_path:
     assert fit["cells"] == 6  # every cell of the 2 systems x 2 frequencies (F and P) by default
     progress = [float(line.split("cost ")[1].split()[0]) for line in err.splitlines() if line.startswith("evaluation")]
     assert progress and min(progress) == pytest.approx(fit["cost"], rel=1e-5)
-    assert f"cost {fit['cost']:.6g} (soft-L1, over 6 cells; as in fit.json; {fit['start_cost']:.6g} at the start)" in stdout
+    assert (f"cost {fit['cost']:.6g} (soft-L1, over 6 cells; as in fit.json; {fit['start_cost']:.6g} at the "
+            "start)") in stdout
     assert "worst cell per column: F standard" in stdout
     assert [w["quantity"] for w in fit["worst"]] == ["F", "F", "P_mm"]
 
@@ -417,3 +433,161 @@ def test_fit_does_not_replace_what_fit_friction_wrote(tmp_path: Path) -> None:
     assert err.strip() == (f"error: --out: {str(out)!r} holds the results of 'nestedctl fit-friction', which "
                            "'nestedctl fit' does not replace; choose another folder")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+# --- issue 23: the fitting core under fit and fit-friction ------------------------------------------
+
+#: Table III's spec with the design model's beta pinned at the spec's 1.3: in configs/table3.yaml the
+#: model follows the plant, so plant.beta alone moves the plant and the design together and changes
+#: no cell (the fit says so); the issue's question is the real plant's gain under the 1.3 design.
+TABLE3_PINNED = {"model.beta": 1.3}
+TABLE3_PARAMS = ["plant.beta", "plant.friction.Fs", "plant.friction.vs", "plant.friction.sigma"]
+TABLE3_BOUNDS = {"plant.beta": (0.5, 2.0), "plant.friction.Fs": (0.05, 2.0), "plant.friction.vs": (0.01, 1.0),
+                 "plant.friction.sigma": (0.01, 2.0)}
+
+
+def _table3() -> tuple[Any, pd.DataFrame]:
+    return load_spec(REPO / "configs" / "table3.yaml", overrides=TABLE3_PINNED), load_paper_table("table3")
+
+
+def test_the_global_fit_of_table3_beats_the_local_one_from_the_same_start() -> None:
+    """plant.beta and the friction curve (Fs, vs, sigma) on every cell of Table III (24 runs): the local
+    fit stays near the spec's values (cost about 66), differential evolution with a small budget
+    (3 generations of 60 candidates, seed 0) finds a lower cost, with beta well below 1.3."""
+    exp, table = _table3()
+    local = fit_spec(exp, table, TABLE3_PARAMS, TABLE3_BOUNDS, method="local")
+    glob = fit_spec(exp, table, TABLE3_PARAMS, TABLE3_BOUNDS, method="global", seed=0, max_evals=3)
+    assert local.start_cost == glob.start_cost  # the same start
+    assert glob.cost < local.cost
+    assert glob.params["plant.beta"] < 1.2
+    assert (glob.method, glob.seed, local.method) == ("global", 0, "local")
+    assert glob.evaluations > glob.batches >= 3
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Whether two runs (or their parts) are equal, arrays element by element."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        return type(a) is type(b) and all(_same(getattr(a, f.name), getattr(b, f.name))
+                                          for f in dataclasses.fields(a))
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and np.array_equal(a, b)
+    if isinstance(a, tuple | list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
+
+
+def test_reused_runs_equal_the_runs_resolved_from_the_document() -> None:
+    """Candidates that change only the friction curve and the plant's gain (under a pinned design model)
+    put a new friction model into the start's runs; those runs equal the ones parse_spec + build_runs
+    make from the rewritten document, field by field, and an invalid candidate is invalid both ways."""
+    exp, _ = _table3()
+    parameters, _ = spec_parameters(exp, TABLE3_PARAMS, TABLE3_BOUNDS)
+    prob = _problem(exp, parameters)
+    assert prob.start_runs is not None  # the reuse applies
+    for values in ([1.3, 0.52, 0.287, 0.208], [0.8, 0.3, 0.5, 0.05], [1.9, 1.5, 0.02, 1.7]):
+        fast, slow = prob.runs_at(values), prob.resolved_runs(values)
+        assert isinstance(fast, list) and isinstance(slow, list) and len(fast) == len(slow) == 24
+        assert all(_same(a, b) for a, b in zip(fast, slow, strict=True))
+    fc_above_fs = [1.0, 0.005, 0.3, 0.2]  # Fs below the spec's Fc = 0.012
+    assert not isinstance(prob.runs_at(fc_above_fs), list) and not isinstance(prob.resolved_runs(fc_above_fs), list)
+    follows, _ = spec_parameters(load_spec(REPO / "configs" / "table3.yaml"), TABLE3_PARAMS, TABLE3_BOUNDS)
+    assert _problem(load_spec(REPO / "configs" / "table3.yaml"), follows).start_runs is None  # beta re-designs
+
+
+def test_the_batched_evaluation_equals_one_candidate_at_a_time() -> None:
+    """k candidates in one residuals() call (one simulation of their 4 x 24 runs) against k calls of one, with
+    the runs reused and resolved from the document: the same residuals, so the same cells to the
+    printed digits (here to the last bit)."""
+    exp, table = _table3()
+    parameters, _ = spec_parameters(exp, TABLE3_PARAMS, TABLE3_BOUNDS)
+    weights = {"f_scale": 0.01, "p_scale": 0.2, "f_rel": 0.2, "f_max": 1.0, "min_f": 0.0}
+    V = np.array([[1.3, 0.52, 0.287, 0.208], [0.8, 0.3, 0.5, 0.05], [1.0, 0.4, 0.1, 0.3], [1.9, 1.5, 0.02, 1.7]])
+    reused = cell_residuals(exp, table, parameters, weights)
+    resolved = cell_residuals(exp, table, parameters, weights, reuse=False)
+    batched = reused(V)
+    assert batched.shape == (4, len(reused.cells)) == (4, 42)
+    one_at_a_time = np.vstack([resolved(V[i:i + 1]) for i in range(len(V))])
+    # the last candidate cannot run (beta 1.9 under the 1.3 design: the sampled loop is unstable): NaN both ways
+    assert np.all(np.isfinite(batched[:3])) and np.all(np.isnan(batched[3]))
+    assert np.array_equal(batched, one_at_a_time, equal_nan=True)
+    assert np.array_equal(reused(V[:3]), batched[:3])  # and a batch of the three that run, on the fast path
+    cells = batched * reused.scale + reused.target
+    printed = [[f"{x:.2f}" for x in row] for row in cells]
+    assert printed == [[f"{x:.2f}" for x in row] for row in one_at_a_time * resolved.scale + resolved.target]
+
+
+def test_a_global_fit_reports_everything_and_repeats_with_its_seed(tmp_path: Path) -> None:
+    (tmp_path / "s.yaml").write_text(SPEC % 0.4)
+    runs = []
+    for name in ("a", "b"):
+        code, stdout, err = run_cli("fit-friction", str(tmp_path / "s.yaml"), "--compare", "table2", "--params",
+                                    "Fs,vs", "--bounds", "Fs=0.1:1,plant.friction.vs=0.05:0.5", "--method", "global",
+                                    "--seed", "5", "--max-evals", "2", "--out", str(tmp_path / name))
+        assert code == 0, err
+        runs.append(json.loads((tmp_path / name / "fit.json").read_text()))
+        assert (tmp_path / name / "residuals.png").exists() and (tmp_path / name / "friction.png").exists()
+    fit = runs[0]
+    assert runs[0]["fitted"] == runs[1]["fitted"]  # the same seed, the same fit
+    assert (fit["method"], fit["seed"], fit["compare"], fit["max_evals"]) == ("global", 5, "table2", 2)
+    assert "against" not in fit and "iterations" not in fit
+    assert fit["bounds"] == {"Fs": [0.1, 1.0], "vs": [0.05, 0.5]}
+    assert set(fit["stderr"]) == {"Fs", "vs"} and fit["correlation"]["params"] == ["Fs", "vs"]
+    assert len(fit["correlation"]["matrix"]) == 2 and fit["correlation"]["matrix"][0][0] == pytest.approx(1.0)
+    assert fit["cost"] <= fit["start_cost"] and fit["wall_s"] > 0
+    assert fit["evaluations"] >= 3 + 2 * 30 and fit["batches"] >= 3  # the start's batch, 2 generations of 15 x 2
+    assert isinstance(fit["at_bound"], list)
+    for text in ("standard errors: Fs ± ", "correlation:", f"cost {fit['cost']:.6g} (soft-L1, over 6 cells",
+                 "global fit, seed 5: ", f"{fit['evaluations']} evaluations in {fit['batches']} batches"):
+        assert text in stdout, text
+
+
+def test_a_parameter_at_its_bound_is_reported(tmp_path: Path) -> None:
+    truth = parse_spec(yaml.safe_load(SPEC % TRUE_FS))
+    paper_layout(results_frame(simulate(build_runs(truth)))).to_csv(tmp_path / "target.csv", index=False)
+    (tmp_path / "s.yaml").write_text(SPEC % 0.4)
+    code, stdout, err = run_cli("fit", str(tmp_path / "s.yaml"), "--compare", str(tmp_path / "target.csv"),
+                                "--params", "plant.friction.Fs", "--bounds", "plant.friction.Fs=0.3:0.45",
+                                "--out", str(tmp_path / "o"))
+    assert code == 0, err
+    fit = json.loads((tmp_path / "o" / "fit.json").read_text())
+    assert fit["at_bound"] == [{"param": "plant.friction.Fs", "side": "upper", "bound": pytest.approx(0.45)}]
+    assert "at a bound: plant.friction.Fs at its upper bound 0.45" in stdout
+    assert (tmp_path / "o" / "residuals.png").exists() and (tmp_path / "o" / "fit.png").exists()
+
+
+@pytest.mark.parametrize(("command", "args", "code", "message"), [
+    ("fit-friction", ["--method", "newton"], 1, "error: --method: 'newton' is not a fit method; choose local or "
+                                                "global"),
+    ("fit", ["--method", "newton"], 1, "error: --method: 'newton' is not a fit method; choose local or global"),
+    ("fit", ["--seed", "-1"], 1, "error: --seed: -1 must be a whole number from 0 to 4294967295"),
+    ("fit-friction", ["--seed", "abc"], 2, "Error: Invalid value for '--seed': Input should be a valid integer, "
+                                           "unable to parse string as an integer"),
+    ("fit-friction", ["--method", "global"], 1, "error: --method global: plant.friction.Fs has no upper bound; "
+                                                "give --bounds plant.friction.Fs=LOW:HIGH"),
+    ("fit", ["--method", "global", "--bounds", "plant.friction.Fs=0.1:"], 1,
+     "error: --method global: plant.friction.Fs has no upper bound; give --bounds plant.friction.Fs=LOW:HIGH"),
+    ("fit-friction", ["--bounds", "Fq=0:1"], 1, "error: --bounds: 'Fq' is not among the fitted parameters (Fs)"),
+    ("fit-friction", ["--bounds", "Fs=0.6:1"], 1, "error: --bounds: Fs=0.6:1 does not hold the start 0.5"),
+    ("fit-friction", ["--bounds", "Fs=1"], 1, "error: --bounds: 'Fs=1' must be PATH=LOW:HIGH, e.g. "
+                                              "plant.friction.Fs=0.1:1"),
+], ids=["method-friction", "method", "seed-negative", "seed-text", "global-unbounded", "global-open",
+        "bounds-name", "bounds-start", "bounds-form"])
+def test_bad_search_options_say_what_is_wrong(tmp_path: Path, command: str, args: list[str], code: int,
+                                              message: str) -> None:
+    (tmp_path / "s.yaml").write_text(SPEC % 0.5)
+    params = ["--params", "Fs" if command == "fit-friction" else "plant.friction.Fs"]
+    got, _, err = run_cli(command, str(tmp_path / "s.yaml"), "--compare", "table2", *params, *args,
+                          "--out", str(tmp_path / "o"))
+    assert got == code and err.strip().splitlines()[-1] == message
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_budget_counts_the_global_generations() -> None:
+    """A global fit's sweeps: the local ones, the start's batch and max_evals generations of 15 x n."""
+    assert fit_sweeps(1, 60, "global") == fit_sweeps(1, 60) + 2 + 60 * POPSIZE
+    exp = parse_spec(yaml.safe_load(SPEC % 0.5))
+    n, per = 2, exp.run_steps()
+    evals = int(RUN_STEP_BUDGET // per) // (n + 1) - 1  # within the budget locally
+    assert fit_budget_errors(exp, n, evals) == []
+    problems = fit_budget_errors(exp, n, evals, "global")
+    assert len(problems) == 1 and f"(--method global: --max-evals {evals} generations x 30 candidates" in problems[0]

@@ -139,7 +139,7 @@ def test_candidates_that_cannot_run_are_penalised_not_fatal() -> None:
 
     ps = [Parameter("a", 0.9, low=0.01, high=10.0), Parameter("b", 0.9, low=0.01, high=10.0)]
     for method in ("local", "global"):
-        sol = solve(ps, res, method=method, seed=0, max_evals=30, popsize=8)  # type: ignore[arg-type]
+        sol = solve(ps, res, method=method, seed=0, max_evals=30, popsize=8)
         assert np.all(np.isfinite(sol.residuals)) and sol.values[0] < 1.0
         assert sol.cost < loss_cost(np.full(3, FALLBACK))
 
