@@ -540,13 +540,11 @@ def _simulate_batches(batches: Sequence[list[Run] | None], values: Callable[[Seq
         return out
     out, k = [], 0
     for b in batches:
-        stopped = b is not None and any(s and r.status != "ok" for r, s in zip(results[k:k + len(b)],
-                                                                                  strict[k:k + len(b)], strict=True))
-        if b is None or stopped:
-            out.append(np.full(n, np.nan))
-        else:
-            out.append(values(results[k:k + len(b)]))
-        k += 0 if b is None else len(b)
+        m = 0 if b is None else len(b)
+        ran = b is not None and not any(s and r.status != "ok" for r, s in zip(results[k:k + m], strict[k:k + m],
+                                                                                 strict=True))
+        out.append(values(results[k:k + m]) if ran else np.full(n, np.nan))
+        k += m
     return out
 
 
@@ -674,6 +672,7 @@ class CellResiduals:
     scale: np.ndarray
     index: dict[tuple[str, float], int]  # (system, the spec's frequency) -> the run's place in a sweep
     at_freq: dict[float, float]  # the table's frequency -> the spec's
+    start_runs: list[Run]
 
     def values(self, results: Sequence[Any]) -> np.ndarray:
         """The cells' F and P values from one sweep's results."""
@@ -702,7 +701,7 @@ def cell_residuals(spec: Experiment, table: pd.DataFrame, parameters: Sequence[P
         raise start_runs  # the start itself is not a valid spec: say why
     index = {(r.system, r.freq): i for i, r in enumerate(start_runs)}
     at_freq = {c[2]: next(g for g in spec.freqs if math.isclose(g, c[2])) for c in cells}
-    return CellResiduals(prob, cells, np.array([c[3] for c in cells]), scale, index, at_freq)
+    return CellResiduals(prob, cells, np.array([c[3] for c in cells]), scale, index, at_freq, start_runs)
 
 
 def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter], weights: Mapping[str, float],
@@ -710,9 +709,7 @@ def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter],
     """The fit of ``parameters`` (:func:`nestedctl.fitting.solve`) to the cells of ``table``."""
     res = cell_residuals(spec, table, parameters, weights, what)
     prob, cells, target, scale = res.problem, res.cells, res.target, res.scale
-    start_runs = prob.runs_at([p.start for p in parameters])
-    assert isinstance(start_runs, list)
-    start_ours = res.values(simulate(start_runs))  # a start that cannot run (too stiff for the step, say) says why
+    start_ours = res.values(simulate(res.start_runs))  # a start that cannot run (too stiff for the step, say) says why
     sol = solve(parameters, res, progress=progress, **search)
     fitted = [float(v) for v in sol.values]
     final_runs = prob.runs_at(fitted)
@@ -747,12 +744,9 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
     force : run beyond the work budget (:func:`fit_budget_errors`).
     method, seed : local or global (:func:`nestedctl.fitting.solve`), and the global method's seed.
 
-    Returns
-    -------
-    FitResult
-        ``params`` and ``initial`` by path; ``curve`` / ``start`` the fitted friction parameters
-        by short name (empty when none is fitted); ``notes`` on the starts, on parameters that
-        change no cell and on those that end at a bound.
+    Returns a :class:`FitResult`: ``params`` and ``initial`` by path; ``curve`` / ``start`` the fitted
+    friction parameters by short name (empty when none is fitted); ``notes`` on the starts, on
+    parameters that change no cell and on those that end at a bound.
     """
     check_method(method, max_evals=max_evals, seed=seed)
     parameters, notes = spec_parameters(spec, list(params), bounds)
@@ -774,6 +768,9 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
     out = _fit(spec, table, parameters, weights, {"method": method, "seed": seed, "max_evals": max_evals}, progress,
                what)
     notes += _outcome_notes(out, lambda s: s)
+    if "plant.beta" in out.solution.dead and next(spec.points())["model.beta"] is None:
+        notes.append("plant.beta: the design model follows the plant (model.beta is empty), so each value "
+                     "re-designs the controllers for it; give model.beta to fit the plant's gain under one design")
     friction = {p.path.removeprefix("plant.friction."): (v, p.start) for p, v in zip(parameters, out.values,
                                                                                       strict=True)
                 if p.path.startswith("plant.friction.")}
@@ -849,19 +846,23 @@ def _friction_curves(spec: Experiment, result: FitResult, alphas: tuple[float, f
     return [("start", v, start.force(v, alphas[0])), ("fitted", v, fitted.force(v, alphas[1]))]
 
 
-def fit_summary(result: FitResult) -> dict[str, Any]:
-    """What every fit reports, in fit.json: the search, the cost before and after, the standard errors
-    and correlations at the optimum, the parameters at a bound, the work and the wall time."""
-    names = list(result.params)
+def fit_summary(result: FitResult, compare: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    """What every fit reports in fit.json: the table and weights (``options``: f_scale, f_rel, f_max,
+    p_scale, min_f, max_evals), the bounds, the search, the cost before and after, the standard errors
+    and correlations at the optimum, the parameters at a bound, the work, the wall time and the notes."""
+    o, cells = options, result.cells
     return {
-        "method": result.method, "seed": result.seed,
+        "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
+        "compare": compare, **{k: o[k] for k in ("f_scale", "f_rel", "f_max", "p_scale", "min_f", "max_evals")},
+        "cells": len(cells), "method": result.method, "seed": result.seed,
         "cost": result.cost, "start_cost": result.start_cost, "cost_definition": COST_DEFINITION,
         "stderr": {k: _json_bound(v) for k, v in result.stderr.items()},
-        "correlation": {"params": names, "matrix": [[_json_bound(float(x)) for x in row]
-                                                    for row in result.correlation]},
+        "correlation": {"params": list(result.params), "matrix": [[_json_bound(float(x)) for x in row]
+                                                                  for row in result.correlation]},
         "at_bound": [{"param": p, "side": side, "bound": b} for p, side, b in result.at_bound],
         "evaluations": result.evaluations, "batches": result.batches, "wall_s": result.wall_s,
-        "success": result.success, "message": result.message,
+        "success": result.success, "message": result.message, "worst": _worst_rows(result.worst()),
+        "notes": list(result.notes),
     }
 
 
@@ -874,17 +875,11 @@ def _residual_plot(result: FitResult, folder: Path, spec: Experiment, what: str)
 def write_fit(result: FitResult, folder: Path, spec: Experiment, params: Sequence[str], compare: str,
               options: Mapping[str, Any]) -> None:
     """What 'fit' writes: residuals.csv, fit.json, fit.png, residuals.png and, with friction parameters,
-    friction.png. ``options``: the weights and limits (f_scale, f_rel, f_max, p_scale, min_f)."""
-    o = options
+    friction.png. ``options``: the weights and limits (:func:`fit_summary`)."""
     write_csv(result.cells, folder / "residuals.csv")
     (folder / "fit.json").write_text(json.dumps({
-        "params": list(params), "fitted": result.params, "initial": result.initial,
-        "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
-        "scale": result.scales, "compare": compare, "f_scale": o["f_scale"], "f_rel": o["f_rel"],
-        "f_max": o["f_max"], "p_scale": o["p_scale"], "min_f": o["min_f"], "max_evals": o["max_evals"],
-        "cells": len(result.cells), **fit_summary(result),
-        "worst": _worst_rows(result.worst()), "residuals": result.cells.to_dict(orient="records"),
-        "notes": list(result.notes),
+        "params": list(params), "fitted": result.params, "initial": result.initial, "scale": result.scales,
+        **fit_summary(result, compare, options), "residuals": result.cells.to_dict(orient="records"),
     }, indent=2) + "\n")
     plot_fit(result.cells, folder / "fit.png", f"{spec.name}: fit of {', '.join(params)} to {compare}\n"
              f"soft-L1 cost {result.start_cost:.4g} at the start, {result.cost:.4g} fitted")
@@ -898,17 +893,10 @@ def write_fit(result: FitResult, folder: Path, spec: Experiment, params: Sequenc
 def write_fit_friction(result: FitResult, folder: Path, spec: Experiment, compare: str,
                        options: Mapping[str, Any]) -> None:
     """What 'fit-friction' writes: residuals.csv, fit.json, residuals.png and friction.png."""
-    o = options
-    cells = result.cells.drop(columns="start")
-    write_csv(cells, folder / "residuals.csv")
+    write_csv(result.cells.drop(columns="start"), folder / "residuals.csv")
     (folder / "fit.json").write_text(json.dumps({
         "model": spec.friction_model, "fitted": result.params, "initial": result.initial,
-        "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
-        "compare": compare, "f_scale": o["f_scale"], "f_rel": o["f_rel"], "f_max": o["f_max"],
-        "p_scale": o["p_scale"], "min_f": o["min_f"], "max_evals": o["max_evals"], "cells": len(cells),
-        **fit_summary(result), "worst": _worst_rows(result.worst().drop(columns="start")),
-        "notes": list(result.notes),
-    }, indent=2) + "\n")
+        **fit_summary(result, compare, options)}, indent=2) + "\n")
     _residual_plot(result, folder, spec, f"friction fit to {compare}")
     alpha = next(spec.points())["plant.alpha"]
     plot_friction(_friction_curves(spec, result, (alpha, alpha)), folder / "friction.png",

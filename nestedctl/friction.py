@@ -182,7 +182,7 @@ class Viscous(FrictionBase):
 
 #: The default curve, the sharp-crossing stand-in for the paper's Fig. 3 (given there only as
 #: a picture), with the default tanh sign at v_eps = 1e-3: fitted to the paper's Table II less
-#: its two cells below 50 % with ``nestedctl fit-friction configs/table2-sharp.yaml --against
+#: its two cells below 50 % with ``nestedctl fit-friction configs/table2-sharp.yaml --compare
 #: table2 --params Fc,Fs,vs,sigma,delta --min-f 50 --f-max 100`` (Fc ~ 1e-10, Fs 0.5732,
 #: vs 0.1466, sigma 1.310, delta 3.139), rounded to 3 significant figures (Fc to 0). It misses
 #: the standard system at 1.5 and 2 Hz; configs/table2.yaml reproduces all of Table II with a
