@@ -6,8 +6,8 @@ Two fits: the friction curve (Fs, vs, sigma, Fc), whose candidates reuse the sta
 new friction model, and plant.beta with the friction curve, whose candidates each resolve the spec
 again (the design model follows the plant). For each: one at a time (each candidate its own
 document and simulation, as a fit ran before its batches), batched from the documents, and batched
-with the reused runs where they apply. Best of ``--repeat`` (3) timings each; the residuals of every
-variant are checked to be equal first.
+with the reused runs where they apply. Best of ``--repeat`` (5) timings each, the variants timed in
+turn; the residuals of every variant are checked to be equal first.
 
 Run ``python benchmarks/bench_fit.py [--k 32] [--repeat 3]`` from the repository root (a minute or two).
 """
@@ -34,19 +34,22 @@ FITS = {"friction curve (Fs, vs, sigma, Fc)": FRICTION,
         "plant.beta and the friction curve": {"plant.beta": (1.1, 1.5)} | FRICTION}
 
 
-def best_of(repeat: int, fn: Callable[[], object]) -> float:
-    times = []
+def best_of(repeat: int, fns: dict[str, Callable[[], object]]) -> dict[str, float]:
+    """The best of ``repeat`` timings of each function, the functions taken in turn (so that a change
+    in the machine's load falls on all of them alike)."""
+    best = dict.fromkeys(fns, float("inf"))
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--k", type=int, default=32, help="candidates a batch (a Jacobian's columns, a generation)")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     spec, table = load_spec(ROOT / "configs" / "table3.yaml"), load_paper_table("table3")
     print(f"configs/table3.yaml: {spec.n_runs} runs a candidate, {spec.run_steps():.3g} run-steps; "
@@ -67,11 +70,10 @@ def main() -> None:
         first = [fn() for fn in variants.values()]
         assert all(np.array_equal(first[0], f, equal_nan=True) for f in first), "the variants disagree"
         assert np.all(np.isfinite(first[0])), "a candidate could not run"
-        base = None
-        for name, fn in variants.items():
-            rate = args.k / best_of(args.repeat, fn)
-            base = base or rate
-            print(f"{label:<36} {name:<34} {rate:>14.1f} {rate / base:>16.2f}x")
+        times = best_of(args.repeat, variants)
+        base = args.k / times["one at a time (k calls)"]
+        for name, t in times.items():
+            print(f"{label:<36} {name:<34} {args.k / t:>14.1f} {args.k / t / base:>16.2f}x")
 
 
 if __name__ == "__main__":
