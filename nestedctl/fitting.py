@@ -45,8 +45,6 @@ FALLBACK = 1e3
 POPSIZE = 15
 #: Largest exponent of a log-scale coordinate (beyond it exp overflows).
 _MAX_EXP = 700.0
-#: Points whose residuals and Jacobian are kept (least_squares asks again for the last accepted one).
-_CACHED = 8
 Scale = Literal["log", "-log", "linear"]
 Method = Literal["local", "global"]
 Loss = Literal["linear", "soft_l1"]
@@ -215,9 +213,7 @@ class _Evaluator:
                                for r, s in zip(rows[1:], steps, strict=True)]) if len(x) else np.zeros((self.m, 0))
         if self.progress is not None:
             self.progress(self.batches, loss_cost(r0, self.loss))
-        if len(self.cache) >= _CACHED:
-            del self.cache[next(iter(self.cache))]
-        self.cache[key] = (r0, jac, rows[0])
+        self.cache[key] = (r0, jac, rows[0])  # every point kept: the optimum's Jacobian is never evaluated twice
         return r0, jac
 
     def raw(self, x: np.ndarray) -> np.ndarray:
@@ -315,8 +311,9 @@ def solve(parameters: Sequence[Parameter], residuals: ResidualBatch, *, method: 
     ``n + 1`` candidates (the point and its Jacobian's steps); the global search at most
     ``max_evals`` generations (the first the initial population), each one batch of
     ``popsize x n`` candidates. Before the search, the start and its steps are one batch (the
-    start's residuals and the parameters that move none: :attr:`Solution.dead`); at the end, the
-    optimum's Jacobian is one more batch unless the search evaluated it.
+    start's residuals and the parameters that move none: :attr:`Solution.dead`; the local method's
+    first evaluation); the optimum's Jacobian is the one the search evaluated there (every point is
+    kept, none evaluated twice).
     ``seed``: the global method's random generator (None: fresh entropy, not reproducible).
     ``progress(batches, cost)``: after each least-squares evaluation (its cost) and each generation
     (the best cost so far).

@@ -395,13 +395,15 @@ def test_nothing_to_compare_with_is_one_line(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
-def test_ctrl_c_stops_a_fit_at_once_and_writes_nothing(tmp_path: Path) -> None:
+@pytest.mark.parametrize("search", [[], ["--method", "global", "--bounds", "plant.friction.Fs=0.1:1"]],
+                         ids=["local", "global"])
+def test_ctrl_c_stops_a_fit_at_once_and_writes_nothing(tmp_path: Path, search: list[str]) -> None:
     # one run of 10^9 steps: only the interrupt ends it (the engine checks for it between slices)
     (tmp_path / "long.yaml").write_text("plant: {friction: {model: stribeck}}\nreference: {freqs: [0.5]}\n"
                                         "systems: [nested-observer]\nsimulation: {duration: 1.0e+6}\n")
     proc = subprocess.Popen([sys.executable, "-m", "nestedctl", "fit", str(tmp_path / "long.yaml"), "--params",
                              "plant.friction.Fs", "--compare", "table2", "--out", str(tmp_path / "o"),
-                             "--force"],  # 122 sweeps of 10^9 run-steps: beyond the budget
+                             "--force", *search],  # 122 sweeps of 10^9 run-steps (local): beyond the budget
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.monotonic() + 60.0  # the output folder is reserved (locked) just before the fit starts
