@@ -45,8 +45,6 @@ FALLBACK = 1e3
 POPSIZE = 15
 #: Largest exponent of a log-scale coordinate (beyond it exp overflows).
 _MAX_EXP = 700.0
-#: Points whose residuals and Jacobian are kept (least_squares asks again for the last accepted one).
-_CACHED = 8
 Scale = Literal["log", "-log", "linear"]
 Method = Literal["local", "global"]
 Loss = Literal["linear", "soft_l1"]
@@ -163,14 +161,16 @@ def global_bounds_error(parameters: Sequence[Parameter]) -> str | None:
     return None
 
 
-def check_method(method: str, loss: str = "soft_l1", max_evals: int = 1) -> None:
-    """One line saying what is wrong with the method, the loss or the budget, else nothing."""
+def check_method(method: str, loss: str = "soft_l1", max_evals: int = 1, seed: int | None = None) -> None:
+    """One line saying what is wrong with the method, the loss, the budget or the seed, else nothing."""
     if method not in METHODS:
         raise ConfigError(f"--method: {method!r} is not a fit method; choose local or global")
     if loss not in LOSSES:
         raise ConfigError(f"loss: {loss!r} is not a loss; choose {' or '.join(LOSSES)}")
     if isinstance(max_evals, bool) or not isinstance(max_evals, int) or max_evals < 1:
         raise ConfigError(f"--max-evals: {max_evals!r} must be a whole number >= 1")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32):
+        raise ConfigError(f"--seed: {seed!r} must be a whole number from 0 to {2**32 - 1}")
 
 
 class _Evaluator:
@@ -184,6 +184,7 @@ class _Evaluator:
         self.m = -1
         self.cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.first: np.ndarray | None = None  # the first batch's residual rows (the start and its steps)
+        self.best = math.inf  # the global search's best cost so far
 
     def values(self, xs: np.ndarray) -> np.ndarray:
         return np.array([[p.from_x(float(xi)) for p, xi in zip(self.parameters, x, strict=True)] for x in xs])
@@ -212,9 +213,7 @@ class _Evaluator:
                                for r, s in zip(rows[1:], steps, strict=True)]) if len(x) else np.zeros((self.m, 0))
         if self.progress is not None:
             self.progress(self.batches, loss_cost(r0, self.loss))
-        if len(self.cache) >= _CACHED:
-            del self.cache[next(iter(self.cache))]
-        self.cache[key] = (r0, jac, rows[0])
+        self.cache[key] = (r0, jac, rows[0])  # every point kept: the optimum's Jacobian is never evaluated twice
         return r0, jac
 
     def raw(self, x: np.ndarray) -> np.ndarray:
@@ -227,8 +226,9 @@ class _Evaluator:
         rows = self.rows(np.atleast_2d(xt.T))
         costs = _costs(np.where(np.isfinite(rows), rows, FALLBACK), self.loss)
         costs[~np.all(np.isfinite(rows), axis=1)] = _costs(np.full((1, self.m), FALLBACK), self.loss)[0]
+        self.best = min(self.best, float(np.min(costs)))
         if self.progress is not None:
-            self.progress(self.batches, float(np.min(costs)))
+            self.progress(self.batches, self.best)
         return costs
 
 
@@ -294,7 +294,7 @@ def _global_start(ev: _Evaluator, x0: np.ndarray, lb: np.ndarray, ub: np.ndarray
     """differential_evolution's best member (the population seeded with the start) and its message."""
     de = optimize.differential_evolution(
         lambda xt: ev.population(xt), list(zip(lb, ub, strict=True)), maxiter=max(max_evals - 1, 0),
-        popsize=popsize, rng=seed, polish=False, vectorized=True, updating="deferred",
+        popsize=popsize, seed=seed, polish=False, vectorized=True, updating="deferred",
         x0=np.clip(x0, lb, ub))
     return np.clip(np.asarray(de.x, dtype=float), lb, ub), f"differential evolution: {de.message}"
 
@@ -311,17 +311,18 @@ def solve(parameters: Sequence[Parameter], residuals: ResidualBatch, *, method: 
     ``n + 1`` candidates (the point and its Jacobian's steps); the global search at most
     ``max_evals`` generations (the first the initial population), each one batch of
     ``popsize x n`` candidates. Before the search, the start and its steps are one batch (the
-    start's residuals and the parameters that move none: :attr:`Solution.dead`); at the end, the
-    optimum's Jacobian is one more batch unless the search evaluated it.
+    start's residuals and the parameters that move none: :attr:`Solution.dead`; the local method's
+    first evaluation); the optimum's Jacobian is the one the search evaluated there (every point is
+    kept, none evaluated twice).
     ``seed``: the global method's random generator (None: fresh entropy, not reproducible).
     ``progress(batches, cost)``: after each least-squares evaluation (its cost) and each generation
-    (the population's best).
+    (the best cost so far).
 
     The standard errors (:func:`uncertainty`) are those of ordinary least squares linearised at the
     optimum: with the soft-L1 loss they ignore its down-weighting of large residuals, so a cell the
     model cannot reach inflates ``s^2`` and every error with it (conservative, not tighter).
     """
-    check_method(method, loss, max_evals)
+    check_method(method, loss, max_evals, seed)
     t0 = time.perf_counter()
     n = len(parameters)
     lb = np.array([p.x_bounds()[0] for p in parameters], dtype=float)
@@ -359,12 +360,15 @@ def solve(parameters: Sequence[Parameter], residuals: ResidualBatch, *, method: 
     return Solution(values, start_residuals, final, loss_cost(final, loss), loss_cost(start_residuals, loss),
                     stderr, correlation, jac_x / dvdx if n else jac_x, ev.evaluations, ev.batches,
                     time.perf_counter() - t0, _at_bounds(parameters, x, lb, ub), dead, success,
-                    "; ".join(messages), method, seed)
+                    "; ".join(m.rstrip(".") for m in messages), method, seed)
 
 
-def evaluation_bound(n: int, method: str, max_evals: int, popsize: int = POPSIZE) -> int:
-    """The most candidates :func:`solve` evaluates for ``n`` parameters: the start and its steps, then
-    ``max_evals`` least-squares evaluations of ``n + 1`` candidates each (the global method first
-    ``max_evals`` generations of ``popsize x n``), then the optimum's Jacobian."""
-    searched = max_evals * popsize * n if method == "global" else 0
-    return (n + 1) * (max_evals + 2) + searched
+def candidate_bound(n: int, max_evals: int, method: str = "local", popsize: int = POPSIZE) -> int:
+    """The most candidates :func:`solve` evaluates for ``n`` parameters (what a work budget counts): the
+    start, then at most ``max_evals`` least-squares evaluations of ``n + 1`` candidates each (the point
+    and its Jacobian's steps, one batch), then the end; the global method adds its first batch (the
+    start and its steps) and ``max_evals`` generations of ``popsize x n`` candidates before its polish."""
+    local = max_evals * (n + 1) + 2
+    if method != "global":
+        return local
+    return local + (n + 1) + max_evals * popsize * n

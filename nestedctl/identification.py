@@ -41,12 +41,12 @@ from nestedctl.batch import Run, RunResult, simulate
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.errors import ConfigError, DesignError, SimulationError
 from nestedctl.fields import count_text
-from nestedctl.fit import spec_document, spec_parameters
-from nestedctl.fitting import Parameter, Solution, evaluation_bound, solve
+from nestedctl.fit import RunsAt, runs_problem, spec_document, spec_parameters
+from nestedctl.fitting import Parameter, Solution, candidate_bound, solve
 from nestedctl.logs import POSITION_UNITS, Log, LogError, check_cells, check_time_axis, system_of, unit_hint
 from nestedctl.outputs import plot_friction, plot_replay, write_csv
 from nestedctl.references import Samples
-from nestedctl.spec import ENGINE_RATE, RUN_STEP_BUDGET, Experiment, build_runs, design_point, duration_text, parse_spec
+from nestedctl.spec import ENGINE_RATE, RUN_STEP_BUDGET, Experiment, design_point, duration_text, parse_spec
 
 Array = NDArray[np.float64]
 
@@ -146,26 +146,18 @@ def _check_scale(log: Log, position: Array, amplitude: float) -> None:
 
 @dataclass(frozen=True)
 class _Model:
-    """The spec's document (its controller pinned) and the fitted parameters: the replays' runs at any values."""
+    """The replays' runs at any values of the fitted parameters: the spec's runs (its design model pinned,
+    :class:`nestedctl.fit.RunsAt`) driven by the logs; ``designs``: system -> the design every candidate
+    runs (the same object, so that a batch makes each log's reference tables once)."""
 
-    spec: Experiment
-    doc: dict[str, Any]
-    parameters: Sequence[Parameter]
+    runs: RunsAt
     replays: Sequence[Replay]
-    designs: dict[str, Any] = dataclasses.field(default_factory=dict)  # system -> the design every candidate runs
-
-    def document_at(self, values: Sequence[float]) -> dict[str, Any]:
-        d = copy.deepcopy(self.doc)
-        for p, v in zip(self.parameters, values, strict=True):
-            _set(d, p.path, float(v))
-        return d
+    designs: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def runs_at(self, values: Sequence[float]) -> list[Run] | ConfigError | DesignError:
-        try:
-            runs = build_runs(parse_spec(self.document_at(values), name=self.spec.name, path=self.spec.path,
-                                         force=True))
-        except (ConfigError, DesignError) as exc:
-            return exc
+        runs = self.runs.runs_at(values)
+        if not isinstance(runs, list):
+            return runs
         return [_replay_run(runs, rp, self.designs) for rp in self.replays]
 
     def positions(self, results: Sequence[RunResult]) -> list[Array]:
@@ -214,14 +206,6 @@ class _Model:
         return rows
 
 
-def _set(doc: dict[str, Any], path: str, value: Any) -> None:
-    *parents, leaf = path.split(".")
-    node = doc
-    for part in parents:
-        node = node.setdefault(part, {})
-    node[leaf] = value
-
-
 def _replay_run(runs: Sequence[Run], rp: Replay, designs: Mapping[str, Any]) -> Run:
     """The spec's run of the replay's system (any, open loop) driven by the log, from rest, for the log's length;
     its design the one of ``designs`` (the same object for every candidate) where given."""
@@ -234,6 +218,18 @@ def _replay_run(runs: Sequence[Run], rp: Replay, designs: Mapping[str, Any]) -> 
     return dataclasses.replace(template, signal=rp.signal, freq=0.0,
                                duration=rp.duration, settling=0.0, window=(0.0, rp.duration), hardware=hw,
                                label=(("log", rp.name),))
+
+
+def replay_model(spec: Experiment, parameters: Sequence[Parameter], reps: Sequence[Replay]
+                 ) -> tuple[_Model, list[str]]:
+    """The replays at any values of ``parameters``, the spec's design model pinned (and notes saying so)."""
+    doc, notes = pinned_document(spec, [p.path for p in parameters])
+    pinned = parse_spec(doc, name=spec.name, path=spec.path, force=True)
+    runs = runs_problem(pinned, parameters)
+    start = runs.runs_at([p.start for p in parameters])
+    redesigns = any(p.path.startswith(("model.", "design.")) for p in parameters)
+    designs = {} if redesigns or not isinstance(start, list) else {r.system: r.design for r in start}
+    return _Model(runs, reps, designs), notes
 
 
 def pinned_document(spec: Experiment, paths: Sequence[str]) -> tuple[dict[str, Any], list[str]]:
@@ -311,13 +307,11 @@ def identify(spec: Experiment, logs: Sequence[Log], names: Sequence[str], params
     (see the module docstring); ``bounds`` path -> (low, high), default ``[x0/10, 10 x0]``."""
     parameters, notes = spec_parameters(spec, list(params), bounds)
     reps = replays(spec, logs, names, system)
-    doc, pinned = pinned_document(spec, params)
-    start_runs = _Model(spec, doc, parameters, reps).runs_at([p.start for p in parameters])
+    model, pinned = replay_model(spec, parameters, reps)
+    start_runs = model.runs_at([p.start for p in parameters])
     if not isinstance(start_runs, list):
         raise start_runs
-    redesigns = any(p.path.startswith(("model.", "design.")) for p in parameters)
-    model = _Model(spec, doc, parameters, reps, {} if redesigns else {r.system: r.design for r in start_runs})
-    problems = [] if force else identify_budget_errors(spec, reps, evaluation_bound(len(parameters), method, max_evals))
+    problems = [] if force else identify_budget_errors(spec, reps, candidate_bound(len(parameters), max_evals, method))
     if problems:
         raise ConfigError(problems)
     start_results = simulate(start_runs, record_every=1)  # a start that cannot run says why, first
@@ -336,7 +330,7 @@ def identify(spec: Experiment, logs: Sequence[Log], names: Sequence[str], params
     curves = [("start", v, first.friction.force(v, first.plant_alpha)),
               ("identified", v, last.friction.force(v, last.plant_alpha))]
     return Identified(parameters, sol, reps, _rms(model, end_results), _rms(model, start_results),
-                      model.positions(end_results), curves, model.document_at(list(sol.values)), tuple(notes))
+                      model.positions(end_results), curves, model.runs.document_at(list(sol.values)), tuple(notes))
 
 
 def _rms(model: _Model, results: Sequence[RunResult]) -> list[float]:

@@ -27,7 +27,7 @@ from nestedctl.batch import simulate
 from nestedctl.cli import app
 from nestedctl.errors import ConfigError, NestedCtlError
 from nestedctl.fit import spec_parameters
-from nestedctl.identification import _Model, pinned_document, replays
+from nestedctl.identification import replay_model, replays
 from nestedctl.logs import Columns, LogError, read_log
 from nestedctl.references import Samples
 from nestedctl.spec import build_runs, load_spec, parse_spec
@@ -157,17 +157,19 @@ def test_a_batch_equals_its_candidates_one_at_a_time(rig_logs: list[Path]) -> No
                       name="rig")
     logs = [read_log(p, RIG, "counts", RESOLUTION, "ms", open_loop=True) for p in rig_logs]
     params, _ = spec_parameters(spec, PARAMS, None)
-    doc, _ = pinned_document(spec, PARAMS)
-    start = _Model(spec, doc, params, replays(spec, logs, [p.stem for p in rig_logs])).runs_at(
-        [p.start for p in params])
-    assert isinstance(start, list)
-    model = _Model(spec, doc, params, replays(spec, logs, [p.stem for p in rig_logs]),
-                   {r.system: r.design for r in start})
+    model, _ = replay_model(spec, params, replays(spec, logs, [p.stem for p in rig_logs]))
+    assert model.runs.start_runs is not None and set(model.designs) == {"standard", "nested-reduced"}
     values = np.array([[1.3, 1.3, 0.6], [1.1, 1.45, 0.5], [0.9, 1.6, 0.4]])
     batched = model.batch(values)
     alone = np.vstack([model.batch(v[None, :]) for v in values])
     assert [f"{x:.6g}" for x in batched.ravel()] == [f"{x:.6g}" for x in alone.ravel()]
     np.testing.assert_array_equal(batched, alone)
+    # the start's runs reused (only the plant side changes) are the runs the document resolves to
+    for v in values:
+        reused, resolved = model.runs.runs_at(v), model.runs.resolved_runs(v)
+        assert isinstance(reused, list) and isinstance(resolved, list)
+        assert [dataclasses.replace(r, label=()) for r in reused] == \
+            [dataclasses.replace(r, label=(), design=q.design) for r, q in zip(resolved, reused, strict=True)]
 
 
 # ----------------------------------------------------------------------------- open loop
