@@ -2,9 +2,12 @@
  * compiler makes it (issue 12's "C limit"), to print the kernel's speed as a share of it.
  *
  * The loop: the rigid cart under a continuous controller, NXR = 6 states (x1, x2, xa, x3, o1, o2),
- * dense M; the Stribeck friction with the saturated-linear sign,
+ * dense M; the Stribeck friction with the saturated-linear sign (sign 3) or the tanh sign (sign 0),
  *     F(v) = clip(v / dv, -1, 1) (Fc + (Fs - Fc) g(v / vs)) + sigma v,
- * g from the kernel's Hermite table (engine.bump_table); r = A sin(w t) by rotation; the exact
+ *     F(v) = tanh(v / v_eps) (Fc + (Fs - Fc) g(v / vs)) + sigma v,
+ * g from the kernel's Hermite table (engine.bump_table), tanh(x) taken as copysign(1, x) where
+ * |x| >= TANH_SATURATES (the kernel's skip: the same double; the threshold is the kernel's, passed by
+ * ref_kernel.py from nestedctl/_engine_layout.py); r = A sin(w t) by rotation; the exact
  * reference-model step phi; e^2 and yr^2 accumulated over the last two periods (trapezoidal rule,
  * the windows' grid points only: no partial interval). RK4, a fixed step. NOT nestedctl's kernel:
  * no layouts, no sampled controller, no divergence handling beyond a final finiteness flag, one
@@ -18,12 +21,17 @@
 #define NY 6
 #define LANES 16
 #define BUMP_N 4096
+#ifndef TANH_SATURATES
+#error "TANH_SATURATES: ref_kernel.py passes the kernel's"
+#endif
+#define SIGN_TANH 0
+#define SIGN_SAT 3
 
 typedef struct {
     int64_t n;             /* runs */
     const double *M;       /* (n, NXR, NXR) */
     const double *nvec;    /* (n, NXR) */
-    const double *fr;      /* (n, 5): Fc, Fs - Fc, 1 / vs, 1 / dv, sigma */
+    const double *fr;      /* (n, 5): Fc, Fs - Fc, 1 / vs, 1 / dv (1 / v_eps), sigma */
     const double *bump;    /* (2, BUMP_N + 1) one table for every run */
     double qmax, qinv;
     const double *phi;     /* (n, NY, NY) */
@@ -31,9 +39,10 @@ typedef struct {
     int64_t nsteps;        /* the same for every run */
     double *acc;           /* (n, 4): e^2 last, yr^2 last, e^2 previous, yr^2 previous */
     int64_t *finite;       /* (n,) */
+    int64_t sign;          /* SIGN_SAT or SIGN_TANH, the same for every run */
 } ref_batch;
 
-static inline double fric(double v, double fc, double dfs, double ivs, double idv, double sg,
+static inline double fric(int tanh_sign, double v, double fc, double dfs, double ivs, double idv, double sg,
                           const double *g, const double *dg, double qmax, double qinv)
 {
     double a = fabs(v * ivs);
@@ -47,14 +56,15 @@ static inline double fric(double v, double fc, double dfs, double ivs, double id
             - t * t * u * dg[i + 1];
     }
     double x = v * idv;
-    double c = x > 1.0 ? 1.0 : (x < -1.0 ? -1.0 : x);
+    double c = tanh_sign ? (fabs(x) < TANH_SATURATES ? tanh(x) : copysign(1.0, x))
+                         : x > 1.0 ? 1.0 : (x < -1.0 ? -1.0 : x);
     return c * (fc + dfs * b) + sg * v;
 }
 
-/* runs [lo, hi) in blocks of LANES (hi - lo a multiple of LANES) */
-void ref_run(const ref_batch *B, int64_t lo, int64_t hi)
+/* the block loop, inlined twice so that each sign's is compiled on its own (no test per step) */
+static inline __attribute__((always_inline)) void ref_blocks(const ref_batch *B, int64_t lo, int64_t hi,
+                                                             const double *g, const double *dg, int tanh_sign)
 {
-    const double *g = B->bump, *dg = B->bump + BUMP_N + 1;
     for (int64_t b0 = lo; b0 < hi; b0 += LANES) {
         double M[NXR][NXR][LANES], nv[NXR][LANES], ph[NY - 2][NY][LANES];
         double fc[LANES], dfs[LANES], ivs[LANES], idv[LANES], sg[LANES];
@@ -115,7 +125,7 @@ void ref_run(const ref_batch *B, int64_t lo, int64_t hi)
                         k[st][i][l] = o;
                     }
                 for (int l = 0; l < LANES; l++)
-                    k[st][1][l] -= fric(in[1][l], fc[l], dfs[l], ivs[l], idv[l], sg[l], g, dg, B->qmax, B->qinv);
+                    k[st][1][l] -= fric(tanh_sign, in[1][l], fc[l], dfs[l], ivs[l], idv[l], sg[l], g, dg, B->qmax, B->qinv);
                 if (st < 3)
                     for (int i = 0; i < NXR; i++)
                         for (int l = 0; l < LANES; l++)
@@ -157,4 +167,14 @@ void ref_run(const ref_batch *B, int64_t lo, int64_t hi)
                 B->acc[r * 4 + i] = acc[i][l];
         }
     }
+}
+
+/* runs [lo, hi) in blocks of LANES (hi - lo a multiple of LANES) */
+void ref_run(const ref_batch *B, int64_t lo, int64_t hi)
+{
+    const double *g = B->bump, *dg = B->bump + BUMP_N + 1;
+    if (B->sign == SIGN_TANH)
+        ref_blocks(B, lo, hi, g, dg, 1);
+    else
+        ref_blocks(B, lo, hi, g, dg, 0);
 }

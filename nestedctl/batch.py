@@ -31,7 +31,7 @@ from nestedctl.errors import SimulationError
 from nestedctl.friction import N_PARAMS, FrictionModel, stiffness
 from nestedctl.loops import NX_RIGID, ClosedLoop, closed_loop, plant_rows
 from nestedctl.metrics import STEADY_TOL
-from nestedctl.rig import RigArrays, design_period, discrete_reference, run_problems
+from nestedctl.rig import Memo, RigArrays, design_period, discrete_reference, run_problems
 
 #: RK4's stability interval on the negative real axis is 2.785; refuse steps beyond this.
 MAX_H_LAMBDA = 2.5
@@ -43,6 +43,14 @@ PROGRESS_CHUNK_MIN = 64
 SLICE_RUN_STEPS = 1_000_000
 #: A linearized closed-loop pole with real part above this (1/s) is unstable.
 UNSTABLE_TOL = 1e-9
+
+# What batches with the same designs, references and steps repeat (a fit's hundreds of batches whose runs
+# differ in the plant or the friction), made once (rig.Memo): the closed loops by (design, system), the sine's
+# exact steps, the Stribeck-bump tables and a signal's or a discrete design's reference tables.
+_LOOPS: Memo[ClosedLoop] = Memo(256)
+_SINE_STEPS: Memo[NDArray[np.float64]] = Memo(1024)
+_BUMPS: Memo[tuple[NDArray[np.float64], NDArray[np.float64]]] = Memo(16)
+_TABLES: Memo[NDArray[np.float64]] = Memo(64, max_bytes=64 << 20)
 
 Array = NDArray[np.float64]
 
@@ -351,7 +359,7 @@ class _Loops:
     x3row: Array
     fbrow: Array
     ideal: NDArray[np.bool_]
-    closed: dict[tuple[int, str], ClosedLoop]
+    closed: dict[tuple[int, str], ClosedLoop]  # M's plant row at some beta: read only through plant_rows
 
 
 def _build_loops(runs: Sequence[Run], beta: Array) -> _Loops:
@@ -373,7 +381,9 @@ def _build_loops(runs: Sequence[Run], beta: Array) -> _Loops:
         run = runs[members[0]]
         if blocks.is_discrete(run.design):  # its controller and reference model come from nestedctl.discrete
             continue
-        loop = closed[key] = closed_loop(run.system, run.design, run.plant_beta)
+        # the same for every plant beta but in the plant's row, which plant_rows writes for each run
+        loop = closed[key] = _LOOPS.get((run.design,), (run.system,),
+                                        functools.partial(closed_loop, run.system, run.design, run.plant_beta))
         idx = np.array([i for i in members if ideal[i]], dtype=np.int64)
         if len(idx):  # the ideal loop: the rigid cart under the continuous controller
             M[idx, :n7, :n7] = plant_rows(loop, beta[idx])
@@ -490,6 +500,10 @@ def _pre_run_checks(runs: Sequence[Run], offset: int, arrays: _Arrays, loops: _L
         _check_run(offset + bad, runs[bad], (complex(worst[bad]), float(fastest[0])), functools.partial(unstable, bad))
     if rig is not None:
         for i in np.flatnonzero(~loops.ideal).tolist():
+            rig_worst, rig_lam = rig.linear[i]
+            if not (bad_runs[i] or i in rig.problems or rig_worst.real > UNSTABLE_TOL
+                    or arrays.h[i] * rig_lam > MAX_H_LAMBDA):
+                continue  # every check below passes (bad_runs: run_problems' twin on arrays)
             _check_run(offset + i, runs[i], (0j, rig.linear[i][1]))
             if i in rig.problems and i not in rig.unstable:
                 raise SimulationError(f"run {offset + i} ({runs[i].describe()}): {rig.problems[i]}")
@@ -546,14 +560,19 @@ def _sine_steps(runs: Sequence[Run], loops: _Loops, arrays: _Arrays, tabled: set
         if i not in tabled:
             steps.setdefault((id(run.design), run.system == "standard", run.freq, run.amplitude, run.step),
                              []).append(i)
+    known = {key: _SINE_STEPS.peek((runs[m[0]].design,), key[1:]) for key, m in steps.items()}
+    missing = [key for key, step in known.items() if step is None]
     gens = []
-    for members in steps.values():
-        i = members[0]
+    for key in missing:
+        i = steps[key][0]
         run = runs[i]
         gens.append(_reference_generator(loops.closed[(id(run.design), run.system)], float(omega[i]), run.amplitude,
                                          run.step))
-    for members, step in zip(steps.values(), _reference_steps(np.stack(gens)) if gens else [], strict=True):
-        phi[members] = step
+    for key, step in zip(missing, _reference_steps(np.stack(gens)) if gens else [], strict=True):
+        step.setflags(write=False)
+        known[key] = _SINE_STEPS.put((runs[steps[key][0]].design,), key[1:], step)
+    for key, members in steps.items():
+        phi[members] = known[key]
     return phi
 
 
@@ -569,10 +588,14 @@ def _reference_tables(runs: Sequence[Run], loops: _Loops, refs: _References) -> 
     r_list: list[Array] = []
     y_list: list[Array] = []
 
-    def row(rows: dict[Any, int], table: list[Array], key: Any, make: Callable[[], Array]) -> int:
+    def row(rows: dict[Any, int], table: list[Array], key: Any, make: Callable[[], Array],
+            objects: tuple[Any, ...]) -> int:
+        """The row of ``key`` in ``table``; made by ``make()`` (or taken from the memo, by ``objects`` and the
+        rest of ``key``) the first time."""
         if key not in rows:
             rows[key] = len(table)
-            table.append(make())
+            tag = "r" if table is r_list else "yr"
+            table.append(_TABLES.get(objects, (tag, *key[len(objects):]), functools.partial(_frozen_row, make)))
         return rows[key]
 
     for i in refs.signals:
@@ -584,19 +607,26 @@ def _reference_tables(runs: Sequence[Run], loops: _Loops, refs: _References) -> 
         n = int(refs.nsteps[i])
         loop = loops.closed.get((id(run.design), run.system))
         refs.rt_idx[i] = row(r_rows, r_list, (id(run.signal), run.step, n),
-                             functools.partial(_stage_inputs, run.signal, run.step, n))
+                             functools.partial(_stage_inputs, run.signal, run.step, n), (run.signal,))
         refs.yt_idx[i] = row(y_rows, y_list, (id(run.signal), id(run.design), run.system, run.step, n),
-                             functools.partial(_signal_output, loop, run, n))
+                             functools.partial(_signal_output, loop, run, n), (run.signal, run.design))
     for i in refs.discrete:
         run = runs[i]
         n = int(refs.nsteps[i])
         sine = references.Sine(run.amplitude, run.freq)
         ns = round(design_period(run.design) / run.step)
-        refs.rt_idx[i] = row(r_rows, r_list, (hash((run.amplitude, run.freq)), run.step, n),
-                             functools.partial(_stage_inputs, sine, run.step, n))
-        refs.yt_idx[i] = row(y_rows, y_list, (hash((run.amplitude, run.freq)), id(run.design), run.system, run.step, n),
-                             functools.partial(discrete_reference, run, n, ns))
+        refs.rt_idx[i] = row(r_rows, r_list, ("sine", run.amplitude, run.freq, run.step, n),
+                             functools.partial(_stage_inputs, sine, run.step, n), ())
+        refs.yt_idx[i] = row(y_rows, y_list, (id(run.design), run.system, run.amplitude, run.freq, run.step, n),
+                             functools.partial(discrete_reference, run, n, ns), (run.design,))
     refs.rtab, refs.yrtab = _padded(r_list), _padded(y_list)
+
+
+def _frozen_row(make: Callable[[], Array]) -> Array:
+    """A table row made once and shared (read-only)."""
+    out = np.asarray(make(), dtype=float)
+    out.setflags(write=False)
+    return out
 
 
 def _signal_output(loop: ClosedLoop | None, run: Run, n: int) -> Array:
@@ -618,7 +648,7 @@ def _bump_tables(friction: _Friction) -> tuple[Array, Array, NDArray[np.int64]]:
     """One Stribeck-bump table per exponent of the models that use the bump, and each run's table."""
     bumped = ~np.isnan(friction.bump)
     deltas = [float(d) for d in np.unique(friction.bump[bumped])] or [2.0]
-    tables = [engine.bump_table(d) for d in deltas]
+    tables = [_BUMPS.get((), (d,), functools.partial(engine.bump_table, d)) for d in deltas]
     bump = np.stack([t for t, _ in tables])
     bump_meta = np.stack([m for _, m in tables])
     bump_idx = np.where(bumped, np.searchsorted(np.array(deltas), np.where(bumped, friction.bump, 0.0)), 0)

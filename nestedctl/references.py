@@ -215,13 +215,15 @@ class Samples(_Piecewise):
     source: str = ""
 
     def __post_init__(self) -> None:
-        t, r = np.asarray(self.t, dtype=float), np.asarray(self.r, dtype=float)
+        t, r = np.array(self.t, dtype=float), np.array(self.r, dtype=float)  # copies, read-only below: frozen
         if t.ndim != 1 or t.shape != r.shape or len(t) < 2:
             raise ValueError("a trajectory needs two or more samples of t and r, of the same length")
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
             raise ValueError("a trajectory's times and values must be finite")
         if not np.all(np.diff(t) > 0):
             raise ValueError("a trajectory's times must be increasing")
+        t.setflags(write=False)
+        r.setflags(write=False)
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "r", r)
 

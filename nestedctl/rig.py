@@ -13,8 +13,11 @@ import dataclasses
 import functools
 import hashlib
 import math
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +31,60 @@ if TYPE_CHECKING:
     from nestedctl.batch import Run
 
 Array = NDArray[np.float64]
+T = TypeVar("T")
+
+
+class Memo(Generic[T]):
+    """A bounded memo of what batches with the same designs repeat (a fit calls ``simulate()`` hundreds of
+    times with runs that differ only in the plant or the friction): values by the identity of the objects
+    they are made of (a design, a signal: frozen, compared by ``is``) and a plain key (system, step, ...).
+
+    The memo holds each entry's objects, so that their ids cannot be reused by other objects while the entry
+    lives; the least recently used entries go first beyond ``size`` entries (or ``max_bytes`` of arrays). A
+    value is shared by every caller: only values that are never written to go in (read-only arrays, frozen
+    records).
+    """
+
+    def __init__(self, size: int, max_bytes: int | None = None) -> None:
+        self._size, self._max_bytes, self._bytes = size, max_bytes, 0
+        self._entries: OrderedDict[tuple[Any, ...], tuple[tuple[Any, ...], T]] = OrderedDict()
+        self._lock = threading.Lock()  # batches may run in threads (a Dask worker's)
+
+    def peek(self, objects: tuple[Any, ...], key: tuple[Any, ...]) -> T | None:
+        """The value of (``objects``, ``key``), or None."""
+        ident = (*(id(o) for o in objects), *key)
+        with self._lock:
+            hit = self._entries.get(ident)
+            if hit is None or not all(a is b for a, b in zip(hit[0], objects, strict=True)):
+                return None
+            self._entries.move_to_end(ident)
+            return hit[1]
+
+    def put(self, objects: tuple[Any, ...], key: tuple[Any, ...], value: T) -> T:
+        """Keep ``value`` for (``objects``, ``key``); returns it."""
+        ident = (*(id(o) for o in objects), *key)
+        with self._lock:
+            old = self._entries.pop(ident, None)
+            self._bytes += _nbytes(value) - (_nbytes(old[1]) if old is not None else 0)
+            self._entries[ident] = (objects, value)
+            while len(self._entries) > 1 and (len(self._entries) > self._size or (
+                    self._max_bytes is not None and self._bytes > self._max_bytes)):
+                self._bytes -= _nbytes(self._entries.popitem(last=False)[1][1])
+        return value
+
+    def get(self, objects: tuple[Any, ...], key: tuple[Any, ...], make: Callable[[], T]) -> T:
+        """The value of (``objects``, ``key``), made by ``make()`` the first time."""
+        hit = self.peek(objects, key)
+        return hit if hit is not None else self.put(objects, key, make())
+
+
+def _nbytes(value: Any) -> int:
+    """The bytes of an array value (0 for any other)."""
+    return int(value.nbytes) if isinstance(value, np.ndarray) else 0
+
+
+#: Controllers by (design, system, sample period, method): a batch's runs of one kind share one.
+_CONTROLLERS: Memo[ControllerBlock] = Memo(256)
 
 
 #: The rules of :func:`run_problems`.
@@ -122,7 +179,9 @@ class RigArrays:
         key = (id(run.design), run.system, hw.sample_period, hw.method)
         got = self._ctrl.get(key)
         if got is None:
-            got = self._ctrl[key] = blocks.run_controller(run.system, run.design, hw.sample_period, hw.method)
+            got = self._ctrl[key] = _CONTROLLERS.get(
+                (run.design,), (run.system, hw.sample_period, hw.method),
+                functools.partial(blocks.run_controller, run.system, run.design, hw.sample_period, hw.method))
         return got
 
     def build(self, i: int, offset: int, run: Run, M: Array, nvec: Array, urow: Array, x3row: Array, fbrow: Array,

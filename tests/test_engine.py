@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import importlib.util
 import itertools
+import math
 import subprocess
 import sys
 from dataclasses import replace
@@ -14,15 +17,20 @@ import pytest
 from scipy import linalg
 
 import nestedctl.batch as simulate_module
-from nestedctl import controllers, engine
+import nestedctl.rig as rig_module
+from nestedctl import _engine_layout, controllers, engine
 from nestedctl._expm import expm
 from nestedctl.batch import Run, RunResult, default_duration, simulate
+from nestedctl.blocks import Belt, Hardware
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.design import nested_design, standard_design
+from nestedctl.discrete import discrete_nested_design
 from nestedctl.engine import _bump, bump_table
 from nestedctl.errors import SimulationError
-from nestedctl.friction import LuGre, Stribeck, Table, Viscous
+from nestedctl.friction import P_DELTA, P_FC, P_FS, P_SIGMA, P_VEPS, P_VS, LuGre, Stribeck, Table, Viscous
 from nestedctl.loops import closed_loop
+from nestedctl.references import Samples, Step
+from nestedctl.rig import Memo
 
 BUMP_TOL = 1e-10
 
@@ -42,6 +50,42 @@ def test_exponents_not_smooth_enough_are_computed_exactly(delta: float) -> None:
     assert bm[0] == 0.0
     assert _bump(0.3, delta, bt, bm) == pytest.approx(np.exp(-(0.3**delta)), rel=1e-15)
     assert _bump(0.0, delta, bt, bm) == 1.0
+
+
+def _kernel_tanh_threshold() -> float:
+    """TANH_SATURATES as the compiled kernel reports it (nc_layout_real), checked against the layout module's."""
+    _, reals, _ = engine.compiled_layout()
+    got = dict(zip(_engine_layout.reals(), reals, strict=True))["TANH_SATURATES"]
+    assert got == _engine_layout.TANH_SATURATES
+    return got
+
+
+def test_tanh_is_exactly_the_sign_beyond_the_kernels_threshold() -> None:
+    # the kernel takes copysign(1, x) for tanh(x) where |x| >= TANH_SATURATES: the same double, so the
+    # same figures as calling tanh; checked for the C library's tanh (the one the kernel links) and Python's
+    t = _kernel_tanh_threshold()
+    libm = ctypes.CDLL(ctypes.util.find_library("m"))
+    libm.tanh.argtypes, libm.tanh.restype = [ctypes.c_double], ctypes.c_double
+    inside = np.nextafter(t, 0.0)
+    xs = np.concatenate([[t, np.nextafter(t, np.inf)], np.linspace(t, 2.0 * t, 20_001), np.geomspace(t, 1e308, 2_001),
+                         [np.inf]])
+    for x in itertools.chain(xs.tolist(), (-xs).tolist()):
+        assert libm.tanh(x) == math.copysign(1.0, x), x
+        assert math.tanh(x) == math.copysign(1.0, x), x
+    # and the threshold is no vacuous bound: tanh is already exact at it, not far below it
+    assert math.tanh(inside) == 1.0 and math.tanh(0.9 * t) < 1.0
+
+
+def test_the_kernels_tanh_sign_force_is_the_formulas_with_tanh_on_both_sides_of_the_threshold() -> None:
+    fr = Stribeck(sign="tanh", v_eps=1e-3)
+    code, p = fr.kernel(1.3)
+    bt, bm = bump_table(fr.delta)
+    t = _kernel_tanh_threshold()
+    for x in (0.5 * t, float(np.nextafter(t, 0.0)), t, float(np.nextafter(t, np.inf)), 1.5 * t):
+        for v in (x * p[P_VEPS], -x * p[P_VEPS]):
+            got, _ = engine._friction(code, p, np.zeros(2), np.zeros(2), 0, bt, bm, v, 0.0, 0.0)
+            level = p[P_FC] + (p[P_FS] - p[P_FC]) * _bump(v / p[P_VS], p[P_DELTA], bt, bm)
+            assert got == math.tanh(v / p[P_VEPS]) * level + p[P_SIGMA] * v, (x, v)
 
 
 # --- the engine in slices: resumable calls give the very same figures -------------------------
@@ -114,6 +158,78 @@ def test_progress_moves_during_a_long_chunk_and_never_back(monkeypatch: pytest.M
     simulate(runs, progress=seen.append)
     assert seen[-1] == len(runs)
     assert len(seen) > 2 and seen == sorted(seen) and len(set(seen)) == len(seen)
+
+
+# --- what batches repeat, made once (rig.Memo): the same figures from the memo as without it ---------
+
+def test_a_memo_answers_only_for_the_very_objects_and_forgets_the_least_recent() -> None:
+    memo: Memo[np.ndarray] = Memo(2, max_bytes=3 * 8 * 100)
+    a, twin = nested_design(), replace(nested_design())
+    made = []
+
+    def make(tag: str) -> np.ndarray:
+        made.append(tag)
+        return np.zeros(100)
+
+    first = memo.get((a,), ("x",), lambda: make("a"))
+    assert memo.get((a,), ("x",), lambda: make("again")) is first  # the same object and key: no new value
+    assert memo.get((twin,), ("x",), lambda: make("twin")) is not first  # an equal design, another object
+    assert memo.peek((a,), ("x",)) is first  # used last: kept
+    memo.get((a,), ("y",), lambda: make("y"))  # another key: a third entry, beyond two
+    assert made == ["a", "twin", "y"]
+    assert memo.peek((twin,), ("x",)) is None  # the least recently used went
+    assert memo.peek((a,), ("x",)) is first and memo.peek((a,), ("y",)) is not None
+    big = Memo[np.ndarray](10, max_bytes=8 * 150)
+    big.put((), (1,), np.zeros(100))
+    big.put((), (2,), np.zeros(100))  # 1,600 bytes together: beyond max_bytes, the first goes
+    assert big.peek((), (1,)) is None and big.peek((), (2,)) is not None
+
+
+def _memo_runs() -> list[Run]:
+    """A sine on the ideal loop, a step and a trajectory (signal tables), a discrete design (its reference
+    model's tables) and a sampled belt rig: every memo of the batch (loops, sine steps, bumps, tables, controllers)."""
+    sine = _mixed_runs()[::4]
+    base = replace(sine[1], freq=0.0, duration=4.0, settling=0.0)
+    signals = [replace(base, signal=Step(0.05, 0.3)),
+               replace(base, signal=Samples(np.array([0.0, 1.0, 2.5]), np.array([0.0, 0.04, 0.01])))]
+    discrete = [replace(sine[1], design=discrete_nested_design(T=1e-3),  # type: ignore[arg-type]
+                        hardware=Hardware(sample_period=1e-3))]
+    belt = [replace(sine[2], step=1e-4, hardware=Hardware(belt=Belt(f_res=40.0), sample_period=1e-3,
+                                                          position_resolution=2e-5, velocity="difference"))]
+    runs = sine + signals + discrete + belt
+    return [replace(r, plant_beta=b) for r in runs for b in (1.2, 1.4)]
+
+
+def test_batches_from_the_memo_give_the_figures_and_series_of_batches_made_afresh(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    runs = _memo_runs()
+    warm = [simulate(runs, record_every=25) for _ in range(2)]  # the second from the memo
+
+    def fresh() -> list[RunResult]:
+        for name in ("_LOOPS", "_SINE_STEPS", "_BUMPS", "_TABLES"):
+            monkeypatch.setattr(simulate_module, name, Memo(256))
+        monkeypatch.setattr(rig_module, "_CONTROLLERS", Memo(256))
+        return simulate(runs, record_every=25)
+
+    for got in (warm[1], fresh()):
+        assert _figures(got) == _figures(warm[0])
+        for a, b in zip(got, warm[0], strict=True):
+            assert a.series is not None and b.series is not None
+            assert all(np.array_equal(getattr(a.series, c), getattr(b.series, c))
+                       for c in ("t", "r", "y", "yr", "u", "x3", "x3fb"))
+    # other plants on the same designs and references (a fit's next batch): as each run alone, afresh
+    again = [replace(r, plant_beta=r.plant_beta * 0.9) for r in runs]
+    from_memo = _figures(simulate(again))
+    assert from_memo == [_figures(fresh_one)[0] for fresh_one in (simulate([r]) for r in again)]
+
+
+def test_a_trajectory_keeps_its_own_copy_of_the_samples() -> None:
+    t, r = np.array([0.0, 1.0, 2.0]), np.array([0.0, 0.05, 0.0])
+    sig = Samples(t, r)
+    r[1] = 1.0  # the caller's array changes; the signal (a memo key by identity) does not
+    assert sig(np.array([1.0]))[0] == 0.05
+    with pytest.raises(ValueError, match="read-only"):
+        sig.r[0] = 1.0
 
 
 # --- lockstep blocks and threads: a run's figures do not depend on its neighbours -------------
