@@ -26,8 +26,9 @@ side within one run, not across machines.
   happens to be installed (it is no dependency of nestedctl); otherwise it says so.
 - **Monte Carlo end to end:** ``nestedctl sweep`` on a 10,000-sample spec (fixed design model,
   plant viscous term (sigma), beta and Fs drawn, one system, 8 s runs), minus the same spec's 20-sample run
-  (the fixed start-up: imports, design, plots), as run-steps/s; the baseline is the same path
-  with the numba kernel swapped in.
+  (the fixed start-up: imports, design, plots), as run-steps/s; each of the two the shortest of
+  ``MC_ROUNDS`` runs, alternating (a run the machine's other work slowed down does not count); the
+  baseline is the same path with the numba kernel swapped in.
 - **Start-up:** a cold first run (fresh process, empty matplotlib and numba caches) and warm
   runs of ``nestedctl sweep configs/table2.yaml`` through the console entry point; the baseline
   is the numba kernel, cold (compiling) and warm (from its cache). The warm figure is the median
@@ -78,6 +79,7 @@ BASELINE_ATOL = 1e-10
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 KERNEL_RUNS = 2000
 OURS_REPEATS = 5  # simulate() of the Table II grid: the median of this many
+MC_ROUNDS = 2  # the Monte Carlo and its start-up, alternating: the shortest of this many of each
 BATCH_RUNS = 50  # a fit's batch: one system at one frequency, 50 plant betas
 BATCH_REPEATS = 21  # simulate() of a fit's batch: the median of this many calls
 
@@ -279,16 +281,22 @@ def main() -> None:
         for n in (20, n_mc):
             (Path(tmp) / f"mc{n}.yaml").write_text(_MC_SPEC.format(n=n, out=Path(tmp) / "out"))
         for k in kernels:
-            small = run_process(_CLI, k, ["sweep", str(Path(tmp) / "mc20.yaml"), "--quiet", "--out",
-                                          str(Path(tmp) / f"{k}-20")])
-            big = run_process(_CLI, k, ["sweep", str(Path(tmp) / f"mc{n_mc}.yaml"), "--quiet", "--out",
-                                        str(Path(tmp) / f"{k}-{n_mc}")])
+            smalls, bigs = [], []
+            for i in range(MC_ROUNDS):  # alternating; each the least disturbed of its rounds
+                smalls.append(run_process(_CLI, k, ["sweep", str(Path(tmp) / "mc20.yaml"), "--quiet", "--out",
+                                                    str(Path(tmp) / f"{k}-20-{i}")]))
+                bigs.append(run_process(_CLI, k, ["sweep", str(Path(tmp) / f"mc{n_mc}.yaml"), "--quiet", "--out",
+                                                  str(Path(tmp) / f"{k}-{n_mc}-{i}")]))
+            small = min(smalls, key=lambda f: f["process_wall_s"])
+            big = min(bigs, key=lambda f: f["process_wall_s"])
             steps = (n_mc - 20) * round(8.0 / DEFAULT_STEP)
             extra = big["process_wall_s"] - small["process_wall_s"]
             figures[f"mc_sweep_{k}"] = {"samples": n_mc, "wall_s": big["process_wall_s"],
                                         "startup_wall_s": small["process_wall_s"], "run_steps": steps,
                                         "run_steps_per_s": steps / extra, "peak_rss_mb": big["peak_rss_mb"],
-                                        "startup_peak_rss_mb": small["peak_rss_mb"]}
+                                        "startup_peak_rss_mb": small["peak_rss_mb"],
+                                        "rounds_wall_s": [f["process_wall_s"] for f in bigs],
+                                        "rounds_startup_wall_s": [f["process_wall_s"] for f in smalls]}
         # 3. cold first run and warm runs of the Table II sweep
         for k in kernels:
             caches = {"MPLCONFIGDIR": str(Path(tmp) / f"mpl-{k}"), "NUMBA_CACHE_DIR": str(Path(tmp) / f"numba-{k}")}

@@ -182,31 +182,6 @@ void nc_bump(int64_t n, const double *q, double *out, double delta, const double
         out[i] = bump(q[i], delta, bt, bm);
 }
 
-/* Add the step interval [t0, t1] clipped to the window [w0, w1] to acc[0:4]: trapezoidal rule on
- * e^2 and yr^2, linearly interpolated where the window cuts the interval; maxima of |e| and |u|
- * at the grid points inside the window. */
-static inline void accumulate(double *acc, double t0, double t1, double w0, double w1, double e0, double e1,
-                              double yr0, double yr1, double u1)
-{
-    double a = t0 > w0 ? t0 : w0;
-    double c = t1 < w1 ? t1 : w1;
-    if (c <= a)
-        return;
-    double dt = t1 - t0;
-    double e00 = e0 * e0, e11 = e1 * e1, y00 = yr0 * yr0, y11 = yr1 * yr1;
-    double ta = (a - t0) / dt;
-    double tc = (c - t0) / dt;
-    acc[0] += 0.5 * (c - a) * (2.0 * e00 + (ta + tc) * (e11 - e00));
-    acc[1] += 0.5 * (c - a) * (2.0 * y00 + (ta + tc) * (y11 - y00));
-    if (t1 <= w1 + 1e-9 * dt) {
-        if (fabs(e1) > acc[2])
-            acc[2] = fabs(e1);
-        if (fabs(u1) > acc[3])
-            acc[3] = fabs(u1);
-    }
-}
-
-
 /* The block loop is compiled three times on x86-64, for the baseline (SSE2), for AVX2 and for
  * AVX-512, and the loader picks one for the CPU (an ifunc): the same IEEE operations either way, so
  * the same figures, two, four or eight runs per instruction. No -march=native needed. (AVX-512: a
@@ -383,6 +358,36 @@ static inline ALWAYS_INLINE void BL(friction_lanes)(const BL(lanes_friction) *re
         if (fabs(x[l]) < TANH_SATURATES) /* tanh is exactly +-1 in double beyond |x| = 19.1 */
             sg[l] = tanh(x[l]);
     LANE out[l] -= coef[l] * (sg[l] * sgn[l] + fr->sigma[l] * v[l]);
+}
+
+/* For the lanes with on[l]: add the step interval [t0, t1] clipped to the window [w0, w1] to acc[0:4]:
+ * trapezoidal rule on e^2 and yr^2, linearly interpolated where the window cuts the interval; maxima of
+ * |e| and |u| at the grid points inside the window. Across the lanes, each lane's arithmetic that of the
+ * lane alone (a lane's sums and maxima change only where its step meets its window). */
+static inline ALWAYS_INLINE void BL(accumulate)(double (*restrict acc)[L], const int *restrict on,
+                                                const double *restrict t0, const double *restrict t1,
+                                                const double *restrict w0, const double *restrict w1,
+                                                const double *restrict e0, const double *restrict e1,
+                                                const double *restrict yr0, const double *restrict yr1,
+                                                const double *restrict u1)
+{
+    LANE {
+        double a = t0[l] > w0[l] ? t0[l] : w0[l];
+        double c = t1[l] < w1[l] ? t1[l] : w1[l];
+        int in = on[l] && !(c <= a);
+        double dt = t1[l] - t0[l];
+        double e00 = e0[l] * e0[l], e11 = e1[l] * e1[l], y00 = yr0[l] * yr0[l], y11 = yr1[l] * yr1[l];
+        double ta = (a - t0[l]) / dt;
+        double tc = (c - t0[l]) / dt;
+        double de = 0.5 * (c - a) * (2.0 * e00 + (ta + tc) * (e11 - e00));
+        double dy = 0.5 * (c - a) * (2.0 * y00 + (ta + tc) * (y11 - y00));
+        acc[0][l] = in ? acc[0][l] + de : acc[0][l];
+        acc[1][l] = in ? acc[1][l] + dy : acc[1][l];
+        int at = in && t1[l] <= w1[l] + 1e-9 * dt;
+        double ae = fabs(e1[l]), au = fabs(u1[l]);
+        acc[2][l] = at && ae > acc[2][l] ? ae : acc[2][l];
+        acc[3][l] = at && au > acc[3][l] ? au : acc[3][l];
+    }
 }
 
 /* The block's shape: what its runs share. */
@@ -589,7 +594,8 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
 
     double x[NX][L], xt[NX][L], k1[NX][L], k2[NX][L], k3[NX][L], k4[NX][L], yrs[NY][L], yrn[NY][L];
     double A[L], w[L], hb[L], half_h[L], sixth_h[L], sh_[L], chh[L], s0[L], c0[L], e_prev[L], yr_prev[L];
-    double w_first[L], w_last[L], uh[L], un[L], ymp[L], vf[L], wv[N_CIN][L];
+    double w_first[L], w_last[L], w_inf[L], uh[L], un[L], ymp[L], vf[L], wv[N_CIN][L];
+    double ac[N_ACC][L]; /* the metric accumulators, written back at the end */
     for (int i = 0; i < NX; i++)
         LANE x[i][l] = B->xs[run[l] * NX + i];
     for (int i = 0; i < NY; i++)
@@ -617,6 +623,9 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
             wv[j][l] = cy[C_W + j];
         w_first[l] = B->wprev[b];
         w_last[l] = B->wlast[b];
+        w_inf[l] = INFINITY;
+        for (int j = 0; j < N_ACC; j++)
+            ac[j][l] = B->acc[b * N_ACC + j];
     }
     double r0[L], rh[L], r1[L], s1[L], c1[L];
     LANE s1[l] = c1[l] = 0.0;
@@ -764,57 +773,55 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
         const int metric = (k + 1) % mevery == 0;
         int need = recording;
         LANE need |= metric && (double)(k + 1) * hb[l] > w_first[l];
-        for (int l = 0; need && l < L; l++) { /* the metric windows and recording: the last periods only */
-            double t1 = (double)(k + 1) * hb[l];
-            double yr1 = yr1v[l];
-            double e1 = e1v[l];
-            int in_window = metric && t1 > w_first[l];
-            if (live[l] && (in_window || recording)) {
-                int64_t b = run[l];
-                double t0 = (double)(k + 1 - mevery) * hb[l];
-                double u1 = 0.0;
+        if (need) { /* the metric windows and recording: the last periods only */
+            double t0v[L], t1v[L], u1v[L];
+            int on[L];
+            LANE {
+                t1v[l] = (double)(k + 1) * hb[l];
+                t0v[l] = (double)(k + 1 - mevery) * hb[l];
+                on[l] = live[l] && metric && t1v[l] > w_first[l];
+            }
+            if (ns > 0) {
+                LANE u1v[l] = uh[l];
+            } else {
+                LANE u1v[l] = 0.0;
+                for (int i = 0; i < nx; i++)
+                    LANE u1v[l] += ur[i][l] * x[i][l];
+                if (sh.sat)
+                    LANE u1v[l] = clamp_abs(u1v[l], umax[l]);
+            }
+            if (metric) {
+                BL(accumulate)(ac, on, t0v, t1v, w_last, w_inf, e_prev, e1v, yr_prev, yr1v, u1v);
+                BL(accumulate)(ac + 4, on, t0v, t1v, w_first, w_last, e_prev, e1v, yr_prev, yr1v, u1v);
+            }
+            for (int l = 0; recording && l < L; l++) {
+                int64_t j = (k + 1) / rec_every;
+                if (!live[l] || j >= n_rec)
+                    continue;
+                double x3 = 0.0, fb = 0.0;
                 if (ns > 0) {
-                    u1 = uh[l];
+                    for (int i = 0; i < N_CIN; i++) {
+                        x3 += cD[1][i][l] * wv[i][l];
+                        fb += cD[2][i][l] * wv[i][l];
+                    }
+                    for (int i = 0; i < nxc; i++) {
+                        x3 += cC[1][i][l] * xc[i][l];
+                        fb += cC[2][i][l] * xc[i][l];
+                    }
                 } else {
-                    for (int i = 0; i < nx; i++)
-                        u1 += ur[i][l] * x[i][l];
-                    if (sh.sat)
-                        u1 = clamp_abs(u1, umax[l]);
-                }
-                if (in_window) {
-                    accumulate(B->acc + b * N_ACC, t0, t1, w_last[l], INFINITY, e_prev[l], e1, yr_prev[l], yr1, u1);
-                    accumulate(B->acc + b * N_ACC + 4, t0, t1, w_first[l], w_last[l], e_prev[l], e1, yr_prev[l],
-                               yr1, u1);
-                }
-                if (recording) {
-                    int64_t j = (k + 1) / rec_every;
-                    if (j < n_rec) {
-                        double x3 = 0.0, fb = 0.0;
-                        if (ns > 0) {
-                            for (int i = 0; i < N_CIN; i++) {
-                                x3 += cD[1][i][l] * wv[i][l];
-                                fb += cD[2][i][l] * wv[i][l];
-                            }
-                            for (int i = 0; i < nxc; i++) {
-                                x3 += cC[1][i][l] * xc[i][l];
-                                fb += cC[2][i][l] * xc[i][l];
-                            }
-                        } else {
-                            for (int i = 0; i < nx; i++) {
-                                x3 += x3r[i][l] * x[i][l];
-                                fb += fbr[i][l] * x[i][l];
-                            }
-                        }
-                        double *rc = B->rec + b * N_CH * n_rec;
-                        rc[CH_R * n_rec + j] = r1[l];
-                        rc[CH_Y * n_rec + j] = x[iy][l];
-                        rc[CH_YR * n_rec + j] = yr1;
-                        rc[CH_U * n_rec + j] = u1;
-                        rc[CH_X3 * n_rec + j] = x3;
-                        rc[CH_X3FB * n_rec + j] = fb;
-                        rc[CH_YM * n_rec + j] = ns > 0 ? wv[1][l] : x[imy][l];
+                    for (int i = 0; i < nx; i++) {
+                        x3 += x3r[i][l] * x[i][l];
+                        fb += fbr[i][l] * x[i][l];
                     }
                 }
+                double *rc = B->rec + run[l] * N_CH * n_rec;
+                rc[CH_R * n_rec + j] = r1[l];
+                rc[CH_Y * n_rec + j] = x[iy][l];
+                rc[CH_YR * n_rec + j] = yr1v[l];
+                rc[CH_U * n_rec + j] = u1v[l];
+                rc[CH_X3 * n_rec + j] = x3;
+                rc[CH_X3FB * n_rec + j] = fb;
+                rc[CH_YM * n_rec + j] = ns > 0 ? wv[1][l] : x[imy][l];
             }
         }
         if (metric) {
@@ -846,6 +853,8 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
         cy[C_VF] = vf[l];
         for (int j = 0; j < N_CIN; j++)
             cy[C_W + j] = wv[j][l];
+        for (int j = 0; j < N_ACC; j++)
+            B->acc[b * N_ACC + j] = ac[j][l];
     }
     return 0;
 }
