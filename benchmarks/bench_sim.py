@@ -367,8 +367,8 @@ def main() -> None:
                       ("cells_c", f"batch of {figures['cells_c']['runs']} (Table III, 24 cells x 2)")):
         b = figures[key]
         rows.append((f"{what}: outside kernel", f"{100.0 * b['outside_share']:.1f} %", "-", "<= 20 %"))
-        rows.append(("  the same: wall / in kernel (median)",
-                     f"{b['wall_s'] * 1e3:.1f} / {b['kernel_s'] * 1e3:.1f} ms", "-", "-"))
+        rows.append(("  the same: wall / in kernel / outside (medians)",
+                     f"{b['wall_s'] * 1e3:.1f} / {b['kernel_s'] * 1e3:.1f} / {b['outside_s'] * 1e3:.1f} ms", "-", "-"))
     if ref:
         rows += [
             ("reference C build, -O3 -march=native", _m(ref["plain"]["run_steps_per_s"]), "-", "-"),
@@ -399,9 +399,9 @@ def main() -> None:
     ]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
           f"step {DEFAULT_STEP:g} s; each figure from a fresh process; shared machine: compare within this run")
-    print(f"{'what':<56} {'C kernel':>16} {'baseline (numba kernel)':>26} {'target':>9}")
+    print(f"{'what':<56} {'C kernel':>20} {'baseline (numba kernel)':>26} {'target':>9}")
     for name, new, old, target in rows:
-        print(f"{name:<56} {new:>16} {old:>26} {target:>9}")
+        print(f"{name:<56} {new:>20} {old:>26} {target:>9}")
     print(f"(python-control: largest |F difference| {dF:.2g} points over {len(base_runs)} runs, "
           f"rtol {BASELINE_RTOL:g}, atol {BASELINE_ATOL:g})")
     print(f"(warm table2 sweep: {args.warm_repeats} runs, median (min-max), the command as a user runs it; "
