@@ -648,11 +648,19 @@ def _bump_tables(friction: _Friction) -> tuple[Array, Array, NDArray[np.int64]]:
     """One Stribeck-bump table per exponent of the models that use the bump, and each run's table."""
     bumped = ~np.isnan(friction.bump)
     deltas = [float(d) for d in np.unique(friction.bump[bumped])] or [2.0]
-    tables = [_BUMPS.get((), (d,), functools.partial(engine.bump_table, d)) for d in deltas]
+    tables = [_BUMPS.get((), (d,), functools.partial(_frozen_bump, d)) for d in deltas]
     bump = np.stack([t for t, _ in tables])
     bump_meta = np.stack([m for _, m in tables])
     bump_idx = np.where(bumped, np.searchsorted(np.array(deltas), np.where(bumped, friction.bump, 0.0)), 0)
     return bump, bump_meta, bump_idx.astype(np.int64)
+
+
+def _frozen_bump(delta: float) -> tuple[Array, Array]:
+    """:func:`engine.bump_table` of ``delta``, read-only (shared through the memo)."""
+    table, meta = engine.bump_table(delta)
+    table.setflags(write=False)
+    meta.setflags(write=False)
+    return table, meta
 
 
 def _engine_batch(loops: _Loops, friction: _Friction, arrays: _Arrays, refs: _References, rig: RigArrays | None,
