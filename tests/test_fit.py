@@ -562,8 +562,9 @@ def test_a_parameter_at_its_bound_is_reported(tmp_path: Path) -> None:
                                                 "global"),
     ("fit", ["--method", "newton"], 1, "error: --method: 'newton' is not a fit method; choose local or global"),
     ("fit", ["--seed", "-1"], 1, "error: --seed: -1 must be a whole number from 0 to 4294967295"),
-    ("fit-friction", ["--seed", "abc"], 2, "Error: Invalid value for '--seed': Input should be a valid integer, "
-                                           "unable to parse string as an integer"),
+    # Click's usage error (exit 2): its wording differs between Click versions (the lowest allowed names an
+    # env var and says "is not a valid integer"), its start does not
+    ("fit-friction", ["--seed", "abc"], 2, "Error: Invalid value for '--seed'"),
     ("fit-friction", ["--method", "global"], 1, "error: --method global: plant.friction.Fs has no upper bound; "
                                                 "give --bounds plant.friction.Fs=LOW:HIGH"),
     ("fit", ["--method", "global", "--bounds", "plant.friction.Fs=0.1:"], 1,
@@ -580,7 +581,8 @@ def test_bad_search_options_say_what_is_wrong(tmp_path: Path, command: str, args
     params = ["--params", "Fs" if command == "fit-friction" else "plant.friction.Fs"]
     got, _, err = run_cli(command, str(tmp_path / "s.yaml"), "--compare", "table2", *params, *args,
                           "--out", str(tmp_path / "o"))
-    assert got == code and err.strip().splitlines()[-1] == message
+    last = err.strip().splitlines()[-1]
+    assert got == code and (last == message if code == 1 else last.startswith(message)), err
     assert not (tmp_path / "o").exists()
 
 
