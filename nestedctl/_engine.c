@@ -149,6 +149,14 @@ static inline double bump(double q, double delta, const double *bt, const double
     return exp(-exp(delta * log(a)));
 }
 
+/* The encoder's reading of position x: noise n (a standard normal) of std sd added, then rounded to the
+ * resolution q (0: exact). The controller's measurement at a sample and, with LY_SCORE, the score's. */
+static inline double encoder(double x, double sd, double n, double q)
+{
+    double y = x + sd * n;
+    return q > 0.0 ? q * floor(y / q + 0.5) : y;
+}
+
 /* x clipped to [-m, m] (the amplifier's limit) */
 static inline double clamp_abs(double x, double m)
 {
@@ -471,7 +479,7 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
     const int64_t *lay = B->layout + first * N_LAYOUT;
     const int iy = (int)lay[LY_IY], ns = (int)lay[LY_NS], nxc = (int)lay[LY_NXC], delay = (int)lay[LY_DELAY];
     const int velmode = (int)lay[LY_VEL], refmode = (int)lay[LY_REF], imy = (int)lay[LY_IMY];
-    const int imv = (int)lay[LY_IMV];
+    const int imv = (int)lay[LY_IMV], score = (int)lay[LY_SCORE];
     const int64_t mevery = lay[LY_MEVERY] > 0 ? lay[LY_MEVERY] : 1;
 
     /* the nonzero pattern of M over the block, in row-major order; states in use */
@@ -664,8 +672,8 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
                 double ny = 0.0, nvv = 0.0;
                 if (noisy)
                     normal_pair(&rng[l], &ny, &nvv);
-                double y = x[imy][l] + noy[l] * ny, v = x[imv][l]; /* noise, then the encoder's rounding */
-                double ym = qpos[l] > 0.0 ? qpos[l] * floor(y / qpos[l] + 0.5) : y;
+                double v = x[imv][l];
+                double ym = encoder(x[imy][l], noy[l], ny, qpos[l]); /* noise, then the encoder's rounding */
                 double vm;
                 if (velmode == VEL_IDEAL) {
                     vm = v + nov[l] * nvv;
@@ -768,9 +776,26 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
             for (int l = 0; l < L; l++)
                 yr1v[l] = yt[l][k + 1];
         }
-        LANE e1v[l] = yr1v[l] - x[iy][l];
         const int recording = n_rec > 0 && (k + 1) % rec_every == 0;
         const int metric = (k + 1) % mevery == 0;
+        if (!score) {
+            LANE e1v[l] = yr1v[l] - x[iy][l];
+        } else if (ns == 0) { /* scored from the measured position: a continuous controller's is exact */
+            LANE e1v[l] = yr1v[l] - x[imy][l];
+        } else if (metric) {
+            /* sampled (the metric instants are sample instants, mevery a multiple of ns): the encoder's reading
+             * at t_{k+1}, the one the next sample takes, with the noise that sample will draw (from a copy of
+             * the stream: the run itself is unchanged). wv[1] is still the previous sample's reading. */
+            for (int l = 0; l < L; l++) {
+                double ny = 0.0, nvv = 0.0;
+                uint64_t peek = rng[l];
+                if (noisy)
+                    normal_pair(&peek, &ny, &nvv);
+                e1v[l] = yr1v[l] - encoder(x[imy][l], noy[l], ny, qpos[l]);
+            }
+        } else {
+            LANE e1v[l] = 0.0; /* not used: no metric at this step */
+        }
         int need = recording;
         LANE need |= metric && (double)(k + 1) * hb[l] > w_first[l];
         if (need) { /* the metric windows and recording: the last periods only */

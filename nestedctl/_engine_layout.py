@@ -21,7 +21,7 @@ What goes into the header:
 from __future__ import annotations
 
 #: The kernel's interface version (``NC_ABI``): a build of another version is refused.
-ABI = 6
+ABI = 7
 #: Runs per lockstep block (``NC_LANES``); the Python side asks the kernel (engine.lanes).
 LANES = 16
 #: Runs in a narrow block (``NC_NARROW``): a group's last few runs go into these.
@@ -44,7 +44,7 @@ C_SIN, C_COS, C_E, C_YR, C_UH, C_UN, C_YMP, C_VF, C_W = range(9)
 N_CARRY = C_W + N_CIN
 #: The integers of a run's layout (``layout[b]``), shared by the runs of a block.
 LAYOUT = ("iy", "sites", "iv0", "ir0", "iz0", "iv1", "ir1", "iz1", "ns", "nxc", "delay", "vel", "sat", "ref",
-          "mevery", "imy", "imv")
+          "mevery", "imy", "imv", "score")
 N_LAYOUT = len(LAYOUT)
 #: The per-run hardware figures (``hw[b]``).
 HW = ("u_max", "dac", "q_pos", "vf_a", "noise_y", "noise_v", "T")
@@ -119,7 +119,8 @@ NOTES = {
     "C_UH": "the input held now", "C_UN": "the input computed at the last sample, applied at the next (one-sample "
     "delay)", "C_YMP": "the measured position at the last sample", "C_VF": "the filtered velocity",
     "C_W": "the controller's input w = [r, y_m, v_m] at the last sample (N_CIN)",
-    "CH_YM": "the measured position (the last sample's, for a sampled controller)",
+    "CH_YM": "the measured position (sampled: the reading of the last sample before the step's end, so at a sample "
+    "instant the previous one's: the left limit)",
     "LY_IY": "the tracked output (the cart position)", "LY_SITES": "friction sites, 1 or 2",
     "LY_IV0": "site 0: velocity, row, friction state", "LY_IV1": "site 1: velocity, row, friction state",
     "LY_NS": "steps per sample of the controller, 0: continuous", "LY_NXC": "states of the sampled controller",
@@ -128,6 +129,8 @@ NOTES = {
     "LY_REF": "REF_SINE: sine (exact reference-model step phi), REF_TABLES: r and yr from tables",
     "LY_MEVERY": "the metrics are accumulated every this many steps (the sample instants of a discrete reference)",
     "LY_IMY": "the measured position", "LY_IMV": "the measured velocity",
+    "LY_SCORE": "F and P from 0: the true cart position x[iy], 1: the measured position (x[imy]; sampled: the "
+    "encoder's reading at the metric instant, a sample instant)",
     "HW_VF_A": "filter: vf <- a vf + (1 - a) d", "HW_NOISE_Y": "noise std on the position",
     "HW_NOISE_V": "noise std on the velocity (ideal mode)", "HW_T": "sample period",
 }

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from nestedctl import _signals, blocks, engine, references, rules
 from nestedctl._expm import expm
 from nestedctl.blocks import IDEAL, Hardware
+from nestedctl.catalog import SCORES
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
 from nestedctl.friction import N_PARAMS, FrictionModel, stiffness
@@ -89,6 +90,9 @@ class Run:
     signal, window : a reference of :mod:`nestedctl.references` other than the sine (a step, a move,
         a trajectory; ``freq`` is then 0), and the window (s) of F and P (default the signal's:
         from its start to the end of the run; a window ending earlier ends the run there).
+    score : what F and P are computed from (:data:`nestedctl.catalog.SCORES`): ``exact``, the true cart
+        position; or ``measured``, the position sensor's (``hardware.belt.measure``; a sampled controller's
+        encoder reading, noise and rounding included, at its sample instants, which are then the metric's).
     """
 
     system: str
@@ -106,6 +110,7 @@ class Run:
     on_unstable: str = "error"
     signal: Any = None
     window: tuple[float, float] | None = None
+    score: str = "exact"
 
     def describe(self) -> str:
         what = f"f = {self.freq:g} Hz" if self.signal is None else f"{type(self.signal).__name__.lower()} reference"
@@ -282,6 +287,8 @@ def simulate(runs: Sequence[Run], record_every: int | None = None,
     for i, run in enumerate(runs):
         if not isinstance(run, Run):
             raise TypeError(f"runs[{i}]: {type(run).__name__} is not a Run (nestedctl.spec.build_runs makes them)")
+        if run.score not in SCORES:
+            raise SimulationError(f"runs[{i}].score: {run.score!r} must be one of {', '.join(SCORES)}")
     out: list[RunResult] = []
     # with a progress display, about 20 updates (chunks of 64 runs at least, both cores busy)
     size = CHUNK if progress is None else max(PROGRESS_CHUNK_MIN, min(CHUNK, math.ceil(len(runs) / 20)))
@@ -322,6 +329,10 @@ def _simulate_chunk(runs: Sequence[Run], offset: int, record_every: int | None,
         rig.layout[sorted(refs.tabled), engine.LAYOUT.index("ref")] = 1
         for i in refs.discrete:  # F and P at the sample instants, where the discrete reference model is defined
             rig.layout[i, engine.LAYOUT.index("mevery")] = round(design_period(runs[i].design) / runs[i].step)
+    measured = [i for i, run in enumerate(runs) if run.score == "measured"]
+    if measured:  # F and P from the sensor: the layout says so
+        rig = rig if rig is not None else RigArrays(len(runs))
+        rig.score_measured(measured)
     batch = _engine_batch(loops, friction, arrays, refs, rig, record_every)
     for i in skipped:
         batch.status[i] = engine.STATUS_SKIPPED

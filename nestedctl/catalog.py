@@ -69,6 +69,9 @@ VELOCITY_MODES: tuple[str, ...] = ("ideal", "difference", "filtered")
 #: Where a belt drive's friction acts, and where its position is measured.
 FRICTION_SITES: tuple[str, ...] = ("cart", "motor", "both")
 MEASURE_AT: tuple[str, ...] = ("motor", "cart")
+#: What F and P are scored from (outputs.score): the exact (true) cart position, or the measured one (the
+#: position sensor's reading, as a rig's own log has it).
+SCORES: tuple[str, ...] = ("exact", "measured")
 #: Where the pole sets come from: Table I of the paper, or computed Bessel polynomials.
 POLE_SOURCES: tuple[str, ...] = ("table", "generated")
 

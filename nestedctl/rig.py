@@ -262,6 +262,16 @@ class RigArrays:
             hwrow[H("noise_y")], hwrow[H("noise_v")] = hw.noise_position, hw.noise_velocity
         return RigProto(lay, coef, hwrow, hw, continuous, problem)
 
+    def score_measured(self, runs: list[int]) -> None:
+        """F and P of ``runs`` from the measured position (layout ``score``): x[imy] under a continuous
+        controller; a sampled one's encoder reading, taken at the metric instants, which become sample
+        instants (``mevery`` a multiple of the steps per sample)."""
+        self.layout[runs, LAYOUT_AT["score"]] = 1
+        for i in runs:
+            ns, every = int(self.layout[i, LAYOUT_AT["ns"]]), int(self.layout[i, LAYOUT_AT["mevery"]])
+            if ns > 0:
+                self.layout[i, LAYOUT_AT["mevery"]] = math.lcm(ns, max(every, 1))
+
     def finish(self) -> None:
         """The linear checks of every distinct loop built, their eigenvalues in one call per matrix size."""
         mats: list[tuple[int, str, Array]] = []  # (pending index, what, matrix)

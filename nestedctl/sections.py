@@ -31,6 +31,7 @@ from nestedctl.catalog import (
     PAPER_TABLES,
     PAPER_TS,
     POLE_SOURCES,
+    SCORES,
     STEPS_PER_RESONANCE,
     VELOCITY_MODES,
 )
@@ -80,7 +81,7 @@ class Belt(Strict):
         "With friction_on both: the share of the friction force on the motor side (0-1). Default 0.5."))
     measure: Literal[MEASURE_AT] = Field("motor", description=(  # type: ignore[valid-type]
         "Where position and velocity are measured: motor (an encoder on the motor) or cart. F and P are "
-        "always those of the cart. Default motor."))
+        "those of the cart, unless outputs.score: measured. Default motor."))
 
     @field_validator("f_res", "mass_ratio", mode="before")
     @classmethod
@@ -518,6 +519,11 @@ class Outputs(Strict):
         "A published table to compare with: table2 (the paper's simulation), table3 (its hardware) or a "
         "CSV file in the same layout. Default none."))
     timeseries: bool = Field(False, description="sweep: also write every run's time series and plot. Default false.")
+    score: Literal[SCORES] = Field("exact", description=(  # type: ignore[valid-type]
+        "What F and P are computed from: exact (the true cart position) or measured (the position sensor's "
+        "reading, as a rig's log has it: on the side plant.belt.measure says; with a sampled controller the "
+        "encoder's reading at each sample instant, sensors.position_resolution and position_noise included, "
+        "scored at the sample instants). The tables say which. Default exact."))
 
     @field_validator("dir", mode="before")
     @classmethod
@@ -539,6 +545,13 @@ class Outputs(Strict):
         if problem:
             raise fail(problem)
         return v
+
+    @field_validator("score", mode="before")
+    @classmethod
+    def _score(cls, v: Any) -> Any:
+        if v is True:  # YAML reads a bare `true` as a boolean: the word the issue first used
+            raise fail("true (a YAML boolean) must be exact (the true cart position) or measured")
+        return pick(v, SCORES, "")
 
     @field_validator("timeseries", mode="before")
     @classmethod

@@ -128,6 +128,8 @@ class Experiment:
     design_period: float | None = None  # a discrete design's sample period (design.domain: discrete)
     #: A non-periodic reference's (start, last corner) in s: its step, its move, a file's first and last samples.
     reference_span: tuple[float, float] = (0.0, 0.0)
+    #: What F and P are computed from (outputs.score, nestedctl.catalog.SCORES).
+    score: str = "exact"
 
     @property
     def varied(self) -> list[str]:
@@ -223,7 +225,8 @@ class Experiment:
                            "record_every": self.record_every,
                            **({"on_unstable": self.on_unstable} if self.on_unstable != "error" else {})},
             **self._hardware_sections(val),
-            "outputs": {"dir": str(self.out_dir), "compare": self.compare, "timeseries": self.timeseries},
+            "outputs": {"dir": str(self.out_dir), "compare": self.compare, "timeseries": self.timeseries,
+                        **({"score": self.score} if self.score != "exact" else {})},
             "samples": self.samples, "seed": self.seed, "executor": self.executor,
         }
 
@@ -349,7 +352,8 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
                      tuple(random), doc.executor.model_dump(exclude_none=True) if doc.executor else {},
                      doc.sensors.noise_seed, doc.simulation.on_unstable,
                      doc.design.sample_period if doc.design.domain == "discrete" else None,
-                     reference_span(doc, base if base is not None else path.parent if path is not None else None))
+                     reference_span(doc, base if base is not None else path.parent if path is not None else None),
+                     doc.outputs.score)
     errors = _point_checks(exp, force)
     if errors:
         raise ConfigError(errors)
@@ -770,7 +774,7 @@ def iter_runs(spec: Experiment) -> Iterator[Run]:
                     dur = duration or (default_duration(f, ts, step) if signal is None else
                                        signal_duration(signal, ts, step))
                     yield Run(system, design, p_alpha, p_beta, friction, f, amp, step, dur, settling, label, hw,
-                              spec.on_unstable, signal, None if window is None else tuple(window))
+                              spec.on_unstable, signal, None if window is None else tuple(window), spec.score)
 
 
 #: Parameter points designed in one batch by :func:`iter_runs` (the designs of a block are dropped with it).
