@@ -11,12 +11,18 @@ the motor the score moves by the belt's stretch.
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import pytest
 
+from nestedctl import api
+from nestedctl.analyses.runs import score_text, score_words
 from nestedctl.batch import RunResult, simulate
+from nestedctl.catalog import ARCHITECTURES
 from nestedctl.errors import ConfigError, SimulationError
 from nestedctl.metrics import merit_from_integrals
 from nestedctl.spec import build_runs, parse_spec
@@ -158,3 +164,35 @@ def test_a_run_with_an_unknown_score_is_refused() -> None:
     run = build_runs(parse_spec(_doc(), name="score"))[0]
     with pytest.raises(SimulationError, match=r"^runs\[0\]\.score: 'x' must be one of exact, measured$"):
         simulate([dataclasses.replace(run, score="x")])
+
+
+@pytest.mark.parametrize("score", ["exact", "measured"])
+def test_the_tables_and_the_manifest_say_what_was_scored(score: str, tmp_path: Path) -> None:
+    """A spec scored from the measured position says so in runs.csv, table.md, comparison.md and manifest.json;
+    the default adds nothing (the committed results, all of the true position, are unchanged)."""
+    doc = _doc(score, sensors={"position_resolution": Q}, belt={"f_res": 30.0, "zeta": 0.1, "measure": "cart"})
+    doc["outputs"] = {"score": score, "compare": "table3"}
+    doc["systems"] = list(ARCHITECTURES)
+    doc["reference"] = {"freqs": [0.5, 1.0]}
+    api.sweep(doc, out=tmp_path)
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    said = "Scored from the measured position (encoder, cart side)"
+    texts = [(tmp_path / name).read_text() for name in ("table.md", "comparison.md")]
+    if score == "exact":
+        assert "scored_from" not in runs.columns and "scored_from" not in manifest
+        assert "score" not in manifest["spec"]["outputs"]
+        assert not any("Scored from" in t for t in texts)
+        return
+    assert set(runs["scored_from"]) == {"measured position (encoder, cart side)"}
+    assert all(said in t for t in texts)
+    assert manifest["spec"]["outputs"]["score"] == "measured" and manifest["scored_from"].startswith(said)
+
+
+def test_the_words_name_the_sensors_side_and_kind() -> None:
+    assert score_words("exact", True, "motor") == "true position"
+    assert score_words("measured", True, "motor") == "measured position (encoder, motor side)"
+    assert score_words("measured", False, "cart") == "measured position (exact, cart side)"
+    run = build_runs(parse_spec(_doc("measured", sampled=False, belt={"f_res": 30.0, "measure": "motor"}),
+                                name="score"))[0]
+    assert score_text(run) == "measured position (exact, motor side)"

@@ -13,7 +13,7 @@ import pandas as pd
 from nestedctl.analyses.bandwidth import usable_bandwidth
 from nestedctl.analyses.base import Base, Findings, Options, Sweep, figure, md, table, text
 from nestedctl.analyses.robustness import medians
-from nestedctl.analyses.runs import point_keys
+from nestedctl.analyses.runs import point_keys, score_words
 from nestedctl.catalog import ARCHITECTURES, NESTED, PAPER_FREQS
 from nestedctl.charts import sweep_charts
 from nestedctl.spec import Experiment
@@ -138,6 +138,20 @@ def paper_claims(table: pd.DataFrame) -> list[Claim]:
     return claims
 
 
+def score_note(spec: Experiment) -> str:
+    """The tables' statement of what F and P are scored from, for a spec scored from the measured position
+    (``outputs.score: measured``; :func:`nestedctl.analyses.runs.score_words`); empty for the default, the
+    true position (the tables have always meant it)."""
+    if spec.score != "measured":
+        return ""
+    sampled = spec.design_period is not None or any(
+        v is not None for v in spec.values.get("controller.sample_period", (None,)))
+    sides = spec.values.get("plant.belt.measure", ("cart",)) if "plant.belt.f_res" in spec.values else ("cart",)
+    words = " / ".join(dict.fromkeys(score_words("measured", sampled, str(side)) for side in sides))
+    return (f"Scored from the {words}, as the rig's own log would score it (outputs.score: measured), "
+            "not from the true cart position.\n\n")
+
+
 def table_markdown(table: pd.DataFrame, spec: Experiment) -> str:
     if spec.samples:
         spec_note = f"Medians over {spec.samples} random samples (seed {spec.seed}); see robustness.csv.\n\n"
@@ -157,11 +171,13 @@ def table_markdown(table: pd.DataFrame, spec: Experiment) -> str:
         note = ("\nNot periodic (F changes by more than 0.1 point between the last two periods): "
                 + ", ".join(where) + ".\n")
     return (f"# {spec.name}: figure of merit F (%) and peak error P (mm)\n\n{spec.description}\n\n"
-            + spec_note + md(shown) + note)
+            + score_note(spec) + spec_note + md(shown) + note)
 
 
 def comparison_markdown(comp: pd.DataFrame, claims: Sequence[Claim], spec: Experiment) -> str:
     lines = [f"# {spec.name}: ours vs the paper ({spec.compare})", "", spec.description, ""]
+    if score_note(spec):
+        lines += [score_note(spec).strip(), ""]
     if claims:
         lines += ["## The paper's claims", ""]
         lines += [f"- [{'x' if c.holds else ' '}] {c.text} — "
@@ -218,6 +234,7 @@ class PaperLayout(Base):
         artifacts += [table("runs", df), table("table", tab), text("table", table_markdown(tab, spec))]
         if comp is not None:
             artifacts += [table("comparison", comp), text("comparison", comparison_markdown(comp, claims, spec))]
+        scored = {"scored_from": score_note(spec).strip()} if score_note(spec) else {}
         return Findings(artifacts, {"claims": [{"claim": c.text, "holds": c.holds, "detail": c.detail}
-                                               for c in claims]},
+                                               for c in claims], **scored},
                         {"table": tab, "comparison": comp, "claims": claims})

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from nestedctl import references
+from nestedctl import blocks, references
 from nestedctl.batch import Run, RunResult
 from nestedctl.metrics import STEADY_TOL
 
@@ -35,6 +35,22 @@ def reference_text(run: Run) -> str:
     return type(sig).__name__.lower()
 
 
+def score_words(score: str, sampled: bool, side: str) -> str:
+    """What F and P are computed from, in words: ``true position``, or ``measured position (encoder, cart
+    side)`` (a sampled controller's encoder on that side), ``(exact, motor side)`` under a continuous one."""
+    if score != "measured":
+        return "true position"
+    return f"measured position ({'encoder' if sampled else 'exact'}, {side} side)"
+
+
+def score_text(run: Run) -> str:
+    """:func:`score_words` of a run (the runs table's ``scored_from``): the side the belt's ``measure`` says,
+    the cart's for the rigid cart."""
+    hw = run.hardware
+    return score_words(run.score, hw.sample_period is not None or blocks.is_discrete(run.design),
+                       "cart" if hw.belt is None else hw.belt.measure)
+
+
 def _freq(run: Run) -> float:
     """The run's frequency in the tables: NaN (an empty cell) for a reference without one."""
     return run.freq if run.signal is None else math.nan
@@ -43,11 +59,14 @@ def _freq(run: Run) -> float:
 def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
     """One row per run: the varied parameters, system, frequency, F, P (mm), steady flag, peak input.
     Where a run's reference is not a sine (a step, a move, a file), a ``reference`` column before the
-    frequency names each run's reference (:func:`reference_text`) and its frequency is empty."""
+    frequency names each run's reference (:func:`reference_text`) and its frequency is empty. Where a run
+    is scored from the measured position (``outputs.score: measured``), a last column ``scored_from``
+    says so for every run (:func:`score_text`)."""
     cols = results_columns(results)
     if cols is None:
         # runs with different parameters: one row each, the columns the union (missing values NaN)
         keyed = any(res.run.signal is not None for res in results)
+        measured = any(res.run.score == "measured" for res in results)
         rows = []
         for res in results:
             row: dict[str, Any] = {k: _plain(v) for k, v in res.run.label}
@@ -57,6 +76,8 @@ def results_frame(results: Sequence[RunResult]) -> pd.DataFrame:
             row.update({"freq_hz": _freq(res.run), "F": res.F, "P_mm": res.P_mm,
                         "F_prev": res.F_prev, "P_prev_mm": res.P_prev_mm, "steady": res.steady,
                         "u_peak_V": res.u_peak})
+            if measured:
+                row["scored_from"] = score_text(res.run)
             rows.append(row)
         return pd.DataFrame(rows).round(DECIMALS)
     return pd.DataFrame(cols).round(DECIMALS)
@@ -81,6 +102,8 @@ def results_columns(results: Sequence[RunResult]) -> dict[str, Any] | None:
     if any(res.status != "ok" for res in results):  # runs recorded as unstable (simulation.on_unstable: skip)
         cols["status"] = [res.status for res in results]
         cols["steady"] = cols["steady"] | np.isnan(F)
+    if any(res.run.score == "measured" for res in results):  # outputs.score: measured
+        cols["scored_from"] = [score_text(res.run) for res in results]
     return cols
 
 
