@@ -1,9 +1,10 @@
 """Scoring from the sensor (outputs.score, issue 24): F and P from the measured position, as a rig's own log
 computes them, beside the default, the true cart position.
 
-Every expectation is recomputed from the run's recorded series: the true position y, the reference yr and the
-measured position y_meas, which the kernel records as the left limit (at a sample instant the previous
-sample's reading), so that the reading of sample t_j is y_meas[j + 1]. An ideal sensor scores the true
+Every expectation is recomputed from the run's recorded series, scored as ``nestedctl evaluate`` scores a
+rig's log: the true position y, the reference yr and the measured position y_meas, which the kernel records
+as the left limit (at a sample instant the previous sample's reading), so that the reading of sample t_j is
+y_meas[j + 1]. An ideal sensor scores the true
 position at the sample instants; the encoder's rounding moves P by at most half a count; on a belt measured at
 the motor the score moves by the belt's stretch.
 """
@@ -24,7 +25,7 @@ from nestedctl.analyses.runs import score_text, score_words
 from nestedctl.batch import RunResult, simulate
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.errors import ConfigError, SimulationError
-from nestedctl.metrics import merit_from_integrals
+from nestedctl.evaluate import score
 from nestedctl.spec import build_runs, parse_spec
 
 T = 0.002  # the controller's sample period (s): two steps of 1 ms a sample
@@ -59,14 +60,11 @@ def _results(doc: dict[str, Any], every: int = NS) -> list[RunResult]:
 
 def _scores(t: np.ndarray, y: np.ndarray, yr: np.ndarray, freq: float, stop: float | None = None
             ) -> tuple[float, float]:
-    """(F, P in mm) over the period ending at ``stop`` (default t[-1]), by the trapezoid over the samples."""
-    stop = t[-1] if stop is None else stop
-    m = (t >= stop - 1.0 / freq - 1e-9) & (t <= stop + 1e-9)
-    e, tt = yr[m] - y[m], t[m]
-    e2 = float(np.sum(0.5 * (e[1:] ** 2 + e[:-1] ** 2) * np.diff(tt)))
-    r2 = float(np.sum(0.5 * (yr[m][1:] ** 2 + yr[m][:-1] ** 2) * np.diff(tt)))
-    # P counts the window's grid points after its start (the kernel's: t0 < t <= t1)
-    return merit_from_integrals(e2, r2), 1000.0 * float(np.max(np.abs(e[1:])))
+    """(F, P in mm) over the period ending at ``stop`` (default t[-1]) of the samples (t, y): as ``nestedctl
+    evaluate`` scores a rig's log (evaluate.score: the trapezoid over the samples, the maximum in (start, end])."""
+    stop = float(t[-1] if stop is None else stop)
+    F, P, _ = score(t, y, yr, (stop - 1.0 / freq, stop))
+    return F, P
 
 
 def test_the_default_is_the_true_position_and_the_manifest_says_nothing_new() -> None:
@@ -89,6 +87,17 @@ def test_an_ideal_sensor_on_the_cart_scores_the_true_position_at_the_sample_inst
     if not sampled:  # a continuous controller's measured position on the rigid cart is the cart's: the same run
         exact = _results(_doc("exact", sampled), every)
         assert [r.F for r in exact] == [r.F for r in _results(_doc("measured", sampled), every)]
+
+
+def test_a_discrete_design_with_an_ideal_sensor_scores_exactly_the_true_position() -> None:
+    """A discrete design is already scored at its sample instants: the ideal encoder's reading is the cart's
+    position itself (x + 0), so the two scores are the same numbers."""
+    doc = _doc(sampled=False)
+    doc["design"] = {"domain": "discrete", "sample_period": T}
+    exact = _results({**doc, "outputs": {"score": "exact"}})
+    measured = _results({**doc, "outputs": {"score": "measured"}})
+    assert [(r.F, r.P_mm, r.F_prev, r.P_prev_mm) for r in exact] == [(r.F, r.P_mm, r.F_prev, r.P_prev_mm)
+                                                                    for r in measured]
 
 
 def test_the_encoders_rounding_moves_p_by_at_most_half_a_count() -> None:
