@@ -182,6 +182,57 @@ void nc_bump(int64_t n, const double *q, double *out, double delta, const double
         out[i] = bump(q[i], delta, bt, bm);
 }
 
+/* LuGre's bristles integrated exponentially (p[P_ZEXP] != 0, set by the batch where h times the relaxation
+ * rate is beyond RK4's bound): z' = v - a(v) z is split as z' = -a0 z + N, N = z' + a0 z, with a0 the
+ * relaxation rate a(v) = sigma0 |v| / g(v) at the step's start, frozen over the step, and z advanced by Cox
+ * and Matthews' ETDRK4 on the RK4 stages' times and velocities: exact for the relaxation at a frozen rate
+ * and a constant v, RK4 itself as a0 h -> 0, stable at any a0 h. The rest of the state stays RK4. */
+static inline double lugre_rate(const double *p, double v, const double *bt, const double *bm)
+{
+    double g = p[P_FC] + (p[P_FS] - p[P_FC]) * bump(v / p[P_VS], p[P_DELTA], bt, bm);
+    return p[P_S0] * fabs(v) / g;
+}
+
+/* phi_k(x) = sum_j x^j / (j + k)!, k = 1, 2, 3 (phi_1 = (e^x - 1) / x): series for |x| < 1, else the
+ * recurrence phi_{k+1} = (phi_k - 1/k!) / x */
+static void etd_phi(double x, double *p1, double *p2, double *p3)
+{
+    if (fabs(x) < 1.0) {
+        double t1 = 1.0, t2 = 0.5, t3 = 1.0 / 6.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+        for (int j = 0; j < 18; j++) {
+            s1 += t1;
+            s2 += t2;
+            s3 += t3;
+            t1 *= x / (double)(j + 2);
+            t2 *= x / (double)(j + 3);
+            t3 *= x / (double)(j + 4);
+        }
+        *p1 = s1;
+        *p2 = s2;
+        *p3 = s3;
+        return;
+    }
+    *p1 = expm1(x) / x;
+    *p2 = (*p1 - 1.0) / x;
+    *p3 = (*p2 - 0.5) / x;
+}
+
+/* ETDRK4's coefficients at rate a0 and step h: e^{-a0 h/2}, e^{-a0 h}, the stage weight q and the final
+ * weights f1, f2, f3 (each h/6 at a0 = 0) */
+static void etd_coefficients(double a0, double h, double *e2, double *e1, double *q, double *f1, double *f2,
+                             double *f3)
+{
+    double x = -a0 * h, p1, p2, p3, q1, q2, q3;
+    etd_phi(x, &p1, &p2, &p3);
+    etd_phi(0.5 * x, &q1, &q2, &q3);
+    *e2 = exp(0.5 * x);
+    *e1 = exp(x);
+    *q = 0.5 * h * q1;
+    *f1 = h * (p1 - 3.0 * p2 + 4.0 * p3);
+    *f2 = h * (p2 - 2.0 * p3);
+    *f3 = h * (4.0 * p3 - p2);
+}
+
 /* The block loop is compiled three times on x86-64, for the baseline (SSE2), for AVX2 and for
  * AVX-512, and the loader picks one for the CPU (an ifunc): the same IEEE operations either way, so
  * the same figures, two, four or eight runs per instruction. No -march=native needed. (AVX-512: a
@@ -629,6 +680,13 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
     }
     double r0[L], rh[L], r1[L], s1[L], c1[L];
     LANE s1[l] = c1[l] = 0.0;
+    /* the lanes whose bristle states are integrated exponentially (see lugre_rate), and that scheme's data
+     * per site: the rate a0, the coefficients, the first stage's z and the stages' N = z' + a0 z */
+    int zexp[L], any_zexp = 0;
+    LANE zexp[l] = sh.lugre && fr.code[l] == CODE_LUGRE && fr.p[l][P_ZEXP] != 0.0;
+    LANE any_zexp |= zexp[l];
+    double za0[N_SITES][L], ze2[N_SITES][L], ze1[N_SITES][L], zq[N_SITES][L], zf1[N_SITES][L], zf2[N_SITES][L];
+    double zf3[N_SITES][L], zsa[N_SITES][L], zn[4][N_SITES][L];
     int n_live = 0;
     LANE n_live += live[l];
 
@@ -717,15 +775,46 @@ MULTIVERSION static int BL(run_block)(const nc_batch *B, const int64_t *idx, int
             const double (*in)[L] = st == 0 ? (const double (*)[L])x : (const double (*)[L])xt;
             BL(deriv)(&sh, (const double (*)[L])vals, (const double (*)[L])nv, (const double (*)[L])bu,
                       (const double (*)[L])ur, umax, uh, (const double (*)[L])coef, &fr, in, rs[st], ks[st]);
+            for (int s = 0; any_zexp && s < sh.n_sites; s++) {
+                const int iz = sh.iz[s];
+                if (st == 0) {
+                    for (int l = 0; l < L; l++) {
+                        za0[s][l] = zexp[l] ? lugre_rate(fr.p[l], x[sh.iv[s]][l], fr.bt[l], fr.bm[l]) : 0.0;
+                        etd_coefficients(za0[s][l], hb[l], &ze2[s][l], &ze1[s][l], &zq[s][l], &zf1[s][l],
+                                         &zf2[s][l], &zf3[s][l]);
+                    }
+                }
+                LANE zn[st][s][l] = ks[st][iz][l] + za0[s][l] * in[iz][l];
+            }
             if (st < 3) {
                 const double *c = cs[st];
                 double (*kp)[L] = ks[st];
                 for (int i = 0; i < nx; i++)
                     LANE xt[i][l] = x[i][l] + c[l] * kp[i][l];
+                for (int s = 0; any_zexp && s < sh.n_sites; s++) {
+                    const int iz = sh.iz[s];
+                    LANE {
+                        double z0 = x[iz][l], e2 = ze2[s][l], q = zq[s][l];
+                        double zs = st == 0 ? e2 * z0 + q * zn[0][s][l]
+                                    : st == 1 ? e2 * z0 + q * zn[1][s][l]
+                                    : e2 * zsa[s][l] + q * (2.0 * zn[2][s][l] - zn[0][s][l]);
+                        if (st == 0)
+                            zsa[s][l] = zs;
+                        xt[iz][l] = zexp[l] ? zs : xt[iz][l];
+                    }
+                }
             }
+        }
+        double znew[N_SITES][L];
+        for (int s = 0; any_zexp && s < sh.n_sites; s++) {
+            const int iz = sh.iz[s];
+            LANE znew[s][l] = ze1[s][l] * x[iz][l] + zf1[s][l] * zn[0][s][l]
+                              + 2.0 * zf2[s][l] * (zn[1][s][l] + zn[2][s][l]) + zf3[s][l] * zn[3][s][l];
         }
         for (int i = 0; i < nx; i++)
             LANE x[i][l] += sixth_h[l] * (k1[i][l] + 2.0 * k2[i][l] + 2.0 * k3[i][l] + k4[i][l]);
+        for (int s = 0; any_zexp && s < sh.n_sites; s++)
+            LANE x[sh.iz[s]][l] = zexp[l] ? znew[s][l] : x[sh.iz[s]][l];
         if (k % CHECK_EVERY == 0 || k == nsteps - 1) {
             for (int l = 0; l < L; l++) {
                 if (!live[l])

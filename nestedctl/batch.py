@@ -28,7 +28,7 @@ from nestedctl._expm import expm
 from nestedctl.blocks import IDEAL, Hardware
 from nestedctl.design import NestedDesign, TrackingDesign
 from nestedctl.errors import SimulationError
-from nestedctl.friction import N_PARAMS, FrictionModel, stiffness
+from nestedctl.friction import N_PARAMS, P_ZEXP, FrictionModel, stiffness
 from nestedctl.loops import NX_RIGID, ClosedLoop, closed_loop, plant_rows
 from nestedctl.metrics import STEADY_TOL
 from nestedctl.rig import Memo, RigArrays, design_period, discrete_reference, run_problems
@@ -419,7 +419,7 @@ def _pack_friction(runs: Sequence[Run]) -> _Friction:
     tv = np.zeros((B, tmax))
     tf = np.zeros((B, tmax))
     tn = np.zeros(B, dtype=np.int64)
-    models: dict[tuple[int, float], tuple[int, Array, float, float, float]] = {}
+    models: dict[tuple[int, float], tuple[int, Array, float, float, float, float]] = {}
     for i, run in enumerate(runs):
         fr, alpha = run.friction, run.plant_alpha
         mkey = (id(fr), alpha)
@@ -428,8 +428,14 @@ def _pack_friction(runs: Sequence[Run]) -> _Friction:
             c, p = fr.kernel(alpha)
             exponent = fr.bump_exponent
             got = models[mkey] = (c, p, fr.viscous_slope(alpha), stiffness(fr, alpha),
-                                  np.nan if exponent is None else exponent)
-        code[i], par[i], viscous[i], steepest[i], bump[i] = got
+                                  np.nan if exponent is None else exponent, fr.relaxation(alpha))
+        code[i], par[i], viscous[i], steepest[i], bump[i], relax = got
+        # a state whose relaxation RK4 could not take at this step is integrated exponentially (RK4 where it
+        # can, so that every run RK4 could take keeps its arithmetic): the relaxation then sets no step, and
+        # the step check bounds what does (exact_stiffness; docs/numerics.md)
+        if run.step * relax > MAX_H_LAMBDA:
+            par[i, P_ZEXP] = 1.0
+            steepest[i] = fr.exact_stiffness(alpha)
         pts = fr.points
         if pts is not None:
             k = len(pts[0])

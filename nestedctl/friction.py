@@ -31,12 +31,14 @@ The sign discontinuity
 
 LuGre (Canudas de Wit et al., 1995) is dynamic: bristle state ``z`` with
 ``z' = v - sigma0 |v| z / g(v)``, ``F = sigma0 z + sigma1 z' + sigma2 v``,
-``g(v) = Fc + (Fs - Fc) exp(-|v/vs|^delta)``. Its bristle stiffness makes it stiff: the
-linearization at v = 0 has eigenvalues of magnitude ``sqrt(sigma0)`` (undamped) to
-``sigma1 + sigma2``, and the relaxation rate ``sigma0 |v| / g`` grows with speed; fixed-step
-RK4 needs ``h * lambda_max`` well inside its stability bound 2.78 (the engine refuses
-``h * lambda_max > 2.5``). With ``sigma0 = 1e4``, ``sigma1 = 100`` that means ``h <= 1e-4`` s
-or so; see :func:`stiffness`.
+``g(v) = Fc + (Fs - Fc) exp(-|v/vs|^delta)``. Two rates: near v = 0 the bristles are a spring,
+eigenvalues of magnitude ``sqrt(sigma0)`` (underdamped) to ``sigma1 + sigma2``
+(:meth:`LuGre.stiffness`), which fixed-step RK4 integrates like the rest of the loop (the engine refuses
+``h * lambda > 2.5``, inside RK4's bound 2.78); and the relaxation rate ``a = sigma0 |v| / g``, up to
+``sigma0 v_max / min g`` (:meth:`LuGre.relaxation`, 2e5 1/s in configs/lugre.yaml). Where ``h`` times the
+relaxation rate is within that bound the bristle state is an RK4 state like any other; beyond it the
+kernel integrates ``z`` with an exponential (ETD) RK4 scheme that is exact for the relaxation at a
+frozen rate, so that the relaxation does not set the step (docs/numerics.md).
 """
 
 from __future__ import annotations
@@ -59,8 +61,10 @@ SIGN_CODES: dict[str, int] = {"tanh": 0, "karnopp": 1, "exact": 2, "sat": 3}
 # kernel model codes (see nestedctl.engine)
 CODE_VISCOUS, CODE_STRIBECK, CODE_TABLE, CODE_LUGRE = 0, 1, 2, 3
 # layout of the kernel parameter vector
-P_SIGMA, P_FC, P_FS, P_VS, P_DELTA, P_VEPS, P_S0, P_S1, P_S2, P_SIGN = range(10)
-N_PARAMS = 10
+P_SIGMA, P_FC, P_FS, P_VS, P_DELTA, P_VEPS, P_S0, P_S1, P_S2, P_SIGN, P_ZEXP = range(11)
+N_PARAMS = 11
+# P_ZEXP: 1 when the kernel integrates the model's state (LuGre's bristles) with the exponential scheme
+# (set per run by the batch: see FrictionBase.relaxation), 0 for plain RK4
 # Each model's compiled force sits beside its Python model: the class attributes CODE (its kernel code)
 # and C_FORCE (the body of a C function of the kernel parameters ``p``, the velocity ``v``, the force
 # without friction ``applied`` (for a stick model), the bristle state ``z`` (its derivative into ``*dz``,
@@ -140,6 +144,16 @@ class FrictionBase:
         """Largest magnitude (1/s) of the friction dynamics' eigenvalues, for the step check (see
         :func:`stiffness`): here the largest slope ``|dF/dv|`` over ``|v| <= v_max`` on a grid."""
         return self._grid_slope(plant_alpha, [v_max])
+
+    def relaxation(self, plant_alpha: float, v_max: float = 1.0) -> float:
+        """The largest rate (1/s) of the model's state's relaxation, which the kernel can integrate exactly
+        instead of by RK4 (not in :meth:`stiffness`); 0 for a model without a state."""
+        return 0.0
+
+    def exact_stiffness(self, plant_alpha: float) -> float:
+        """What bounds the step (1/s, as :meth:`stiffness`) when the kernel integrates the state's relaxation
+        exactly; a model without a state: :meth:`stiffness`."""
+        return self.stiffness(plant_alpha)
 
     def _grid_slope(self, plant_alpha: float, widths: list[float]) -> float:
         """The largest finite-difference slope of the curve on grids of 4001 points over ``|v| <= w``."""
@@ -450,11 +464,26 @@ class LuGre(FrictionBase):
         return self.CODE, p
 
     def stiffness(self, plant_alpha: float, v_max: float = 1.0) -> float:
-        """The larger of the bristle dynamics' eigenvalue magnitude at v = 0 and the relaxation rate
-        ``sigma0 v_max / min g``."""
+        """The bristle dynamics' eigenvalue magnitude at v = 0: the spring ``sigma0`` with the damping
+        ``sigma1 + sigma2`` (``sqrt(sigma0)`` when underdamped), which RK4 integrates under either scheme.
+        The relaxation rate is :meth:`relaxation` (the batch integrates it exactly where RK4 could not)."""
         lam = np.linalg.eigvals(np.array([[0.0, 1.0], [-self.sigma0, -(self.sigma1 + self.viscous(plant_alpha))]]))
+        return float(np.max(np.abs(lam)))
+
+    #: The weight of the damping ``sigma1 + sigma2`` in :meth:`exact_stiffness`: under the exponential
+    #: scheme, the damping of the bristles' fast mode while sliding is explicit, stable to ``h sigma1`` of
+    #: about 2 (measured, docs/numerics.md); 1.4 makes the check ``h (sigma1 + sigma2) <= 2.5 / 1.4 = 1.79``.
+    EXACT_DAMPING_WEIGHT: ClassVar[float] = 1.4
+
+    def exact_stiffness(self, plant_alpha: float) -> float:
+        """The bound of the step with the relaxation integrated exactly: the spring's eigenvalues at v = 0
+        (:meth:`stiffness`), and the damping ``sigma1 + sigma2`` weighted by :attr:`EXACT_DAMPING_WEIGHT`."""
+        return max(self.stiffness(plant_alpha), self.EXACT_DAMPING_WEIGHT * (self.sigma1 + self.viscous(plant_alpha)))
+
+    def relaxation(self, plant_alpha: float, v_max: float = 1.0) -> float:
+        """The bristles' largest relaxation rate ``sigma0 v_max / min g`` (1/s) over ``|v| <= v_max``."""
         g_min = self.Fc + (self.Fs - self.Fc) * math.exp(-((v_max / self.vs) ** self.delta))
-        return float(max(np.max(np.abs(lam)), self.sigma0 * v_max / g_min))
+        return float(self.sigma0 * v_max / g_min)
 
     def force(self, v: ArrayLike, plant_alpha: float) -> Array:
         v = np.asarray(v, dtype=float)
@@ -482,8 +511,9 @@ def stiffness(model: FrictionModel, plant_alpha: float, v_max: float = 1.0) -> f
 
     Static curves: the largest slope ``|dF/dv|`` over ``|v| <= v_max`` (exact for a table; for
     the smooth curves, a bound or finite differences on grids resolving ``v_eps`` and ``vs``).
-    LuGre: the larger of the bristle dynamics' eigenvalue magnitude at v = 0 and the
-    relaxation rate ``sigma0 v_max / min g``. Each model's :meth:`FrictionBase.stiffness`.
+    LuGre: the bristle dynamics' eigenvalue magnitude at v = 0 (its relaxation rate,
+    :meth:`FrictionBase.relaxation`, is checked apart, by the batch). Each model's
+    :meth:`FrictionBase.stiffness`.
     """
     return model.stiffness(plant_alpha, v_max)
 

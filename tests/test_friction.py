@@ -164,7 +164,9 @@ def test_stiffness_bounds_the_steepest_slope_closely(model: Stribeck) -> None:
 
 
 def test_lugre_refuses_too_large_a_step() -> None:
-    runs = [Run("standard", standard_design(), 1.3, 1.3, LuGre(sigma0=1e5, sigma1=300.0), 0.5, 0.05, 1e-3, 8.0,
+    """The bristle spring itself too stiff for the step (h sqrt(sigma0) = 3.2; the relaxation, integrated
+    exactly, sets no step: tests/test_lugre_stiff.py)."""
+    runs = [Run("standard", standard_design(), 1.3, 1.3, LuGre(sigma0=1e7, sigma1=300.0), 0.5, 0.05, 1e-3, 8.0,
                 3.0)]
     with pytest.raises(SimulationError, match=r"step 0.001 s is too large for this model .* RK4 needs step <="):
         simulate(runs)
