@@ -31,7 +31,8 @@
  * A friction model's force is written beside its Python class in nestedctl/friction.py (its CODE and
  * C_FORCE; setup.py generates _friction_models.h from them): a stateless model needs nothing here.
  * This file names two models itself: CODE_LUGRE, the one model with a state of its own (the bristle
- * states z: sh.lugre in run_block), and CODE_STRIBECK, whose tanh and sat signs take a vectorized
+ * states z: sh.lugre in run_block; integrated exponentially, not by RK4, in the runs whose p[P_ZEXP] is set:
+ * lugre_rate), and CODE_STRIBECK, whose tanh and sat signs take a vectorized
  * path (friction_setup); a new model with a state, or a new fast path, changes this file too.
  */
 #include <math.h>
