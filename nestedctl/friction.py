@@ -103,6 +103,8 @@ class FrictionBase:
     points : a tabulated curve's ``(v, F)`` (``None``: not a table), handed to the kernel as such.
     kernel(plant_alpha) : its kernel code and parameter row (:data:`N_PARAMS` slots ``P_*``).
     viscous_slope(plant_alpha), stiffness(plant_alpha) : the slopes of the linear checks.
+    relaxation(plant_alpha), exact_stiffness(plant_alpha) : the rate of a state's relaxation the kernel can
+        integrate exactly, and what bounds the step when it does (the batch picks the scheme per run).
     """
 
     name: ClassVar[str]
