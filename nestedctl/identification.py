@@ -57,6 +57,9 @@ RESIDUAL_UNIT = 1e-3
 SCALE_RANGE = 100.0
 #: Most samples of one replay kept for the residual (a longer log is decimated evenly).
 MAX_SAMPLES = 20_000
+#: Most samples recorded by one simulation of a batch's replays (6 series of 8 bytes each: about 240 MB);
+#: a batch beyond it is simulated in groups of candidates.
+MAX_RECORDED = 5_000_000
 
 
 @dataclass(frozen=True)
@@ -106,6 +109,10 @@ def replays(spec: Experiment, logs: Sequence[Log], names: Sequence[str], system:
         duration = rules.whole_steps_up(float(tau[-1]), step)
         keep = np.unique(np.linspace(0, len(tau) - 1, min(len(tau), MAX_SAMPLES)).round().astype(np.int64))
         chosen = None if open_loop else system_of(log, spec.systems, system)
+        if chosen is not None and chosen not in spec.systems:
+            where = "--system" if system is not None else f"{log.path}: its name"
+            raise LogError(f"{where} names the system {chosen!r}, which the spec does not run (systems: "
+                           f"{', '.join(spec.systems)}); add it to the spec's systems to replay the log under it")
         drive = log.u if open_loop else log.ref
         drive = np.asarray(drive, dtype=float)
         out.append(Replay(log, name, chosen, tau, drive, positions, hold, duration, keep,
@@ -180,30 +187,38 @@ class _Model:
         return sum(len(rp.keep) for rp in self.replays)
 
     def batch(self, values: Array) -> Array:
-        """The residuals of each candidate (rows of ``values``), all replays in one simulation; NaN rows
-        for a candidate that cannot run."""
+        """The residuals of each candidate (rows of ``values``), all replays in one simulation (in groups of
+        at most :data:`MAX_RECORDED` recorded samples); NaN rows for a candidate that cannot run."""
         candidates = [self.runs_at(v) for v in values]
-        ok = [c for c in candidates if isinstance(c, list)]
         rows = np.full((len(candidates), self.size), np.nan)
-        flat: list[RunResult | None] = []
-        try:
-            flat.extend(simulate([r for c in ok for r in c], record_every=1))
-        except SimulationError:  # find which: each candidate alone
-            flat.clear()
-            for c in ok:
-                try:
-                    flat.extend(simulate(c, record_every=1))
-                except SimulationError:
-                    flat.extend([None] * len(c))
-        k = 0
-        for i, runs in enumerate(candidates):
-            if isinstance(runs, list):
-                got = flat[k:k + len(runs)]
-                k += len(runs)
-                done = [g for g in got if g is not None]
-                if len(done) == len(got):
-                    rows[i] = self.residuals(done)
+        valid = [(i, c) for i, c in enumerate(candidates) if isinstance(c, list)]
+        if not valid:
+            return rows
+        per = sum(round(r.duration / r.step) + 1 for r in valid[0][1])  # samples each candidate records
+        size = max(1, MAX_RECORDED // per)
+        for start in range(0, len(valid), size):
+            group = valid[start:start + size]
+            for (i, _), results in zip(group, _simulated([c for _, c in group]), strict=True):
+                if results is not None:
+                    rows[i] = self.residuals(results)
         return rows
+
+
+def _simulated(candidates: Sequence[list[Run]]) -> list[list[RunResult] | None]:
+    """Each candidate's replays, recorded at every step, in one simulation (None for a candidate whose runs
+    cannot run: then each candidate is simulated alone to find which)."""
+    try:
+        flat = simulate([r for c in candidates for r in c], record_every=1)
+    except SimulationError:
+        out: list[list[RunResult] | None] = []
+        for c in candidates:
+            try:
+                out.append(simulate(c, record_every=1))
+            except SimulationError:
+                out.append(None)
+        return out
+    ends = np.cumsum([len(c) for c in candidates])
+    return [flat[e - len(c):e] for c, e in zip(candidates, ends, strict=True)]
 
 
 def _replay_run(runs: Sequence[Run], rp: Replay, designs: Mapping[str, Any]) -> Run:

@@ -22,7 +22,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from nestedctl import api
+from nestedctl import api, identification
 from nestedctl.batch import simulate
 from nestedctl.cli import app
 from nestedctl.errors import ConfigError, NestedCtlError
@@ -151,7 +151,7 @@ def test_without_out_it_writes_under_the_specs_outputs_dir(tmp_path: Path, monke
     assert (tmp_path / "results" / "cart-identify" / "identified.yaml").is_file()
 
 
-def test_a_batch_equals_its_candidates_one_at_a_time(rig_logs: list[Path]) -> None:
+def test_a_batch_equals_its_candidates_one_at_a_time(rig_logs: list[Path], monkeypatch: pytest.MonkeyPatch) -> None:
     """The batched evaluation equals the one-at-a-time one (to the printed digits, and beyond)."""
     spec = parse_spec(_doc(START["alpha"], START["beta"], START["Fs"], [1.0], ["standard", "nested-reduced"]),
                       name="rig")
@@ -164,6 +164,8 @@ def test_a_batch_equals_its_candidates_one_at_a_time(rig_logs: list[Path]) -> No
     alone = np.vstack([model.batch(v[None, :]) for v in values])
     assert [f"{x:.6g}" for x in batched.ravel()] == [f"{x:.6g}" for x in alone.ravel()]
     np.testing.assert_array_equal(batched, alone)
+    monkeypatch.setattr(identification, "MAX_RECORDED", 1)  # a batch beyond the memory bound: in groups
+    np.testing.assert_array_equal(model.batch(values), batched)
     # the start's runs reused (only the plant side changes) are the runs the document resolves to
     for v in values:
         reused, resolved = model.runs.runs_at(v), model.runs.resolved_runs(v)
@@ -298,6 +300,20 @@ def test_a_closed_loop_log_needs_its_system(tmp_path: Path, spec_file: Path, rig
                      "t=time_ms,r=ref_counts,y=pos_counts,u=volt", "--units", "counts", "--resolution",
                      str(RESOLUTION), "--time-unit", "ms"], tmp_path)
     assert "--system: give the system of" in line and "standard, nested-reduced" in line
+
+
+def test_a_log_of_a_system_the_spec_does_not_run_is_refused(tmp_path: Path, spec_file: Path,
+                                                            rig_logs: list[Path]) -> None:
+    cols = ["--columns", "t=time_ms,r=ref_counts,y=pos_counts,u=volt", "--units", "counts", "--resolution",
+            str(RESOLUTION), "--time-unit", "ms"]
+    log = tmp_path / "nested-observer_f1Hz.csv"
+    log.write_bytes(rig_logs[0].read_bytes())
+    line = _refused([str(log), "--config", str(spec_file), "--params", "plant.beta", *cols], tmp_path)
+    assert "its name names the system 'nested-observer', which the spec does not run (systems: standard, " \
+           "nested-reduced)" in line
+    line = _refused([str(rig_logs[0]), "--config", str(spec_file), "--params", "plant.beta", "--system", "fast",
+                     *cols], tmp_path)
+    assert line.startswith("error: --system names the system 'fast', which the spec does not run"), line
 
 
 def test_an_unknown_parameter_is_named(tmp_path: Path, spec_file: Path, rig_logs: list[Path]) -> None:
