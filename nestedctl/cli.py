@@ -447,6 +447,17 @@ class TimeUnit(StrEnum):
     us = "us"
 
 
+#: How evaluate and identify read a log (nestedctl.logs): its columns and units.
+LogColumnsOption = Annotated[str | None, typer.Option(help="The logs' column names, e.g. t=time,r=ref,y=pos,u=volt. "
+                                                           "[default: t_s, r_m, y_m, u_V as simulate writes; then t, "
+                                                           "r, y, u]")]
+LogUnitsOption = Annotated[Units, typer.Option(help="Unit of r and y in the logs: m, mm, um, or encoder counts (give "
+                                                    "--resolution).")]
+LogResolutionOption = Annotated[float | None, typer.Option(help="Encoder resolution (m per count) of logs in "
+                                                                "counts.")]
+LogTimeUnitOption = Annotated[TimeUnit, typer.Option(help="Unit of the logs' time column: s, ms or us.")]
+
+
 class HoldChoice(StrEnum):
     auto = "auto"
     foh = "foh"
@@ -467,14 +478,10 @@ def evaluate(
     window: Annotated[str | None, typer.Option(help="t0,t1: the window of F and P (s from the log's first time). "
                                                     "[default: the spec's reference.window, else the last whole "
                                                     "period of a sine, else from the signal's start on]")] = None,
-    columns: Annotated[str | None, typer.Option(help="The log's column names, e.g. t=time,r=ref,y=pos,u=volt. "
-                                                     "[default: t_s, r_m, y_m, u_V as simulate writes; then t, r, "
-                                                     "y, u]")] = None,
-    units: Annotated[Units, typer.Option(help="Unit of r and y in the log: m, mm, um, or encoder counts (give "
-                                              "--resolution).")] = Units.m,
-    resolution: Annotated[float | None, typer.Option(help="Encoder resolution (m per count) of a log in "
-                                                          "counts.")] = None,
-    time_unit: Annotated[TimeUnit, typer.Option(help="Unit of the log's time column: s, ms or us.")] = TimeUnit.s,
+    columns: LogColumnsOption = None,
+    units: LogUnitsOption = Units.m,
+    resolution: LogResolutionOption = None,
+    time_unit: LogTimeUnitOption = TimeUnit.s,
     compare: Annotated[str | None, typer.Option(help="Compare the table cell by cell with table2, table3 (the "
                                                      "paper's hardware) or a CSV table. [default: the spec's "
                                                      "outputs.compare]")] = None,
@@ -599,10 +606,11 @@ CompareTableHelp = ("Table of F (%) and P (mm) per system and frequency to fit t
 FitQuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="Print only the fitted parameters.")]
 
 
-def _fit_progress(quiet: bool) -> Callable[[int, float], None]:
-    def report(i: int, cost: float) -> None:
+def _fit_progress(quiet: bool, step: str = "evaluation", cost: str = "soft-L1") -> Callable[[int, float], None]:
+    """The progress of a fit on stderr: each ``step`` (evaluation, batch) and its ``cost``."""
+    def report(i: int, value: float) -> None:
         if not quiet:
-            typer.echo(f"evaluation {i}: cost {cost:.6g} (soft-L1)", err=True)
+            typer.echo(f"{step} {i}: cost {value:.6g} ({cost})", err=True)
 
     return report
 
@@ -762,13 +770,10 @@ def identify(
     max_evals: MaxEvalsOption = 60,
     system: Annotated[str | None, typer.Option(help="The system that ran the closed-loop logs. [default: from "
                                                     "each log's name, or the spec's single system]")] = None,
-    columns: Annotated[str | None, typer.Option(help="The logs' column names, e.g. t=time,r=ref,y=pos,u=volt. "
-                                                     "[default: t_s, r_m, y_m, u_V; then t, r, y, u]")] = None,
-    units: Annotated[Units, typer.Option(help="Unit of r and y in the logs: m, mm, um, or encoder counts (give "
-                                              "--resolution).")] = Units.m,
-    resolution: Annotated[float | None, typer.Option(help="Encoder resolution (m per count) of logs in "
-                                                          "counts.")] = None,
-    time_unit: Annotated[TimeUnit, typer.Option(help="Unit of the logs' time column: s, ms or us.")] = TimeUnit.s,
+    columns: LogColumnsOption = None,
+    units: LogUnitsOption = Units.m,
+    resolution: LogResolutionOption = None,
+    time_unit: LogTimeUnitOption = TimeUnit.s,
     out: Annotated[Path | None, typer.Option(help="Output folder: new, empty or one that identify wrote "
                                                   "before. [default: <outputs.dir>/<name>-identify]")] = None,
     quiet: FitQuietOption = False,
@@ -788,7 +793,7 @@ def identify(
     done = api.identify(logs, config=config, params=params, bounds=bounds, method=method, seed=seed,
                         max_evals=max_evals, system=system, columns=columns, units=units.value,
                         resolution=resolution, time_unit=time_unit.value, force=force, out=_out(out),
-                        progress=_identify_progress(quiet), note=_note, names=CLI_NAMES)
+                        progress=_fit_progress(quiet, "batch", "0.5 sum r^2, r in mm"), note=_note, names=CLI_NAMES)
     res = done.result
     typer.echo("identified: " + ", ".join(f"{k} = {v:.6g} +- {e:.2g}" for (k, v), e in
                                           zip(res.values.items(), res.solution.stderr, strict=True)))
@@ -796,14 +801,6 @@ def identify(
         return
     for line in _identify_lines(done):
         typer.echo(line)
-
-
-def _identify_progress(quiet: bool) -> Callable[[int, float], None]:
-    def report(i: int, cost: float) -> None:
-        if not quiet:
-            typer.echo(f"batch {i}: cost {cost:.6g} (0.5 sum r^2, r in mm)", err=True)
-
-    return report
 
 
 def _identify_lines(done: api.Identification) -> list[str]:
