@@ -106,17 +106,24 @@ def plot_friction(curves: Sequence[tuple[str, np.ndarray, np.ndarray]], path: Pa
     draw(chart, path)
 
 
+def _cell_panels(cells: pd.DataFrame) -> tuple[Any, Any, Any, list[str], list[str], dict[str, str]]:
+    """The figure of a fit's cells: pyplot, the figure and one panel per quantity (F, P) present, the
+    systems in order and a colour each (the same in every panel)."""
+    plt = _pyplot()
+    quantities = [q for q in ("F", "P_mm") if q in set(cells["quantity"])]
+    systems = list(dict.fromkeys(cells["system"]))
+    colour = {s: f"C{i % 10}" for i, s in enumerate(systems)}
+    fig, axes = plt.subplots(1, len(quantities), figsize=(5.4 * len(quantities) + 0.4, 4.6), squeeze=False)
+    return plt, fig, axes, quantities, systems, colour
+
+
 def plot_fit(cells: pd.DataFrame, path: Path, title: str) -> None:
     """A fit's cells against frequency, one colour per system: the table (crosses), the start
     (dotted) and the fit (solid). F as its shortfall 100 - F on a log axis (so 99.9 and 57 %
     are both readable), P in mm."""
     from matplotlib.lines import Line2D  # noqa: PLC0415 - matplotlib costs about 0.3 s of every command that draws nothing (design, validate, export)
 
-    plt = _pyplot()
-    quantities = [q for q in ("F", "P_mm") if q in set(cells["quantity"])]
-    systems = list(dict.fromkeys(cells["system"]))
-    colour = {s: f"C{i % 10}" for i, s in enumerate(systems)}
-    fig, axes = plt.subplots(1, len(quantities), figsize=(5.4 * len(quantities) + 0.4, 4.6), squeeze=False)
+    plt, fig, axes, quantities, systems, colour = _cell_panels(cells)
     for ax, q in zip(axes[0], quantities, strict=True):
         sub = cells[cells["quantity"] == q]
 
@@ -171,11 +178,7 @@ def plot_residuals(cells: pd.DataFrame, path: Path, title: str) -> None:
     per quantity, one colour per system: at the start (hollow, dotted) and fitted (filled, solid). A
     residual of 1 is one weight scale off (see nestedctl.fit); the axis is symmetric-log beyond 1 so
     that both a cell at 0.1 and one at 50 are readable."""
-    plt = _pyplot()
-    quantities = [q for q in ("F", "P_mm") if q in set(cells["quantity"])]
-    systems = list(dict.fromkeys(cells["system"]))
-    colour = {s: f"C{i % 10}" for i, s in enumerate(systems)}
-    fig, axes = plt.subplots(1, len(quantities), figsize=(5.4 * len(quantities) + 0.4, 4.6), squeeze=False)
+    plt, fig, axes, quantities, systems, colour = _cell_panels(cells)
     for ax, q in zip(axes[0], quantities, strict=True):
         sub = cells[cells["quantity"] == q]
         for s in systems:
