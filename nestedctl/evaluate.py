@@ -568,14 +568,11 @@ def setting_from_spec(spec: Experiment, system: str | None, freq: float | None, 
         raise LogError(f"--freq: the spec's reference is a {kind}, which has no frequency; give --window instead")
     amplitudes = tuple(float(a) for a in spec.values.get("reference.amplitude", (0.05,)))
     spec_window = point.get("reference.window")
-    periods = tuple(float(T) for T in spec.values.get("controller.sample_period", ()) if T is not None)
-    if spec.design_period is not None:
-        periods += (float(spec.design_period),)
     u_max = [float(u) for u in spec.values.get("actuator.u_max", ()) if u is not None]
     return Setting(std, nested, tuple(spec.systems), kind, point, amplitudes, tuple(spec.freqs),
                    spec.path.parent if spec.path else None,
                    tuple(spec_window) if spec_window is not None else None,
-                   system, freq, window, hold, float(p["ts"]), periods, max(u_max) if u_max else None)
+                   system, freq, window, hold, float(p["ts"]), spec.controller_periods, max(u_max) if u_max else None)
 
 
 def parse_window(text: str | None) -> tuple[float, float] | None:

@@ -88,15 +88,12 @@ def replays(spec: Experiment, logs: Sequence[Log], names: Sequence[str], system:
     point = next(spec.points())
     step = float(point["simulation.step"])
     sample = point.get("controller.sample_period")
-    periods = [float(sample)] if sample is not None else []
-    if spec.design_period is not None:
-        periods.append(float(spec.design_period))
     amplitude = max(abs(float(a)) for a in spec.values.get("reference.amplitude", (0.05,)))
     u_max = point.get("actuator.u_max")
     out = []
     for log, name in zip(logs, names, strict=True):
         tau = log.t - log.t[0]
-        check_time_axis(log, tau, periods)
+        check_time_axis(log, tau, spec.controller_periods)
         check_cells(log, amplitude, u_max)
         open_loop = log.r is None
         positions = log.y - log.y[0] if open_loop else log.y

@@ -138,6 +138,13 @@ class Experiment:
         return ["sample", *listed, *self.random] if self.samples else listed
 
     @property
+    def controller_periods(self) -> tuple[float, ...]:
+        """Every sample period (s) a controller of the spec runs at: ``controller.sample_period``'s values
+        and a discrete design's period (none: the controller is continuous)."""
+        periods = tuple(float(T) for T in self.values.get("controller.sample_period", ()) if T is not None)
+        return periods + ((float(self.design_period),) if self.design_period is not None else ())
+
+    @property
     def swept(self) -> list[str]:
         """The listed (not drawn) parameters that vary."""
         return [k for k in self.varied if k != "sample" and k not in self.random]
