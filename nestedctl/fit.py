@@ -482,17 +482,12 @@ def _friction_parameters(spec: Experiment, names: Sequence[str],
 
 # ----------------------------------------------------------------------------- the fit
 
-def fit_sweeps(n_params: int, max_evals: int, method: str = "local", popsize: int = POPSIZE) -> int:
-    """The most sweeps of the spec's runs a fit does: one per candidate the core evaluates
-    (:func:`nestedctl.fitting.candidate_bound`)."""
-    return candidate_bound(n_params, max_evals, method, popsize)
-
-
 def fit_budget_errors(spec: Experiment, n_params: int, max_evals: int, method: str = "local") -> list[str]:
     """The work budget of a fit (:data:`nestedctl.spec.RUN_STEP_BUDGET` run-steps in all, as for a sweep):
-    refuse (unless ``--force``) a fit whose sweeps, :func:`fit_sweeps`, ask for more, with the estimate."""
+    refuse (unless ``--force``) a fit whose sweeps (one per candidate,
+    :func:`nestedctl.fitting.candidate_bound`) ask for more, with the estimate."""
     per_sweep = spec.run_steps()
-    sweeps = fit_sweeps(n_params, max_evals, method)
+    sweeps = candidate_bound(n_params, max_evals, method)
     work = per_sweep * sweeps
     if work <= RUN_STEP_BUDGET:
         return []

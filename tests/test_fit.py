@@ -25,12 +25,11 @@ from nestedctl.fit import (
     cell_residuals,
     fit_budget_errors,
     fit_spec,
-    fit_sweeps,
     fittable,
     runs_problem,
     spec_parameters,
 )
-from nestedctl.fitting import POPSIZE
+from nestedctl.fitting import POPSIZE, candidate_bound
 from nestedctl.schema import Spec
 from nestedctl.spec import RUN_STEP_BUDGET, build_runs, load_spec, parse_spec
 from nestedctl.tables import load_paper_table
@@ -588,7 +587,7 @@ def test_bad_search_options_say_what_is_wrong(tmp_path: Path, command: str, args
 
 def test_the_budget_counts_the_global_generations() -> None:
     """A global fit's sweeps: the local ones, the start's batch and max_evals generations of 15 x n."""
-    assert fit_sweeps(1, 60, "global") == fit_sweeps(1, 60) + 2 + 60 * POPSIZE
+    assert candidate_bound(1, 60, "global") == candidate_bound(1, 60) + 2 + 60 * POPSIZE
     exp = parse_spec(yaml.safe_load(SPEC % 0.5))
     n, per = 2, exp.run_steps()
     evals = int(RUN_STEP_BUDGET // per) // (n + 1) - 1  # within the budget locally

@@ -21,7 +21,8 @@ from nestedctl import tables
 from nestedctl.batch import simulate
 from nestedctl.errors import ConfigError, OutputError, SimulationError
 from nestedctl.export import _c_number, c_sources, controller_export, load_controller
-from nestedctl.fit import fit_budget_errors, fit_spec, fit_sweeps
+from nestedctl.fit import fit_budget_errors, fit_spec
+from nestedctl.fitting import candidate_bound
 from nestedctl.spec import RUN_STEP_BUDGET, parse_spec
 from tests.conftest import run_cli
 
@@ -168,7 +169,7 @@ def test_a_fit_beyond_the_budget_is_refused_before_it_runs(tmp_path: Path) -> No
 
 def test_the_fit_budget_counts_what_the_fit_does() -> None:
     spec = parse_spec(yaml.safe_load(BIG))
-    assert fit_sweeps(1, 60) == 122 and fit_sweeps(3, 5) == 22
+    assert candidate_bound(1, 60) == 122 and candidate_bound(3, 5) == 22
     per = spec.run_steps()
     assert per <= RUN_STEP_BUDGET
     fits = int(RUN_STEP_BUDGET // per)  # the most sweeps within the budget
