@@ -326,7 +326,7 @@ def identify(spec: Experiment, logs: Sequence[Log], names: Sequence[str], params
     problems = [] if force else identify_budget_errors(spec, reps, candidate_bound(len(parameters), max_evals, method))
     if problems:
         raise ConfigError(problems)
-    start_results = simulate(start_runs, record_every=1)  # a start that cannot run says why, first
+    simulate(start_runs)  # a start that cannot run says why, first (solve only sees it as NaN)
     sol = solve(parameters, model.batch, method=method, loss="linear", seed=seed, max_evals=max_evals,  # type: ignore[arg-type]
                 progress=progress)
     end_runs = model.runs_at(list(sol.values))
@@ -341,13 +341,14 @@ def identify(spec: Experiment, logs: Sequence[Log], names: Sequence[str], params
     first, last = start_runs[0], end_runs[0]
     curves = [("start", v, first.friction.force(v, first.plant_alpha)),
               ("identified", v, last.friction.force(v, last.plant_alpha))]
-    return Identified(parameters, sol, reps, _rms(model, end_results), _rms(model, start_results),
+    return Identified(parameters, sol, reps, _rms(reps, sol.residuals), _rms(reps, sol.start_residuals),
                       model.positions(end_results), curves, model.runs.document_at(list(sol.values)), tuple(notes))
 
 
-def _rms(model: _Model, results: Sequence[RunResult]) -> list[float]:
-    return [float(np.sqrt(np.mean(((y - rp.target[rp.keep]) / RESIDUAL_UNIT) ** 2)))
-            for rp, y in zip(model.replays, model.positions(results), strict=True)]
+def _rms(reps: Sequence[Replay], residuals: Array) -> list[float]:
+    """Each replay's residual RMS (mm), from the residual vector (the replays' samples, in order)."""
+    ends = np.cumsum([len(rp.keep) for rp in reps])
+    return [float(np.sqrt(np.mean(r ** 2))) for r in np.split(residuals, ends[:-1])]
 
 
 # ----------------------------------------------------------------------------- what identify writes
