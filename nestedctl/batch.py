@@ -14,6 +14,7 @@ interrupt is seen within a fraction of a second however long the runs.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable, Sequence
@@ -117,6 +118,15 @@ class Run:
         parts = [self.system, what] + [f"{k} = {v}" for k, v in self.label
                                                          if k not in ("system", "freq")]
         return ", ".join(parts)
+
+
+def driven(run: Run, signal: Any, duration: float, hold: float | None = None) -> Run:
+    """``run`` driven from rest by ``signal`` for ``duration`` s, scored over the whole run (a replayed
+    log): its reference under its controller or, with ``hold``, the plant alone with ``signal`` as its
+    input, held every ``hold`` s (:attr:`nestedctl.blocks.Hardware.open_loop`)."""
+    hw = run.hardware if hold is None else dataclasses.replace(run.hardware, open_loop=True, sample_period=hold)
+    return dataclasses.replace(run, signal=signal, freq=0.0, duration=duration, settling=0.0,
+                               window=(0.0, duration), hardware=hw)
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ import yaml
 from numpy.typing import NDArray
 
 from nestedctl import rules
-from nestedctl.batch import Run, RunResult, simulate
+from nestedctl.batch import Run, RunResult, driven, simulate
 from nestedctl.catalog import ARCHITECTURES
 from nestedctl.errors import ConfigError, DesignError, SimulationError
 from nestedctl.fields import count_text
@@ -224,12 +224,9 @@ def _replay_run(runs: Sequence[Run], rp: Replay, designs: Mapping[str, Any]) -> 
     template = runs[0] if rp.system is None else next(r for r in runs if r.system == rp.system)
     if template.system in designs:
         template = dataclasses.replace(template, design=designs[template.system])
-    hw = dataclasses.replace(template.hardware, noise_position=0.0, noise_velocity=0.0)
-    if rp.system is None:
-        hw = dataclasses.replace(hw, open_loop=True, sample_period=rp.hold)
-    return dataclasses.replace(template, signal=rp.signal, freq=0.0,
-                               duration=rp.duration, settling=0.0, window=(0.0, rp.duration), hardware=hw,
-                               label=(("log", rp.name),))
+    quiet = dataclasses.replace(template.hardware, noise_position=0.0, noise_velocity=0.0)
+    template = dataclasses.replace(template, hardware=quiet, label=(("log", rp.name),))
+    return driven(template, rp.signal, rp.duration, rp.hold if rp.system is None else None)
 
 
 def replay_model(spec: Experiment, parameters: Sequence[Parameter], reps: Sequence[Replay]

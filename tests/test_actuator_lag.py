@@ -6,7 +6,6 @@ the loop's linearization against python-control's interconnection, and its spec 
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import control
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 
 from nestedctl import blocks
-from nestedctl.batch import simulate
+from nestedctl.batch import driven, simulate
 from nestedctl.controllers import controller_block
 from nestedctl.design import nested_design
 from nestedctl.errors import ConfigError, SimulationError
@@ -38,10 +37,7 @@ def _doc(lag: float | None, **extra: Any) -> dict[str, Any]:
 def _open_loop_step(doc: dict[str, Any], t0: float = 0.2, duration: float = 2.0) -> Any:
     run = build_runs(parse_spec(doc, name="lag"))[0]
     t = np.round(np.arange(0.0, duration + 5e-4, 1e-3), 12)
-    hw = dataclasses.replace(run.hardware, open_loop=True, sample_period=1e-3)
-    replay = dataclasses.replace(run, hardware=hw, signal=Samples(t, 1.0 * (t >= t0)), freq=0.0, duration=duration,
-                                 settling=0.0, window=(0.0, duration))
-    series = simulate([replay], record_every=1)[0].series
+    series = simulate([driven(run, Samples(t, 1.0 * (t >= t0)), duration, hold=1e-3)], record_every=1)[0].series
     assert series is not None
     return series
 

@@ -23,7 +23,7 @@ import yaml
 from typer.testing import CliRunner
 
 from nestedctl import api, identification
-from nestedctl.batch import simulate
+from nestedctl.batch import driven, simulate
 from nestedctl.cli import app
 from nestedctl.errors import ConfigError, NestedCtlError
 from nestedctl.fit import spec_parameters
@@ -183,11 +183,7 @@ def _linear(alpha: float, beta: float) -> dict[str, Any]:
 
 def _open_loop_series(doc: dict[str, Any], t: np.ndarray, u: np.ndarray) -> Any:
     run = build_runs(parse_spec(doc, name="cart"))[0]
-    hw = dataclasses.replace(run.hardware, open_loop=True, sample_period=0.001)
-    duration = float(t[-1])
-    replay = dataclasses.replace(run, hardware=hw, signal=Samples(t, u), freq=0.0, duration=duration, settling=0.0,
-                                 window=(0.0, duration))
-    series = simulate([replay], record_every=1)[0].series
+    series = simulate([driven(run, Samples(t, u), float(t[-1]), hold=0.001)], record_every=1)[0].series
     assert series is not None
     return series
 

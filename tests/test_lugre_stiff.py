@@ -8,14 +8,13 @@ can take the relaxation, so they are independent of the scheme under test.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
 import numpy as np
 import pytest
 
-from nestedctl.batch import MAX_H_LAMBDA, Run, simulate
+from nestedctl.batch import MAX_H_LAMBDA, Run, driven, simulate
 from nestedctl.design import nested_design, standard_design
 from nestedctl.errors import SimulationError
 from nestedctl.friction import LuGre
@@ -68,10 +67,8 @@ def _open_loop(sigma0: float, force: float, duration: float, step: float = 1e-3)
            "controller": {"sample_period": 0.001}, "simulation": {"step": step}}
     run = build_runs(parse_spec(doc, name="push"))[0]
     t = np.round(np.arange(0.0, duration + 5e-4, 1e-3), 12)
-    hw = dataclasses.replace(run.hardware, open_loop=True, sample_period=1e-3)
-    replay = dataclasses.replace(run, hardware=hw, signal=Samples(t, np.full(t.size, force / beta)), freq=0.0,
-                                 duration=duration, settling=0.0, window=(0.0, duration))
-    series = simulate([replay], record_every=1)[0].series
+    series = simulate([driven(run, Samples(t, np.full(t.size, force / beta)), duration, hold=1e-3)],
+                      record_every=1)[0].series
     assert series is not None
     return series
 

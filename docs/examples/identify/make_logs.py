@@ -13,14 +13,13 @@ of 10 um (the encoder's noise, 3 um rms, before its rounding), the amplifier's i
 the repository's root: ``python docs/examples/identify/make_logs.py``.
 """
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import yaml
 
-from nestedctl.batch import simulate
+from nestedctl.batch import driven, simulate
 from nestedctl.references import Samples
 from nestedctl.spec import build_runs, parse_spec
 
@@ -65,10 +64,7 @@ def steps(rng: np.random.Generator) -> None:
     run = build_runs(parse_spec(rig({"amplitude": 0.05, "freqs": [1.0]}, 4.0, "standard"), name="rig"))[0]
     t = np.arange(0.0, 4.0 + T / 2, T)
     u = 0.8 * ((t >= 0.2) & (t < 0.8)) - 0.8 * ((t >= 1.6) & (t < 2.2)) + 1.2 * ((t >= 3.0) & (t < 3.3))
-    hw = dataclasses.replace(run.hardware, open_loop=True, sample_period=T)
-    replay = dataclasses.replace(run, hardware=hw, signal=Samples(t, u), freq=0.0, duration=4.0, settling=0.0,
-                                 window=(0.0, 4.0))
-    s = simulate([replay], record_every=1)[0].series
+    s = simulate([driven(run, Samples(t, u), 4.0, hold=T)], record_every=1)[0].series
     write("steps", s.t, s.y, u, None, rng)  # u as the rig logs it: the value applied from each sample on
 
 
