@@ -87,6 +87,10 @@ PAPER_FREQS: tuple[float, ...] = (0.2, 0.5, 0.8, 1.0, 1.5, 2.0)
 PAPER_AMPLITUDE = 0.05
 #: The paper's tables shipped with the package (nestedctl/data), by the name a spec gives.
 PAPER_TABLES: dict[str, str] = {"table2": "table2.csv", "table3": "table3.csv"}
+#: What a table compares, as outputs.aims names it: a quantity of every system (F, P_mm) or one column
+#: of the paper's layout (F_<system>, P_<system>_mm, the system's dashes as underscores).
+AIM_KEYS: tuple[str, ...] = ("F", "P_mm", *(f"F_{a.replace('-', '_')}" for a in ARCHITECTURES),
+                             *(f"P_{a.replace('-', '_')}_mm" for a in NESTED))
 
 # ----------------------------------------------------------------------------- runs
 #: Default fixed step (s). With the Table II curve (sat sign, dv = 1.08 cm/s) halving it

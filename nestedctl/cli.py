@@ -18,7 +18,7 @@ from typing import Annotated, Any, TypeVar
 import typer
 
 from nestedctl import _signals, api, parallel
-from nestedctl.analyses.paper import claims_skipped
+from nestedctl.analyses.paper import CLAIM_TABLES, aims_summary, claims_skipped
 from nestedctl.catalog import VERSION
 from nestedctl.errors import ConfigError, NestedCtlError, OutputError
 from nestedctl.evaluate import Evaluated
@@ -212,12 +212,17 @@ def _sweep_lines(outcome: SweepOutcome, spec: Experiment, folder: Path) -> list[
     if outcome.unsteady:
         lines.append(f"warning: {outcome.unsteady} run(s) are not periodic over the last two periods "
                      "(F differs by more than 0.1 point); see the steady column of runs.csv")
+    label = CLAIM_TABLES.get(spec.compare or "", "Table II")
     if outcome.claims:
-        lines.append("the paper's claims about its Table II (the spec compares with table2 at the paper's "
+        lines.append(f"the paper's claims about its {label} (the spec compares with {spec.compare} at the paper's "
                      "frequencies):")
         lines += [f"[{c.status}] {c.text} ({c.detail})" for c in outcome.claims]
     elif spec.compare is not None:
-        lines.append(f"the paper's claims about its Table II are not checked: {claims_skipped(spec)}")
+        lines.append(f"the paper's claims about its {label} are not checked: {claims_skipped(spec)}")
+    if spec.aims and outcome.comparison is not None:
+        got = aims_summary(outcome.comparison)
+        lines.append(f"aims (outputs.aims): {got['within']} of {got['cells']} cells within"
+                     + (f"; beyond: see {folder / 'comparison.md'}" if got["beyond"] else ""))
     lines.append(f"wrote {folder}/")
     return lines
 

@@ -20,6 +20,7 @@ from pydantic import Field, ValidationInfo, create_model, field_validator, model
 from pydantic_core import PydanticCustomError
 
 from nestedctl.catalog import (
+    AIM_KEYS,
     DEFAULT_STEP,
     FRICTION_SITES,
     MEASURE_AT,
@@ -524,6 +525,35 @@ class Outputs(Strict):
         "reading, as a rig's log has it: on the side plant.belt.measure says; with a sampled controller the "
         "encoder's reading at each sample instant, sensors.position_resolution and position_noise included, "
         "scored at the sample instants). The tables say which. Default exact."))
+    aims: dict[str, float] | None = Field(None, description=(
+        "How far each compared cell may be from the table (ours - table, either sign), by quantity (F in "
+        "points, P_mm in mm) or by column of the paper's layout (F_standard, P_nested_reduced_mm, ...; a "
+        "column's aim before its quantity's): the comparison lists the cells beyond their aims. Needs "
+        "outputs.compare. Default none."))
+
+    @field_validator("aims", mode="before")
+    @classmethod
+    def _aims(cls, v: Any) -> Any:
+        if v is None:
+            return v
+        if not isinstance(v, dict) or not v:
+            raise fail(f"{show(v)} must map F, P_mm or a column (F_standard, ...) to a tolerance, e.g. "
+                       "{F: 0.5, F_standard: 3, P_mm: 0.4}")
+        for key, tol in v.items():
+            if key not in AIM_KEYS:
+                raise fail(f"{show(key)} is neither F, P_mm nor a column of the paper's layout; choose from "
+                           f"{', '.join(AIM_KEYS)}", str(key))
+            try:
+                scalar(tol, "pos")
+            except PydanticCustomError as exc:
+                raise fail(str(exc), str(key)) from None
+        return {str(k): float(t) for k, t in v.items()}
+
+    @model_validator(mode="after")
+    def _aims_compare(self) -> Outputs:
+        if self.aims is not None and self.compare is None:
+            raise fail("aims need a table to compare with: give outputs.compare (table2, table3 or a CSV file)")
+        return self
 
     @field_validator("dir", mode="before")
     @classmethod

@@ -130,6 +130,8 @@ class Experiment:
     reference_span: tuple[float, float] = (0.0, 0.0)
     #: What F and P are computed from (outputs.score, nestedctl.catalog.SCORES).
     score: str = "exact"
+    #: The largest |ours - table| per quantity or column (outputs.aims; nestedctl.catalog.AIM_KEYS).
+    aims: dict[str, float] = field(default_factory=dict)
 
     @property
     def varied(self) -> list[str]:
@@ -233,7 +235,8 @@ class Experiment:
                            **({"on_unstable": self.on_unstable} if self.on_unstable != "error" else {})},
             **self._hardware_sections(val),
             "outputs": {"dir": str(self.out_dir), "compare": self.compare, "timeseries": self.timeseries,
-                        **({"score": self.score} if self.score != "exact" else {})},
+                        **({"score": self.score} if self.score != "exact" else {}),
+                        **({"aims": dict(self.aims)} if self.aims else {})},
             "samples": self.samples, "seed": self.seed, "executor": self.executor,
         }
 
@@ -360,7 +363,7 @@ def resolve(doc: Spec, raw: dict[str, Any], name: str = "experiment", path: Path
                      doc.sensors.noise_seed, doc.simulation.on_unstable,
                      doc.design.sample_period if doc.design.domain == "discrete" else None,
                      reference_span(doc, base if base is not None else path.parent if path is not None else None),
-                     doc.outputs.score)
+                     doc.outputs.score, dict(doc.outputs.aims or {}))
     errors = _point_checks(exp, force)
     if errors:
         raise ConfigError(errors)

@@ -4,8 +4,9 @@ table and its claims."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -43,8 +44,15 @@ def paper_layout(runs: pd.DataFrame, params: Sequence[str] = ()) -> pd.DataFrame
 
 
 
-def comparison(ours: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
-    """Cell by cell: quantity, system, frequency, ours, paper, difference (ours - paper)."""
+def aim_of(aims: Mapping[str, float], qty: str, system: str) -> float | None:
+    """A cell's aim (``outputs.aims``): its column's (``F_standard``), else its quantity's (``F``), else none."""
+    column = f"F_{_col(system)}" if qty == "F" else f"P_{_col(system)}_mm"
+    return aims.get(column, aims.get(qty))
+
+
+def comparison(ours: pd.DataFrame, paper: pd.DataFrame, aims: Mapping[str, float] | None = None) -> pd.DataFrame:
+    """Cell by cell: quantity, system, frequency, ours, paper, difference (ours - paper); with ``aims``
+    (``outputs.aims``) each cell's aim (empty where none applies) and whether it is within it."""
     rows = []
     for col in paper.columns:
         if col == "freq_hz" or col not in ours.columns:
@@ -58,10 +66,23 @@ def comparison(ours: pd.DataFrame, paper: pd.DataFrame) -> pd.DataFrame:
             mine = float(match[col].iloc[0])
             if not (math.isfinite(mine) and math.isfinite(float(prow[col]))):
                 continue  # an empty cell of the table (or a cell we do not have): nothing to compare
-            rows.append({"quantity": qty, "system": system, "freq_hz": float(prow["freq_hz"]),
-                         "ours": round(mine, 2), "paper": float(prow[col]),
-                         "difference": round(mine - float(prow[col]), 2)})
+            row = {"quantity": qty, "system": system, "freq_hz": float(prow["freq_hz"]),
+                   "ours": round(mine, 2), "paper": float(prow[col]), "difference": round(mine - float(prow[col]), 2)}
+            if aims:
+                aim = aim_of(aims, qty, system)
+                row["aim"] = math.nan if aim is None else aim
+                row["within"] = None if aim is None else bool(abs(mine - float(prow[col])) <= aim)
+            rows.append(row)
     return pd.DataFrame(rows)
+
+
+def aims_summary(comp: pd.DataFrame) -> dict[str, Any]:
+    """How a comparison with aims went: the cells with an aim, those within, and each cell beyond it."""
+    aimed = comp[comp["within"].notna()]
+    beyond = aimed[~aimed["within"].astype(bool)]
+    return {"cells": len(aimed), "within": int(aimed["within"].astype(bool).sum()),
+            "beyond": [{"quantity": r.quantity, "system": r.system, "freq_hz": r.freq_hz, "difference": r.difference,
+                        "aim": r.aim} for r in beyond.itertuples()]}
 
 
 @dataclass(frozen=True)
@@ -77,13 +98,17 @@ class Claim:
         return "cannot be evaluated" if self.holds is None else "checked" if self.holds else "FAILED"
 
 
+#: The paper's tables whose claims are checked, by the name a spec compares with.
+CLAIM_TABLES: dict[str, str] = {"table2": "Table II", "table3": "Table III"}
+
+
 def claims_skipped(spec: Experiment) -> str | None:
-    """Why the paper's claims about Table II do not apply to ``spec`` (None when they do): they are
-    checked only for a spec that compares with table2, at the paper's frequencies, with all four
-    systems and no swept or drawn parameter."""
-    if spec.compare != "table2":
-        return (f"the spec compares with {spec.compare}, and the claims are about Table II" if spec.compare
-                else "the spec does not compare with the paper's Table II (outputs.compare: table2)")
+    """Why the paper's claims about its table do not apply to ``spec`` (None when they do): they are
+    checked only for a spec that compares with table2 or table3, at the paper's frequencies, with all
+    four systems and no swept or drawn parameter."""
+    if spec.compare not in CLAIM_TABLES:
+        return (f"the spec compares with {spec.compare}, and the claims are about Table II and Table III"
+                if spec.compare else "the spec does not compare with the paper's Table II or III (outputs.compare)")
     if spec.varied:
         return f"the spec varies {', '.join(spec.varied)}, and the claims are about one plant"
     if sorted(spec.freqs) != sorted(PAPER_FREQS):
@@ -93,23 +118,24 @@ def claims_skipped(spec: Experiment) -> str | None:
     return None
 
 
-def paper_claims(table: pd.DataFrame) -> list[Claim]:
-    """The paper's five headline claims about Table II, checked on a table in its layout at the
-    paper's frequencies (an empty list for any other table). A claim that cannot be evaluated
-    (a zero peak error to divide by, say) has ``holds = None``."""
+def _in_paper_layout(table: pd.DataFrame) -> pd.DataFrame | None:
+    """``table`` sorted by frequency when it holds every system's F and P at the paper's frequencies."""
     need = ["F_standard"] + [f"F_{_col(s)}" for s in NESTED] + [f"P_{_col(s)}_mm" for s in NESTED]
     if any(c not in table.columns for c in need) or len(table) != len(PAPER_FREQS):
-        return []
+        return None
     t = table.sort_values("freq_hz")
+    if not all(math.isclose(a, b) for a, b in zip(t["freq_hz"], PAPER_FREQS, strict=True)):
+        return None
+    return t
+
+
+def _shared_claims(t: pd.DataFrame) -> list[Claim]:
+    """What Table II and Table III both show: the usable bandwidths, the ranking up to 1.5 Hz and
+    P(reduced) < P(observer)."""
     f = list(t["freq_hz"])
-    if not all(math.isclose(a, b) for a, b in zip(f, PAPER_FREQS, strict=True)):
-        return []
-    if not np.all(np.isfinite(t[need].to_numpy(dtype=float))):
-        return [Claim("the paper's claims about Table II", None, "cannot be evaluated: the table has missing cells")]
-    claims = []
     bw = usable_bandwidth(f, list(t["F_standard"]))
-    claims.append(Claim("with a 95% threshold, the standard system's usable bandwidth is 0.5 Hz",
-                        math.isclose(bw, 0.5), f"standard: {bw:g} Hz"))
+    claims = [Claim("with a 95% threshold, the standard system's usable bandwidth is 0.5 Hz",
+                    math.isclose(bw, 0.5), f"standard: {bw:g} Hz")]
     bws = {s: usable_bandwidth(f, list(t[f"F_{_col(s)}"])) for s in NESTED}
     claims.append(Claim("every nested variant's usable bandwidth is 1.5 Hz (three-fold)",
                         all(math.isclose(b, 1.5) for b in bws.values()),
@@ -125,6 +151,23 @@ def paper_claims(table: pd.DataFrame) -> list[Claim]:
                                            strict=True) if not a < b]
     claims.append(Claim("P(reduced) < P(observer) at every frequency", not pbad,
                         "fails at " + ", ".join(pbad) if pbad else "at every frequency"))
+    return claims
+
+
+def paper_claims(table: pd.DataFrame, runs: pd.DataFrame | None = None, compare: str = "table2") -> list[Claim]:
+    """The paper's claims about its ``compare`` table (:data:`CLAIM_TABLES`), checked on a table in its
+    layout at the paper's frequencies (an empty list for any other table); Table III's include the
+    plant input of Figs. 10 and 11, read from ``runs`` (runs.csv's u_peak_V). A claim that cannot be
+    evaluated (a zero peak error to divide by, say) has ``holds = None``."""
+    t = _in_paper_layout(table)
+    if t is None:
+        return []
+    label = CLAIM_TABLES[compare]
+    if not np.all(np.isfinite(t[[c for c in t.columns if c.startswith(("F_", "P_"))]].to_numpy(dtype=float))):
+        return [Claim(f"the paper's claims about {label}", None, "cannot be evaluated: the table has missing cells")]
+    if compare == "table3":
+        return _hardware_claims(t, runs)
+    claims = _shared_claims(t)
     first = t.iloc[0]
     claim = (f"at {first['freq_hz']:g} Hz the reduced-order observer cuts the peak error of x3-measured by at "
              "least 35%")
@@ -135,6 +178,35 @@ def paper_claims(table: pd.DataFrame) -> list[Claim]:
     else:
         claims.append(Claim(claim, None, f"cannot be evaluated: x3-measured's peak error is {measured:g} mm, "
                                         "nothing to cut (a plant without friction?)"))
+    return claims
+
+
+#: Sec. IV's figures at 0.5 Hz (F, %) and how close a model of the rig should come (points).
+HARDWARE_F_AT_HALF_HZ: dict[str, tuple[float, float]] = {"standard": (96.67, 0.5), "nested-reduced": (99.97, 0.05)}
+#: The plant input's axes in Figs. 10 (standard) and 11 (nested reduced) at 0.5 Hz (V): the input stays within.
+HARDWARE_INPUT_AXES: dict[str, float] = {"standard": 0.5, "nested-reduced": 1.0}
+
+
+def _hardware_claims(t: pd.DataFrame, runs: pd.DataFrame | None) -> list[Claim]:
+    """Sec. IV's statements about the hardware: the F of Figs. 10 and 11, the bandwidths, the ranking,
+    P(reduced) < P(observer), and the plant input that Figs. 10 and 11 draw."""
+    half = t[np.isclose(t["freq_hz"], 0.5)].iloc[0]
+    got = {s: float(half[f"F_{_col(s)}"]) for s in HARDWARE_F_AT_HALF_HZ}
+    claims = [Claim("at 0.5 Hz, F = 96.67% (standard, Fig. 10) within 0.5 point and 99.97% (nested reduced, "
+                    "Fig. 11) within 0.05", all(abs(got[s] - f) <= tol for s, (f, tol) in
+                                                HARDWARE_F_AT_HALF_HZ.items()),
+                    ", ".join(f"{s}: {got[s]:.2f}%" for s in got))]
+    claims += _shared_claims(t)
+    text = ("at 0.5 Hz the plant input stays within the axes of Fig. 10 (0.5 V, standard) and Fig. 11 (1 V, "
+            "nested reduced)")
+    peaks = {} if runs is None or "u_peak_V" not in runs.columns else {
+        s: float(runs.loc[(runs["system"] == s) & np.isclose(runs["freq_hz"], 0.5), "u_peak_V"].iloc[0])
+        for s in HARDWARE_INPUT_AXES}
+    if not peaks:
+        claims.append(Claim(text, None, "cannot be evaluated: no peak input in the runs"))
+    else:
+        claims.append(Claim(text, all(peaks[s] <= v for s, v in HARDWARE_INPUT_AXES.items()),
+                            ", ".join(f"{s}: peak {peaks[s]:.2f} V" for s in peaks)))
     return claims
 
 
@@ -192,6 +264,8 @@ def comparison_markdown(comp: pd.DataFrame, claims: Sequence[Claim], spec: Exper
         wide = wide.loc[:, cols]
         wide.columns = [f"{q.replace('_mm', ' (mm)')} {k}" for k, q in cols]
         lines += [f"### {system}", "", md(wide.reset_index())]
+    if spec.aims:
+        lines += aims_markdown(comp, spec.aims)
     lines += ["## Largest differences", ""]
     for (system, qty), sub in comp.groupby(["system", "quantity"], sort=False):
         i = sub["difference"].abs().to_numpy().argmax()
@@ -201,6 +275,23 @@ def comparison_markdown(comp: pd.DataFrame, claims: Sequence[Claim], spec: Exper
                      f"{row['freq_hz']:g} Hz ({row['ours']:.2f} vs {row['paper']:.2f})")
     lines.append("")
     return "\n".join(lines)
+
+
+def aims_markdown(comp: pd.DataFrame, aims: Mapping[str, float]) -> list[str]:
+    """The comparison's section on ``outputs.aims``: the aims, how many cells are within, each one beyond."""
+    summary = aims_summary(comp)
+    unit = {"F": " points", "P_mm": " mm"}
+    given = ", ".join(f"{k} {v:g}{unit.get(k, unit['F'] if k.startswith('F_') else unit['P_mm'])}"
+                      for k, v in aims.items())
+    lines = ["## Against the aims", "",
+             f"Aims (outputs.aims; a column's before its quantity's): |ours − paper| within {given}. "
+             f"{summary['within']} of {summary['cells']} cells are within their aims.", ""]
+    if summary["beyond"]:
+        lines += ["Beyond their aims:", ""]
+        lines += [f"- {b['quantity'].removesuffix('_mm')} of {b['system']} at {b['freq_hz']:g} Hz: "
+                  f"{b['difference']:+.2f}{unit[b['quantity']]} (aim {b['aim']:g})" for b in summary["beyond"]]
+        lines.append("")
+    return lines
 
 
 class PaperLayout(Base):
@@ -228,13 +319,15 @@ class PaperLayout(Base):
         charts = sweep_charts(med if med is not None else df, list(listed if med is not None else params),
                               spec.name, median, paper if not params else None, label)
         tab = paper_layout(med, listed) if med is not None else paper_layout(df, params)
-        comp = comparison(tab, paper) if paper is not None and not params else None
-        claims = paper_claims(tab) if claims_skipped(spec) is None else []
+        comp = comparison(tab, paper, spec.aims) if paper is not None and not params else None
+        claims = paper_claims(tab, df, spec.compare or "table2") if claims_skipped(spec) is None else []
         artifacts = [figure(name, chart) for name, chart in charts]
         artifacts += [table("runs", df), table("table", tab), text("table", table_markdown(tab, spec))]
         if comp is not None:
             artifacts += [table("comparison", comp), text("comparison", comparison_markdown(comp, claims, spec))]
-        scored = {"scored_from": score_note(spec).strip()} if score_note(spec) else {}
+        scored: dict[str, Any] = {"scored_from": score_note(spec).strip()} if score_note(spec) else {}
+        if comp is not None and spec.aims:
+            scored["aims"] = {"given": dict(spec.aims), **aims_summary(comp)}
         return Findings(artifacts, {"claims": [{"claim": c.text, "holds": c.holds, "detail": c.detail}
                                                for c in claims], **scored},
                         {"table": tab, "comparison": comp, "claims": claims})
