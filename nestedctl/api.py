@@ -61,10 +61,12 @@ from nestedctl.fields import count_text
 from nestedctl.figures import Plotter
 from nestedctl.fit import (
     FitResult,
+    check_input_limits,
     fit_budget_errors,
     fit_spec,
     friction_parameters,
     parse_bounds,
+    parse_input_limits,
     spec_parameters,
     write_fit,
     write_fit_friction,
@@ -662,17 +664,21 @@ def _bounds(bounds: str | Mapping[str, tuple[float, float]] | None) -> Mapping[s
 def fit(spec: SpecLike, *, params: str | Sequence[str], compare: str | None = None,
         bounds: str | Mapping[str, tuple[float, float]] | None = None, options: FitOptions = FitOptions(),
         force: bool = False, out: Out = None, progress: Callable[[int, float], None] | None = None,
-        note: Callable[[str], None] | None = None, names: Names = OUT_NAMES) -> Fitted:
+        note: Callable[[str], None] | None = None, names: Names = OUT_NAMES,
+        input_limits: str | Sequence[tuple[str, float, float]] = ()) -> Fitted:
     """Fit numeric spec parameters (dotted paths, e.g. ``plant.friction.Fs``) so that simulated F and P
     match a table (``compare``: table2, table3 or a CSV; default the spec's outputs.compare), as
-    ``nestedctl fit``. ``note`` hears each note (where the starts come from, ...); given ``out``
-    (a folder), fit.json, residuals.csv, fit.png, residuals.png and, with friction parameters,
+    ``nestedctl fit``; ``input_limits``: (system, Hz, V) or ``--input-limit``'s text, the peak plant input
+    kept within V (:func:`nestedctl.fit.fit_spec`). ``note`` hears each note (where the starts come from,
+    ...); given ``out`` (a folder), fit.json, residuals.csv, fit.png, residuals.png and, with friction parameters,
     friction.png.
     """
     options.check()
     chosen_names = [p.strip() for p in params.split(",") if p.strip()] if isinstance(params, str) else list(params)
     limits = _bounds(bounds)
     exp = experiment(spec, force=force)
+    inputs = check_input_limits(exp, parse_input_limits(input_limits) if isinstance(input_limits, str)
+                                else list(input_limits))
     chosen, said = spec_parameters(exp, chosen_names, limits)  # every parameter checked before anything is run
     _checked_start(exp, chosen, options, force)
     for text in said:  # where the starts come from, before the fit starts
@@ -689,7 +695,8 @@ def fit(spec: SpecLike, *, params: str | Sequence[str], compare: str | None = No
     with _reserved(folder, "fit", names):
         o = options
         result = fit_spec(exp, table, chosen_names, limits, o.f_scale, o.p_scale, o.f_rel, o.min_f, f_max=o.f_max,
-                          progress=progress, what=what, force=True, **o.search())  # the budget: checked above
+                          progress=progress, what=what, force=True, input_limits=inputs,
+                          **o.search())  # the budget: checked above
         for text in result.notes:
             if text not in said:
                 (note or (lambda _: None))(text)

@@ -640,8 +640,10 @@ def _fit_report(result: Any, cells: Any, folder: Path | None) -> None:
         rows += [f"{k:<{width}}" + "".join(f"{x:>+7.2f}" if math.isfinite(x) else f"{'-':>7}" for x in row)
                  + f"  ({i + 1})" for i, (k, row) in enumerate(zip(names, result.correlation, strict=True))]
         typer.echo("correlation:\n" + "\n".join(rows))
-    typer.echo(f"cost {result.cost:.6g} (soft-L1, over {len(result.cells)} cells; as in fit.json; "
-               f"{result.start_cost:.6g} at the start)")
+    limited = int((result.cells["quantity"] == "u_peak_V").sum())
+    over = f"{len(result.cells) - limited} cells" + (f" and {limited} input limit{'s' * (limited > 1)}" if limited
+                                                     else "")
+    typer.echo(f"cost {result.cost:.6g} (soft-L1, over {over}; as in fit.json; {result.start_cost:.6g} at the start)")
     seed = f", seed {result.seed}" if result.method == "global" else ""
     typer.echo(f"{result.method} fit{seed}: {result.evaluations} evaluations in {result.batches} batches, "
                f"{result.wall_s:.1f} s; {result.message}")
@@ -671,6 +673,10 @@ def fit_cmd(
     p_scale: PScaleOption = 0.2,
     min_f: MinFOption = 0.0,
     max_evals: MaxEvalsOption = 60,
+    input_limit: Annotated[str | None, typer.Option(help=(
+        "Keep the peak plant input within a limit: SYSTEM@FREQ=VOLTS,..., e.g. standard@0.5=0.5 (what a "
+        "rig's scope showed). Each is a residual after the cells, 0 within the limit, the excess over "
+        "a tenth of the limit beyond it."))] = None,
     out: FitOutOption = None,
     quiet: FitQuietOption = False,
     force: ForceOption = False,
@@ -690,7 +696,8 @@ def fit_cmd(
     """
     done = api.fit(config, params=params, compare=compare, bounds=bounds,
                    options=api.FitOptions(f_scale, f_rel, f_max, p_scale, min_f, max_evals, method, seed),
-                   force=force, out=_out(out), progress=_fit_progress(quiet), note=_note, names=CLI_NAMES)
+                   force=force, out=_out(out), progress=_fit_progress(quiet), note=_note, names=CLI_NAMES,
+                   input_limits=input_limit or "")
     result = done.result
     typer.echo("fitted: " + ", ".join(f"{k} = {val:.6g}" for k, val in result.params.items()))
     if quiet:

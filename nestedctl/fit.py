@@ -91,6 +91,12 @@ NOT_BY_DEFAULT = ("delta", "v_eps", "dv", "F")
 ZERO_START = 1e-3
 #: Default bounds of a parameter starting at x0: [x0 / DEFAULT_RANGE, x0 * DEFAULT_RANGE].
 DEFAULT_RANGE = 10.0
+#: An input limit's residual is its run's excess peak input over this fraction of the limit (0 within it).
+INPUT_LIMIT_SCALE = 0.1
+#: The quantity of an input limit's row in a fit's cells.
+INPUT_QUANTITY = "u_peak_V"
+#: An input limit: (system, frequency in Hz, the largest peak plant input in V).
+InputLimit = tuple[str, float, float]
 
 
 @dataclass(frozen=True)
@@ -134,6 +140,42 @@ def _result(out: _Outcome, parameters: Sequence[Parameter], label: Callable[[str
                      sol.start_cost, dict(zip(names, (float(e) for e in sol.stderr), strict=True)), sol.correlation,
                      sol.batches, sol.wall_s, sol.method, sol.seed,
                      tuple((label(p), side, b) for p, side, b in sol.at_bound))
+
+
+def parse_input_limits(text: str) -> list[InputLimit]:
+    """``--input-limit`` as (system, Hz, V): ``SYSTEM@FREQ=VOLTS,...``, e.g. ``standard@0.5=0.5``."""
+    limits = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        head, eq, volts = item.partition("=")
+        system, at, freq = head.partition("@")
+        try:
+            f, v = float(freq), float(volts)
+        except ValueError:
+            f = v = math.nan
+        if not (eq and at and system.strip() and math.isfinite(f) and math.isfinite(v)):
+            raise ConfigError(f"--input-limit: {item!r} must be SYSTEM@FREQ=VOLTS, e.g. standard@0.5=0.5 (the "
+                              "peak plant input of the standard system at 0.5 Hz at most 0.5 V)")
+        if not v > 0:
+            raise ConfigError(f"--input-limit: {item!r}: the limit {v:g} V must be > 0")
+        limits.append((system.strip(), f, v))
+    return limits
+
+
+def check_input_limits(spec: Experiment, limits: Sequence[InputLimit]) -> list[InputLimit]:
+    """``limits`` at the spec's own frequencies, or a ConfigError naming a system or frequency it does not run."""
+    checked = []
+    for system, f, v in limits:
+        if system not in spec.systems:
+            raise ConfigError(f"--input-limit: {system!r} is not one of the spec's systems "
+                              f"({', '.join(spec.systems)})")
+        at = [g for g in spec.freqs if math.isclose(g, f)]
+        if not at:
+            raise ConfigError(f"--input-limit: {system}@{f:g}: {f:g} Hz is not one of the spec's frequencies "
+                              f"({', '.join(f'{g:g}' for g in spec.freqs)} Hz)")
+        checked.append((system, at[0], v))
+    return checked
 
 
 # ----------------------------------------------------------------------------- the spec's keys
@@ -674,24 +716,35 @@ class CellResiduals:
     index: dict[tuple[str, float], int]  # (system, the spec's frequency) -> the run's place in a sweep
     at_freq: dict[float, float]  # the table's frequency -> the spec's
     start_runs: list[Run]
+    limits: tuple[InputLimit, ...] = ()  # after the cells: each run's peak input, one-sided (0 within)
 
     def values(self, results: Sequence[Any]) -> np.ndarray:
-        """The cells' F and P values from one sweep's results."""
-        return np.array([(lambda r: r.F if qty == "F" else r.P_mm)(results[self.index[(system, self.at_freq[f])]])
-                         for qty, system, f, _ in self.cells])
+        """The cells' F and P values from one sweep's results, then the limited runs' peak inputs."""
+        cells = [(lambda r: r.F if qty == "F" else r.P_mm)(results[self.index[(system, self.at_freq[f])]])
+                 for qty, system, f, _ in self.cells]
+        return np.array(cells + [results[self.index[(system, f)]].u_peak for system, f, _ in self.limits])
+
+    def scaled(self, values: np.ndarray) -> np.ndarray:
+        """The residuals of ``values`` (:meth:`values`, a row per candidate): a cell's difference over its
+        scale; an input limit's excess over its scale, 0 within the limit."""
+        r = (values - self.target) / self.scale
+        r[..., len(self.cells):] = np.maximum(r[..., len(self.cells):], 0.0)
+        return np.asarray(r)
 
     def __call__(self, V: np.ndarray) -> np.ndarray:
         batches = [self.problem.runs_at(list(v)) for v in V]
-        vals = _simulate_batches([b if isinstance(b, list) else None for b in batches], self.values,
-                                 len(self.cells))
-        return np.asarray((np.array(vals).reshape(len(V), len(self.cells)) - self.target) / self.scale)
+        n = len(self.cells) + len(self.limits)
+        vals = _simulate_batches([b if isinstance(b, list) else None for b in batches], self.values, n)
+        return self.scaled(np.array(vals).reshape(len(V), n))
 
 
 def cell_residuals(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter],
-                   weights: Mapping[str, float], what: str = "--compare", reuse: bool = True) -> CellResiduals:
+                   weights: Mapping[str, float], what: str = "--compare", reuse: bool = True,
+                   limits: Sequence[InputLimit] = ()) -> CellResiduals:
     """The residuals of fitting ``parameters`` to ``table``; ``weights``: f_scale, p_scale, f_rel, f_max
-    and min_f; ``reuse``: the start's runs where only plant-side keys change (:class:`RunsAt`).
-    Raises the reason the start cannot be resolved, if it cannot."""
+    and min_f; ``reuse``: the start's runs where only plant-side keys change (:class:`RunsAt`);
+    ``limits``: input limits at the spec's frequencies (:func:`check_input_limits`), each a residual
+    after the cells. Raises the reason the start cannot be resolved, if it cannot."""
     w = weights
     prob = runs_problem(spec, parameters, reuse)
     cells = _targets(spec, table, w["min_f"], what)
@@ -702,14 +755,19 @@ def cell_residuals(spec: Experiment, table: pd.DataFrame, parameters: Sequence[P
         raise start_runs  # the start itself is not a valid spec: say why
     index = {(r.system, r.freq): i for i, r in enumerate(start_runs)}
     at_freq = {c[2]: next(g for g in spec.freqs if math.isclose(g, c[2])) for c in cells}
-    return CellResiduals(prob, cells, np.array([c[3] for c in cells]), scale, index, at_freq, start_runs)
+    target = np.array([c[3] for c in cells] + [v for _, _, v in limits])
+    scale = np.concatenate([scale, [INPUT_LIMIT_SCALE * v for _, _, v in limits]])
+    return CellResiduals(prob, cells, target, scale, index, at_freq, start_runs, tuple(limits))
 
 
 def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter], weights: Mapping[str, float],
-         search: Mapping[str, Any], progress: Callable[[int, float], None] | None, what: str) -> _Outcome:
-    """The fit of ``parameters`` (:func:`nestedctl.fitting.solve`) to the cells of ``table``."""
-    res = cell_residuals(spec, table, parameters, weights, what)
-    prob, cells, target, scale = res.problem, res.cells, res.target, res.scale
+         search: Mapping[str, Any], progress: Callable[[int, float], None] | None, what: str,
+         limits: Sequence[InputLimit] = ()) -> _Outcome:
+    """The fit of ``parameters`` (:func:`nestedctl.fitting.solve`) to the cells of ``table`` (and to
+    ``limits``, after them)."""
+    res = cell_residuals(spec, table, parameters, weights, what, limits=limits)
+    prob, target, scale = res.problem, res.target, res.scale
+    cells = [*res.cells, *((INPUT_QUANTITY, system, f, v) for system, f, v in limits)]
     start_ours = res.values(simulate(res.start_runs))  # a start that cannot run (too stiff for the step, say) says why
     sol = solve(parameters, res, progress=progress, **search)
     fitted = [float(v) for v in sol.values]
@@ -720,8 +778,7 @@ def _fit(spec: Experiment, table: pd.DataFrame, parameters: Sequence[Parameter],
     frame = pd.DataFrame({"quantity": [c[0] for c in cells], "system": [c[1] for c in cells],
                           "freq_hz": [c[2] for c in cells], "start": start_ours, "ours": ours, "target": target,
                           "difference": ours - target, "weight_scale": scale})
-    sol = dataclasses.replace(sol, cost=loss_cost((ours - target) / scale),
-                              start_cost=loss_cost((start_ours - target) / scale))
+    sol = dataclasses.replace(sol, cost=loss_cost(res.scaled(ours)), start_cost=loss_cost(res.scaled(start_ours)))
     return _Outcome(fitted, prob.forces_at(fitted) if prob.table_forces else (), prob.table_forces, frame, sol)
 
 
@@ -729,8 +786,10 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
              bounds: Mapping[str, tuple[float, float]] | None = None, f_scale: float = 0.01, p_scale: float = 0.2,
              f_rel: float = 0.2, min_f: float = 0.0, max_evals: int = 60, f_max: float = 1.0,
              progress: Callable[[int, float], None] | None = None, what: str = "--compare",
-             force: bool = False, method: str = "local", seed: int | None = 0) -> FitResult:
-    """Fit numeric keys of the spec, by dotted path, so that the simulated F and P match ``table``.
+             force: bool = False, method: str = "local", seed: int | None = 0,
+             input_limits: Sequence[InputLimit] = ()) -> FitResult:
+    """Fit numeric keys of the spec, by dotted path, so that the simulated F and P match ``table``
+    (and the peak plant input stays within ``input_limits``).
 
     Parameters
     ----------
@@ -744,12 +803,16 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
     what : how messages name the table (``--compare`` or ``outputs.compare``).
     force : run beyond the work budget (:func:`fit_budget_errors`).
     method, seed : local or global (:func:`nestedctl.fitting.solve`), and the global method's seed.
+    input_limits : (system, Hz, V): the run's peak plant input at most V, a one-sided residual
+        ``max(0, u_peak - V) / (INPUT_LIMIT_SCALE V)`` after the cells (a rig's scope, say, or the
+        paper's Figs. 10 and 11); their rows in ``cells`` have the quantity ``u_peak_V``.
 
     Returns a :class:`FitResult`: ``params`` and ``initial`` by path; ``curve`` / ``start`` the fitted
     friction parameters by short name (empty when none is fitted); ``notes`` on the starts, on
     parameters that change no cell and on those that end at a bound.
     """
     check_method(method, max_evals=max_evals, seed=seed)
+    limits = check_input_limits(spec, input_limits)
     parameters, notes = spec_parameters(spec, list(params), bounds)
     problems = [] if force else fit_budget_errors(spec, len(parameters), max_evals, method)
     if problems:
@@ -767,7 +830,7 @@ def fit_spec(spec: Experiment, table: pd.DataFrame, params: Sequence[str],
                              "the design model follows it")
     weights = {"f_scale": f_scale, "p_scale": p_scale, "f_rel": f_rel, "min_f": min_f, "f_max": f_max}
     out = _fit(spec, table, parameters, weights, {"method": method, "seed": seed, "max_evals": max_evals}, progress,
-               what)
+               what, limits)
     notes += _outcome_notes(out, lambda s: s)
     if "plant.beta" in out.solution.dead and next(spec.points())["model.beta"] is None:
         notes.append("plant.beta: the design model follows the plant (model.beta is empty), so each value "
@@ -855,7 +918,10 @@ def fit_summary(result: FitResult, compare: str, options: Mapping[str, Any]) -> 
     return {
         "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
         "compare": compare, **{k: o[k] for k in ("f_scale", "f_rel", "f_max", "p_scale", "min_f", "max_evals")},
-        "cells": len(cells), "method": result.method, "seed": result.seed,
+        "cells": int((cells["quantity"] != INPUT_QUANTITY).sum()),
+        "input_limits": [{"system": r.system, "freq_hz": r.freq_hz, "volts": r.target}
+                         for r in cells[cells["quantity"] == INPUT_QUANTITY].itertuples()],
+        "method": result.method, "seed": result.seed,
         "cost": result.cost, "start_cost": result.start_cost, "cost_definition": COST_DEFINITION,
         "stderr": {k: _json_bound(v) for k, v in result.stderr.items()},
         "correlation": {"params": list(result.params), "matrix": [[_json_bound(float(x)) for x in row]
