@@ -584,7 +584,8 @@ def evaluate(logs: Sequence[str | Path], *, config: SpecLike, system: str | None
     against, paper = compared_table(exp, compare)
     folder, names = _target(exp, out, "evaluate", names)
     with _reserved(folder, "evaluate", names):
-        evaluated = score_logs([Path(p) for p in logs], setting, cols, units, resolution, time_unit, against, paper)
+        evaluated = score_logs([Path(p) for p in logs], setting, cols, units, resolution, time_unit, against, paper,
+                               exp.aims)
         if folder is None:
             return evaluated
         with staged_dir(folder, command="evaluate") as tmp:

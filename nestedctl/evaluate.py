@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, cast
@@ -622,8 +622,10 @@ def compared_table(spec: Experiment, compare: str | None) -> tuple[str | None, p
 
 
 def score_logs(paths: Sequence[Path], setting: Setting, columns: Columns, units: str, resolution: float | None,
-               time_unit: str, against: str | None, paper: pd.DataFrame | None) -> Evaluated:
-    """Read and score every log; the table (one log per system and frequency) and its comparison."""
+               time_unit: str, against: str | None, paper: pd.DataFrame | None,
+               aims: Mapping[str, float] | None = None) -> Evaluated:
+    """Read and score every log; the table (one log per system and frequency) and its comparison, each
+    cell against its aim where ``aims`` (the spec's outputs.aims) gives one."""
     slack = 0.5 * resolution * (1 + 1e-9) if resolution is not None else 0.0
     evals = []
     for path, name in zip(paths, unique_names(paths, RESERVED_STEMS), strict=True):
@@ -636,7 +638,7 @@ def score_logs(paths: Sequence[Path], setting: Setting, columns: Columns, units:
     if problem is None:
         table = paper_layout(scores[["system", "freq_hz", "F", "P_mm", "steady"]])
         if paper is not None:
-            comp = comparison(table, paper)
+            comp = comparison(table, paper, aims)
     return Evaluated(evals, scores, table, comp, problem, against)
 
 

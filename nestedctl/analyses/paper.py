@@ -264,7 +264,7 @@ def comparison_markdown(comp: pd.DataFrame, claims: Sequence[Claim], spec: Exper
         wide = wide.loc[:, cols]
         wide.columns = [f"{q.replace('_mm', ' (mm)')} {k}" for k, q in cols]
         lines += [f"### {system}", "", md(wide.reset_index())]
-    if spec.aims:
+    if spec.aims and "within" in comp.columns:
         lines += aims_markdown(comp, spec.aims)
     lines += ["## Largest differences", ""]
     for (system, qty), sub in comp.groupby(["system", "quantity"], sort=False):
