@@ -108,3 +108,15 @@ def test_bad_aims_say_what_is_wrong(aims: str, message: str, tmp_path: Path) -> 
 def test_aims_need_a_table() -> None:
     with pytest.raises(ConfigError, match=r"^outputs: aims need a table to compare with: give outputs.compare"):
         parse_spec({"outputs": {"aims": {"F": 0.5}}})
+
+
+def test_evaluated_logs_are_compared_against_the_specs_aims(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parent.parent
+    code, _, err = run_cli("evaluate", str(root / "docs" / "examples" / "rig_standard_0.5Hz.csv"), "--config",
+                           str(root / "configs" / "table3.yaml"), "--system", "standard", "--columns",
+                           "t=time_ms,r=ref_counts,y=enc_counts,u=volts", "--time-unit", "ms", "--units", "counts",
+                           "--resolution", "2e-5", "--out", str(tmp_path / "o"))
+    assert code == 0, err
+    comp = pd.read_csv(tmp_path / "o" / "comparison.csv")
+    assert list(comp["aim"]) == [3.0] and comp["within"].tolist() == [abs(comp["difference"][0]) <= 3.0]
+    assert "## Against the aims" in (tmp_path / "o" / "comparison.md").read_text()
