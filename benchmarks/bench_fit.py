@@ -2,12 +2,13 @@
 all their runs, against k calls of one candidate each, side by side in one run, on the cells of
 configs/table3.yaml (4 systems x 6 frequencies: 24 runs of 13 s at 1 ms, 42 cells a candidate).
 
-Two fits: the friction curve (Fs, vs, sigma, Fc), whose candidates reuse the start's runs with a
-new friction model, and plant.beta with the friction curve, whose candidates each resolve the spec
-again (the design model follows the plant). For each: one at a time (each candidate its own
-document and simulation, as a fit ran before its batches), batched from the documents, and batched
-with the reused runs where they apply. Best of ``--repeat`` (5) timings each, the variants timed in
-turn; the residuals of every variant are checked to be equal first.
+Two fits, each parameter drawn within 10 % of the spec's value: the friction curve (Fs, vs, sigma,
+Fc), whose candidates reuse the start's runs with a new friction model, and model.beta with the
+friction curve, whose candidates each resolve the spec again (model.beta re-designs the
+controllers). For each: one at a time (each candidate its own document and simulation, as a fit ran
+before its batches), batched from the documents, and batched with the reused runs where they apply.
+Best of ``--repeat`` (5) timings each, the variants timed in turn; the residuals of every variant are
+checked to be equal first.
 
 Run ``python benchmarks/bench_fit.py [--k 32] [--repeat 3]`` from the repository root (a minute or two).
 """
@@ -28,10 +29,9 @@ from nestedctl.tables import load_paper_table
 
 ROOT = Path(__file__).resolve().parent.parent
 WEIGHTS = {"f_scale": 0.01, "p_scale": 0.2, "f_rel": 0.2, "f_max": 1.0, "min_f": 0.0}
-FRICTION = {"plant.friction.Fs": (0.3, 0.8), "plant.friction.vs": (0.1, 0.5), "plant.friction.sigma": (0.1, 0.4),
-            "plant.friction.Fc": (0.005, 0.02)}
-FITS = {"friction curve (Fs, vs, sigma, Fc)": FRICTION,
-        "plant.beta and the friction curve": {"plant.beta": (1.1, 1.5)} | FRICTION}
+FRICTION = ("plant.friction.Fs", "plant.friction.vs", "plant.friction.sigma", "plant.friction.Fc")
+FITS = {"friction curve (Fs, vs, sigma, Fc)": FRICTION, "model.beta and the friction curve": ("model.beta", *FRICTION)}
+SPREAD = 0.1  # candidates within +-10 % of the spec's values
 
 
 def best_of(repeat: int, fns: dict[str, Callable[[], object]]) -> dict[str, float]:
@@ -55,12 +55,18 @@ def main() -> None:
     print(f"configs/table3.yaml: {spec.n_runs} runs a candidate, {spec.run_steps():.3g} run-steps; "
           f"k = {args.k} candidates a batch; best of {args.repeat}; load average {os.getloadavg()[0]:.2f}")
     print(f"{'fit':<36} {'variant':<34} {'evaluations/s':>14} {'vs one at a time':>17}")
-    for label, bounds in FITS.items():
+    point = next(spec.points())
+    for label, paths in FITS.items():
+        bounds = {p: (point[p] * (1 - SPREAD), point[p] * (1 + SPREAD)) for p in paths}
         parameters, _ = spec_parameters(spec, list(bounds), bounds)
         rng = np.random.default_rng(1)
-        V = np.array([[rng.uniform(lo, hi) for lo, hi in bounds.values()] for _ in range(args.k)])
         resolved = cell_residuals(spec, table, parameters, WEIGHTS, reuse=False)
         reused = cell_residuals(spec, table, parameters, WEIGHTS)
+        # the candidates that run: near the shipped Table III model a sharper friction crossing is too
+        # stiff for the 1 ms step (the fit's search meets that wall too), and such a candidate costs nothing
+        drawn = np.array([[rng.uniform(lo, hi) for lo, hi in bounds.values()] for _ in range(4 * args.k)])
+        V = drawn[np.all(np.isfinite(resolved(drawn)), axis=1)][:args.k]
+        assert len(V) == args.k, f"only {len(V)} of {len(drawn)} candidates could run"
         variants: dict[str, Callable[[], np.ndarray]] = {
             "one at a time (k calls)": lambda r=resolved, V=V: np.vstack([r(V[i:i + 1]) for i in range(len(V))]),
             "batched, from the documents": lambda r=resolved, V=V: r(V),

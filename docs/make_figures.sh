@@ -17,6 +17,8 @@ nestedctl sweep configs/sampling.yaml -q                    # results/sampling/ 
 nestedctl sweep configs/belt-resonance.yaml -q              # results/belt-resonance/ (committed)
 nestedctl sweep configs/table3.yaml -q                      # results/table3/ (committed)
 nestedctl simulate configs/step.yaml --out "$tmp/step" -q
+nestedctl simulate configs/table3.yaml --system standard --freq 0.5 --out "$tmp/fig10" -q
+nestedctl simulate configs/table3.yaml --system nested-reduced --freq 0.5 --out "$tmp/fig11" -q
 nestedctl friction configs/table2.yaml --out docs/figures/friction.png
 python docs/examples/make_rig_log.py                         # docs/examples/rig_standard_0.5Hz.csv
 python docs/examples/identify/make_logs.py                   # docs/examples/identify/*.csv (identify.md)
@@ -28,4 +30,6 @@ cp "$tmp/fig4/standard_f0.5Hz.png" docs/figures/fig4.png
 cp "$tmp/fig5/standard_f0.5Hz.png" docs/figures/fig5.png
 cp "$tmp/fig8/nested-observer_f0.5Hz.png" docs/figures/fig8.png
 cp "$tmp/step/responses.png" docs/figures/step-responses.png
+cp "$tmp/fig10/standard_f0.5Hz.png" docs/figures/table3-fig10.png
+cp "$tmp/fig11/nested-reduced_f0.5Hz.png" docs/figures/table3-fig11.png
 echo "figures written to docs/figures/"

@@ -3,6 +3,7 @@ globally on the fitting core, reporting errors, correlations, costs and work."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import os
@@ -31,7 +32,7 @@ from nestedctl.fit import (
 )
 from nestedctl.fitting import POPSIZE, candidate_bound
 from nestedctl.schema import Spec
-from nestedctl.spec import RUN_STEP_BUDGET, build_runs, load_spec, parse_spec
+from nestedctl.spec import RUN_STEP_BUDGET, build_runs, parse_spec
 from nestedctl.tables import load_paper_table
 from tests.conftest import run_cli
 
@@ -438,17 +439,34 @@ def test_fit_does_not_replace_what_fit_friction_wrote(tmp_path: Path) -> None:
 
 # --- issue 23: the fitting core under fit and fit-friction ------------------------------------------
 
-#: Table III's spec with the design model's beta pinned at the spec's 1.3: in configs/table3.yaml the
-#: model follows the plant, so plant.beta alone moves the plant and the design together and changes
-#: no cell (the fit says so); the issue's question is the real plant's gain under the 1.3 design.
+#: A rig model of Table III, the local fit that configs/table3.yaml held before issue 24 (the plant at the
+#: design's beta 1.3, no actuator lag): fixed here, so that these tests do not follow the shipped fit.
+#: In it the design model follows the plant, so plant.beta alone moves the plant and the design together
+#: and changes no cell (the fit says so); the question is the real plant's gain under the 1.3 design, so
+#: TABLE3_PINNED pins the design model's beta at 1.3.
+TABLE3_RIG = {
+    "name": "table3-local",
+    "plant": {"friction": {"model": "stribeck", "Fc": 0.012, "Fs": 0.520, "vs": 0.287, "delta": 2.36,
+                           "sigma": 0.208, "sign": "sat", "dv": 0.0209},
+              "belt": {"f_res": 29.4, "zeta": 0.109, "mass_ratio": 1.0, "measure": "cart"}},
+    "controller": {"sample_period": 0.001}, "actuator": {"u_max": 6.0},
+    "sensors": {"position_resolution": 2.0e-5, "velocity": "difference"}, "outputs": {"compare": "table3"},
+}
 TABLE3_PINNED = {"model.beta": 1.3}
 TABLE3_PARAMS = ["plant.beta", "plant.friction.Fs", "plant.friction.vs", "plant.friction.sigma"]
 TABLE3_BOUNDS = {"plant.beta": (0.5, 2.0), "plant.friction.Fs": (0.05, 2.0), "plant.friction.vs": (0.01, 1.0),
                  "plant.friction.sigma": (0.01, 2.0)}
 
 
+def _table3_rig(pinned: bool = True) -> Any:
+    doc = copy.deepcopy(TABLE3_RIG)
+    if pinned:
+        doc["model"] = {"beta": TABLE3_PINNED["model.beta"]}
+    return parse_spec(doc)
+
+
 def _table3() -> tuple[Any, pd.DataFrame]:
-    return load_spec(REPO / "configs" / "table3.yaml", overrides=TABLE3_PINNED), load_paper_table("table3")
+    return _table3_rig(), load_paper_table("table3")
 
 
 def test_the_global_fit_of_table3_beats_the_local_one_from_the_same_start() -> None:
@@ -491,8 +509,8 @@ def test_reused_runs_equal_the_runs_resolved_from_the_document() -> None:
         assert all(_same(a, b) for a, b in zip(fast, slow, strict=True))
     fc_above_fs = [1.0, 0.005, 0.3, 0.2]  # Fs below the spec's Fc = 0.012
     assert not isinstance(prob.runs_at(fc_above_fs), list) and not isinstance(prob.resolved_runs(fc_above_fs), list)
-    follows, _ = spec_parameters(load_spec(REPO / "configs" / "table3.yaml"), TABLE3_PARAMS, TABLE3_BOUNDS)
-    assert runs_problem(load_spec(REPO / "configs" / "table3.yaml"), follows).start_runs is None  # beta re-designs
+    follows, _ = spec_parameters(_table3_rig(pinned=False), TABLE3_PARAMS, TABLE3_BOUNDS)
+    assert runs_problem(_table3_rig(pinned=False), follows).start_runs is None  # beta re-designs
 
 
 def test_the_batched_evaluation_equals_one_candidate_at_a_time() -> None:

@@ -34,7 +34,7 @@ RIG_COLUMNS = "t=time_ms,r=ref_counts,y=enc_counts,u=volts"
 UNIT_F_TOL = 1e-9
 #: F of the shipped rig log (encoder counts of the simulated rig's standard system at 0.5 Hz, as
 #: printed in docs/commands.md) and of a run that follows its reference model exactly.
-RIG_F, RIG_F_TOL = 96.0731, 5e-4
+RIG_F, RIG_F_TOL = 97.0188, 5e-4
 
 
 def _setting(spec: Path = TABLE2, **kw: Any) -> Setting:

@@ -32,7 +32,7 @@ T = 0.002  # the controller's sample period (s): two steps of 1 ms a sample
 NS = 2
 #: F and P from the kernel against the same trapezoid and maximum over the recorded samples.
 SAME = 1e-9
-#: configs/table3.yaml's friction curve
+#: A Stribeck curve of a lab cart (configs/table3.yaml's local fit before issue 24)
 FRICTION = {"model": "stribeck", "Fc": 0.012, "Fs": 0.520, "vs": 0.287, "delta": 2.36, "sigma": 0.208, "sign": "sat",
             "dv": 0.0209}
 #: A coarse encoder, so that its rounding shows in P (m).
