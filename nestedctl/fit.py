@@ -233,10 +233,14 @@ def spec_keys(doc: Spec) -> dict[str, Key]:
 
 
 def spec_document(spec: Experiment) -> dict[str, Any]:
-    """The spec's document as the fit rewrites it: without outputs (nothing to compare or write
-    per evaluation), a friction table's file replaced by its points (so no file is read again)."""
+    """The spec's document as the fit rewrites it: of its outputs only ``score`` (what F and P are
+    computed from: the cells a fit matches are scored as the spec's sweep scores them; nothing is
+    compared or written per evaluation), a friction table's file replaced by its points (so no file is
+    read again)."""
     raw = copy.deepcopy(spec.raw)
-    raw.pop("outputs", None)
+    outputs = raw.pop("outputs", None)
+    if isinstance(outputs, dict) and "score" in outputs:
+        raw["outputs"] = {"score": outputs["score"]}
     fr = (raw.get("plant") or {}).get("friction")
     if isinstance(fr, dict) and "file" in fr:
         del fr["file"]

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 
 from nestedctl import api
 from nestedctl.analyses.runs import score_text, score_words
@@ -27,6 +28,10 @@ from nestedctl.catalog import ARCHITECTURES
 from nestedctl.errors import ConfigError, SimulationError
 from nestedctl.evaluate import score
 from nestedctl.spec import build_runs, parse_spec
+from tests.conftest import run_cli
+
+#: runs.csv and residuals.csv print F and P to 4 decimals: one unit of the last digit, and its rounding.
+PRINTED_DIGIT = 1.5e-4
 
 T = 0.002  # the controller's sample period (s): two steps of 1 ms a sample
 NS = 2
@@ -205,3 +210,27 @@ def test_the_words_name_the_sensors_side_and_kind() -> None:
     run = build_runs(parse_spec(_doc("measured", sampled=False, belt={"f_res": 30.0, "measure": "motor"}),
                                 name="score"))[0]
     assert score_text(run) == "measured position (exact, motor side)"
+
+
+def test_a_fit_scores_its_cells_as_the_sweep_does(tmp_path: Path) -> None:
+    # a belt measured at the motor: its measured score differs from the cart's true position by points of
+    # F at 2 Hz, so a fit that dropped outputs.score (as it once did) would match the wrong numbers
+    spec = ("plant: {friction: {model: stribeck}, belt: {f_res: 30.0, zeta: 0.1, measure: motor}}\n"
+            "controller: {sample_period: 0.001}\nsensors: {position_resolution: 2.0e-5, velocity: difference}\n"
+            "reference: {freqs: [0.5, 2.0]}\nsystems: [standard, nested-reduced]\n"
+            "outputs: {score: measured, compare: table3}\n")
+    (tmp_path / "s.yaml").write_text(spec)
+    code, _, err = run_cli("sweep", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "sweep"), "-q")
+    assert code == 0, err
+    code, _, err = run_cli("fit", str(tmp_path / "s.yaml"), "--params", "plant.friction.Fs", "--max-evals", "1",
+                           "--out", str(tmp_path / "fit"), "-q")
+    assert code == 0, err
+    swept = pd.read_csv(tmp_path / "sweep" / "runs.csv")
+    cells = pd.read_csv(tmp_path / "fit" / "residuals.csv").merge(swept, on=["system", "freq_hz"])
+    start = np.where(cells["quantity"] == "F", cells["F"], cells["P_mm"])
+    assert np.max(np.abs(cells["start"] - start)) <= PRINTED_DIGIT
+    # the premise: here the measured score and the true position's differ
+    doc = parse_spec(yaml.safe_load(spec.replace("score: measured", "score: exact")))
+    true_f = {(r.run.system, r.run.freq): r.F for r in simulate(build_runs(doc))}
+    assert max(abs(f - true_f[(s, q)]) for s, q, f in zip(swept["system"], swept["freq_hz"], swept["F"],
+                                                           strict=True)) > 100 * PRINTED_DIGIT
