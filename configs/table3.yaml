@@ -7,9 +7,9 @@
 #   measured), as the rig's own log would score them;
 # - the controllers are designed for the paper's model alpha = beta = 1.3 (model:), the plant is not;
 # - fitted to Table III and to the input that the paper's Figs. 10 and 11 draw (within 0.5 V and 1 V at
-#   0.5 Hz): the plant's input gain, the actuator's lag, the friction curve and the belt. First a global
+#   0.5 Hz): the plant's input gain, the actuator's lag, the friction curve and the belt. A global
 #   search from the earlier local fit's values (beta 1.3, lag 2 ms, Fc 0.012, Fs 0.520, vs 0.287,
-#   delta 2.36, sigma 0.208, dv 0.0209, belt 29.4 Hz, zeta 0.109), cost 77.5 -> 8.68, 482 s:
+#   delta 2.36, sigma 0.208, dv 0.0209, belt 29.4 Hz, zeta 0.109):
 #     nestedctl fit configs/table3.yaml --method global --seed 2 --max-evals 100 \
 #       --params plant.beta,actuator.lag,plant.friction.Fc,plant.friction.Fs,plant.friction.vs,\
 #         plant.friction.delta,plant.friction.sigma,plant.friction.dv,plant.belt.f_res,plant.belt.zeta \
@@ -18,8 +18,11 @@
 #         plant.friction.dv=0.0005:0.2,plant.belt.f_res=15:80,plant.belt.zeta=0.02:0.6 \
 #       --input-limit standard@0.5=0.5,nested-reduced@0.5=1
 #   then the same command with --f-max 3 and without --method, --seed, --max-evals (a local fit, the
-#   standard system's cells judged to its 3-point aim); rounded to 3 significant figures. That local
-#   fit from the values below returns them (cost 5.90 -> 5.80, 3 s).
+#   standard system's cells judged to their 3-point aim), rounded to 3 significant figures. The values
+#   below came from that search while the fit scored the cells from the true position (it dropped
+#   outputs.score; fixed); the same search scored from the encoder ends nearby (beta 8.80, lag 10.7 ms,
+#   belt 47.7 Hz; cost 6.08 against these values' 5.80 at --f-max 3), and the local fit from the values
+#   below returns them within 0.5 % (cost 5.80 -> 5.77, 3 s).
 # What it reaches, what it misses and what else was tried: docs/rig.md ("Table III").
 name: table3
 description: >-
@@ -30,7 +33,7 @@ description: >-
   It misses three cells: the nested F at 1.5-2 Hz is up to 1.1 points above the rig's (listed
   below). Tried and left behind (docs/rig.md): the local fit at beta 1.3; a global fit without the
   lag, the belt or the input limits (beta 0.80 and twice the input); LuGre bristles; friction on the
-  motor side; a one-sample delay.
+  motor side; the encoder on the motor side; a one-sample delay.
 plant:
   beta: 8.45
   friction: {model: stribeck, Fc: 0.00102, Fs: 2.25, vs: 0.111, delta: 7.88, sigma: 0.0384, sign: sat, dv: 0.00191}
