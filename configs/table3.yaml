@@ -33,7 +33,7 @@ description: >-
   It misses three cells: the nested F at 1.5-2 Hz is up to 1.1 points above the rig's (listed
   below). Tried and left behind (docs/rig.md): the local fit at beta 1.3; a global fit without the
   lag, the belt or the input limits (beta 0.80 and twice the input); LuGre bristles; friction on the
-  motor side; the encoder on the motor side; a one-sample delay.
+  motor side; the encoder on the motor side; a filtered velocity; a one-sample delay.
 plant:
   beta: 8.45
   friction: {model: stribeck, Fc: 0.00102, Fs: 2.25, vs: 0.111, delta: 7.88, sigma: 0.0384, sign: sat, dv: 0.00191}
