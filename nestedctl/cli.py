@@ -640,7 +640,7 @@ def _fit_report(result: Any, cells: Any, folder: Path | None) -> None:
         rows += [f"{k:<{width}}" + "".join(f"{x:>+7.2f}" if math.isfinite(x) else f"{'-':>7}" for x in row)
                  + f"  ({i + 1})" for i, (k, row) in enumerate(zip(names, result.correlation, strict=True))]
         typer.echo("correlation:\n" + "\n".join(rows))
-    limited = int((result.cells["quantity"] == "u_peak_V").sum())
+    limited = len(result.limit_rows)
     over = f"{len(result.cells) - limited} cells" + (f" and {limited} input limit{'s' * (limited > 1)}" if limited
                                                      else "")
     typer.echo(f"cost {result.cost:.6g} (soft-L1, over {over}; as in fit.json; {result.start_cost:.6g} at the start)")

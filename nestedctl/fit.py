@@ -122,6 +122,11 @@ class FitResult:
     seed: int | None = None
     at_bound: tuple[tuple[str, str, float], ...] = ()  # (parameter, lower/upper, bound)
 
+    @property
+    def limit_rows(self) -> pd.DataFrame:
+        """The rows of ``cells`` that are input limits (quantity ``u_peak_V``), after the table's cells."""
+        return self.cells[self.cells["quantity"] == INPUT_QUANTITY]
+
     def worst(self) -> pd.DataFrame:
         """Per quantity and system, the cell with the largest |difference|."""
         c = self.cells.assign(absdiff=self.cells["difference"].abs())
@@ -922,9 +927,9 @@ def fit_summary(result: FitResult, compare: str, options: Mapping[str, Any]) -> 
     return {
         "bounds": {k: [_json_bound(lo), _json_bound(hi)] for k, (lo, hi) in result.bounds.items()},
         "compare": compare, **{k: o[k] for k in ("f_scale", "f_rel", "f_max", "p_scale", "min_f", "max_evals")},
-        "cells": int((cells["quantity"] != INPUT_QUANTITY).sum()),
+        "cells": len(cells) - len(result.limit_rows),
         "input_limits": [{"system": r.system, "freq_hz": r.freq_hz, "volts": r.target}
-                         for r in cells[cells["quantity"] == INPUT_QUANTITY].itertuples()],
+                         for r in result.limit_rows.itertuples()],
         "method": result.method, "seed": result.seed,
         "cost": result.cost, "start_cost": result.start_cost, "cost_definition": COST_DEFINITION,
         "stderr": {k: _json_bound(v) for k, v in result.stderr.items()},
