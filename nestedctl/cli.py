@@ -601,6 +601,9 @@ MaxEvalsOption = Annotated[int, typer.Option(help="Most batched evaluations of e
 FitMethodOption = Annotated[str, typer.Option(help="local: least squares from the spec's values; global: "
                                                    "differential evolution over the bounds (every parameter needs "
                                                    "finite ones), then a local polish from its best candidate.")]
+PathBoundsOption = Annotated[str | None, typer.Option(help="Bounds per parameter, PATH=LOW:HIGH,... (an empty side "
+                                                             "is unbounded), e.g. plant.friction.Fs=0.1:1. [default: "
+                                                             "x0/10 to 10 x0 around the start x0]")]
 SeedOption = Annotated[int, typer.Option(help="Seed of the global method's random generator (a fit with the same "
                                               "seed repeats exactly; the local method draws nothing).")]
 FitOutOption = Annotated[Path | None, typer.Option(help="Output folder. [default: <outputs.dir>/<name>-fit]")]
@@ -662,9 +665,7 @@ def fit_cmd(
                                              "start).")],
     compare: Annotated[str | None, typer.Option(help=CompareTableHelp + " [default: the spec's "
                                                      "outputs.compare]")] = None,
-    bounds: Annotated[str | None, typer.Option(help="Bounds per parameter, PATH=LOW:HIGH,... (an empty side is "
-                                                    "unbounded), e.g. plant.friction.Fs=0.1:1. [default: x0/10 "
-                                                    "to 10 x0 around the start x0]")] = None,
+    bounds: PathBoundsOption = None,
     method: FitMethodOption = "local",
     seed: SeedOption = 0,
     f_scale: FScaleOption = 0.01,
@@ -774,9 +775,7 @@ def identify(
     params: Annotated[str, typer.Option(help="Comma-separated dotted paths of the numeric spec keys to "
                                              "identify, e.g. plant.alpha,plant.beta,plant.friction.Fs (each with "
                                              "a single value in the spec, its start).")],
-    bounds: Annotated[str | None, typer.Option(help="Bounds per parameter, PATH=LOW:HIGH,... (an empty side is "
-                                                    "unbounded). [default: x0/10 to 10 x0 around the start "
-                                                    "x0]")] = None,
+    bounds: PathBoundsOption = None,
     method: FitMethodOption = "local",
     seed: SeedOption = 0,
     max_evals: MaxEvalsOption = 60,
