@@ -66,12 +66,13 @@ def comparison(ours: pd.DataFrame, paper: pd.DataFrame, aims: Mapping[str, float
             mine = float(match[col].iloc[0])
             if not (math.isfinite(mine) and math.isfinite(float(prow[col]))):
                 continue  # an empty cell of the table (or a cell we do not have): nothing to compare
+            diff = mine - float(prow[col])
             row = {"quantity": qty, "system": system, "freq_hz": float(prow["freq_hz"]),
-                   "ours": round(mine, 2), "paper": float(prow[col]), "difference": round(mine - float(prow[col]), 2)}
+                   "ours": round(mine, 2), "paper": float(prow[col]), "difference": round(diff, 2)}
             if aims:
                 aim = aim_of(aims, qty, system)
                 row["aim"] = math.nan if aim is None else aim
-                row["within"] = None if aim is None else bool(abs(mine - float(prow[col])) <= aim)
+                row["within"] = None if aim is None else bool(abs(diff) <= aim)
             rows.append(row)
     return pd.DataFrame(rows)
 
